@@ -1,0 +1,5 @@
+# Computed-torque control (pdr_gym.controllers.ComputedTorqueController).
+# Q = ID(d, d_dot, d_ref_ddot + kp e + kd e_dot) - F_friction_model(d_dot)
+kp: 900.0             # 1/s^2  (natural frequency 30 rad/s)
+kd: 60.0              # 1/s    (damping ratio 1)
+friction_compensation: true

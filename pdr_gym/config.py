@@ -1,0 +1,55 @@
+"""YAML loading and key checking shared by every configurable part of pdr-gym."""
+
+from __future__ import annotations
+
+import difflib
+import os
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from pdr_gym.errors import ConfigError
+
+__all__ = ["load_yaml", "check_keys", "repo_configs_dir"]
+
+
+def load_yaml(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """Read a YAML mapping from ``path`` with clear errors for missing or malformed files."""
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"config file {str(p)!r} does not exist (or is not a file)")
+    try:
+        with p.open("r", encoding="utf-8") as fh:
+            data = yaml.safe_load(fh)
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"config file {str(p)!r} is not valid YAML: {exc}") from None
+    if data is None:
+        return {}
+    if not isinstance(data, Mapping):
+        raise ConfigError(
+            f"config file {str(p)!r} must hold a mapping of keys to values, got {type(data).__name__}"
+        )
+    return dict(data)
+
+
+def check_keys(given: Iterable[str], allowed: Iterable[str], where: str) -> None:
+    """Raise :class:`ConfigError` naming every key of ``given`` not in ``allowed``."""
+    allowed = list(allowed)
+    unknown = [k for k in given if k not in allowed]
+    if not unknown:
+        return
+    parts = []
+    for k in unknown:
+        lower = {a.lower(): a for a in allowed}
+        close = difflib.get_close_matches(str(k).lower(), list(lower), n=1, cutoff=0.6)
+        parts.append(f"{k!r}" + (f" (did you mean {lower[close[0]]!r}?)" if close else ""))
+    raise ConfigError(
+        f"unknown key(s) for {where}: {', '.join(parts)}; allowed keys are: {', '.join(sorted(allowed))}"
+    )
+
+
+def repo_configs_dir() -> Path:
+    """The repository's ``configs/`` folder (present in a source checkout or editable install)."""
+    return Path(__file__).resolve().parent.parent / "configs"

@@ -1,0 +1,127 @@
+"""Classical joint-space baselines: PD with gravity compensation, and computed torque.
+
+Both use a *model* of the robot (``model_params``, nominal by default), which
+need not equal the plant's parameters: that is how model mismatch is studied.
+Inputs and outputs follow :class:`~pdr_gym.controllers.base.Controller` (SI, N).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from pdr_gym.config import check_keys, load_yaml
+from pdr_gym.controllers.base import Controller
+from pdr_gym.dynamics import friction_force, gravity_force, inverse_dynamics
+from pdr_gym.errors import ConfigError
+from pdr_gym.params import RobotParams
+
+__all__ = ["PDController", "ComputedTorqueController"]
+
+Array = NDArray[np.float64]
+
+
+def _gain(value: ArrayLike, name: str) -> Array:
+    g = np.broadcast_to(np.asarray(value, dtype=np.float64), (3,)).copy()
+    if not np.all(np.isfinite(g) & (g >= 0.0)):
+        raise ConfigError(f"{name} must be finite and >= 0 (a scalar or one per joint), got {value!r}")
+    return g
+
+
+class _YamlMixin:
+    _keys: tuple[str, ...] = ()
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], model_params: RobotParams | None = None):  # type: ignore[no-untyped-def]
+        check_keys(data.keys(), cls._keys, cls.__name__)
+        return cls(model_params=model_params, **dict(data))  # type: ignore[call-arg]
+
+    @classmethod
+    def from_yaml(cls, path: str | os.PathLike[str], model_params: RobotParams | None = None):  # type: ignore[no-untyped-def]
+        return cls.from_dict(load_yaml(path), model_params)
+
+
+class PDController(_YamlMixin, Controller):
+    """PD control with model gravity compensation.
+
+    ``Q = Kp (d_ref - d) + Kd (d_ref_dot - d_dot) + G(d)``, with ``G`` the static
+    holding force of the model (:func:`~pdr_gym.dynamics.gravity_force`), N.
+
+    Args:
+        kp: proportional gain (N/m), scalar or per joint.
+        kd: derivative gain (N s/m), scalar or per joint.
+        gravity_compensation: add ``G(d)``.
+        model_params: the controller's model of the robot (default: nominal).
+    """
+
+    name = "pd"
+    _keys = ("kp", "kd", "gravity_compensation")
+
+    def __init__(
+        self,
+        kp: ArrayLike = 2500.0,
+        kd: ArrayLike = 50.0,
+        gravity_compensation: bool = True,
+        model_params: RobotParams | None = None,
+    ) -> None:
+        self.kp = _gain(kp, "PDController.kp")
+        self.kd = _gain(kd, "PDController.kd")
+        self.gravity_compensation = bool(gravity_compensation)
+        self.model_params = model_params or RobotParams()
+
+    def compute(self, d: Array, d_dot: Array, d_ref: Array, d_ref_dot: Array, d_ref_ddot: Array) -> Array:
+        Q = self.kp * (d_ref - d) + self.kd * (d_ref_dot - d_dot)
+        if self.gravity_compensation:
+            Q = Q + gravity_force(d, self.model_params)
+        return Q
+
+    def __repr__(self) -> str:
+        return f"PDController(kp={self.kp.tolist()}, kd={self.kd.tolist()})"
+
+
+class ComputedTorqueController(_YamlMixin, Controller):
+    """Computed-torque control: the model's inverse dynamics with PD feedback.
+
+    ``Q = ID(d, d_dot, d_ref_ddot + Kp e + Kd e_dot) - F_model(d_dot)`` with
+    ``e = d_ref - d``: the rigid-body inverse dynamics
+    (:func:`~pdr_gym.dynamics.inverse_dynamics`) plus, if
+    ``friction_compensation``, the model's carriage friction. With an exact model
+    the closed loop is ``e_ddot + Kd e_dot + Kp e = 0`` per joint (until the
+    actuators saturate): the model-based reference for how small the tracking
+    error can be.
+
+    Args:
+        kp: stiffness of the error dynamics (1/s^2), scalar or per joint.
+        kd: damping of the error dynamics (1/s), scalar or per joint.
+        friction_compensation: cancel the model's friction.
+        model_params: the controller's model of the robot (default: nominal).
+    """
+
+    name = "computed_torque"
+    _keys = ("kp", "kd", "friction_compensation")
+
+    def __init__(
+        self,
+        kp: ArrayLike = 900.0,
+        kd: ArrayLike = 60.0,
+        friction_compensation: bool = True,
+        model_params: RobotParams | None = None,
+    ) -> None:
+        self.kp = _gain(kp, "ComputedTorqueController.kp")
+        self.kd = _gain(kd, "ComputedTorqueController.kd")
+        self.friction_compensation = bool(friction_compensation)
+        self.model_params = model_params or RobotParams()
+
+    def compute(self, d: Array, d_dot: Array, d_ref: Array, d_ref_dot: Array, d_ref_ddot: Array) -> Array:
+        a_cmd = d_ref_ddot + self.kp * (d_ref - d) + self.kd * (d_ref_dot - d_dot)
+        Q = inverse_dynamics(d, d_dot, a_cmd, self.model_params)
+        if self.friction_compensation:
+            Q = Q - friction_force(d_dot, self.model_params)
+        return Q
+
+    def __repr__(self) -> str:
+        return f"ComputedTorqueController(kp={self.kp.tolist()}, kd={self.kd.tolist()})"

@@ -1,0 +1,226 @@
+"""Quintic point-to-point reference trajectories (paper section 4, eqs 43-48), SI units.
+
+A trajectory is a chain of quintic segments in **joint space** through via points
+(the paper plans the prismatic joints, Table 1 giving the via points in both
+spaces). Each segment starts and ends at rest (zero velocity and acceleration),
+the paper's "point-to-point" motion; the six coefficients solve eq (48).
+
+The paper gives no segment timing. pdr-gym's default is
+:data:`DEFAULT_SEGMENT_TIME` = 1.0 s per segment (10 s for Table 1's ten
+segments). With it the paper trajectory's fastest segment (points 5 -> 6, a
+33 cm carriage travel) peaks at about 0.6 m/s and 2 m/s^2, which the default
+drive (+-100 N, 20 N s/m friction) follows comfortably. Pass
+``segment_time=`` (a scalar or one value per segment) to change it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from pdr_gym.errors import ConfigError
+from pdr_gym.kinematics import _fk_core, forward_kinematics, inverse_kinematics, is_reachable, min_leg_elevation
+from pdr_gym.paper_data import table1_task_points
+from pdr_gym.params import RobotParams
+
+__all__ = [
+    "DEFAULT_SEGMENT_TIME",
+    "quintic_coefficients",
+    "ViaPointTrajectory",
+    "paper_trajectory",
+    "random_via_points",
+    "random_trajectory",
+    "RandomWorkspace",
+]
+
+Array = NDArray[np.float64]
+
+#: Default duration of one point-to-point segment (s); the paper gives none.
+DEFAULT_SEGMENT_TIME = 1.0
+
+
+def quintic_coefficients(
+    q0: ArrayLike,
+    qf: ArrayLike,
+    t0: float,
+    tf: float,
+    v0: ArrayLike = 0.0,
+    vf: ArrayLike = 0.0,
+    a0: ArrayLike = 0.0,
+    af: ArrayLike = 0.0,
+) -> Array:
+    """Coefficients ``(a5, a4, a3, a2, a1, a0)`` of eq (43) solving eq (48).
+
+    Boundary values may be arrays (one trajectory per element); the result has
+    shape ``(6,) + broadcast shape``. Units follow the inputs (m, m/s, m/s^2, s).
+    """
+    if not tf > t0:
+        raise ConfigError(f"quintic segment needs tf > t0, got t0={t0}, tf={tf}")
+    rows = []
+    for t in (t0, tf):
+        rows.append([t**5, t**4, t**3, t**2, t, 1.0])
+        rows.append([5 * t**4, 4 * t**3, 3 * t**2, 2 * t, 1.0, 0.0])
+        rows.append([20 * t**3, 12 * t**2, 6 * t, 2.0, 0.0, 0.0])
+    A = np.array([rows[0], rows[1], rows[2], rows[3], rows[4], rows[5]])
+    b = np.broadcast_arrays(*(np.asarray(x, dtype=np.float64) for x in (q0, v0, a0, qf, vf, af)))
+    B = np.stack(b, axis=0).reshape(6, -1)
+    return np.linalg.solve(A, B).reshape((6,) + b[0].shape)
+
+
+@dataclass(frozen=True)
+class ViaPointTrajectory:
+    """A rest-to-rest quintic chain through joint-space via points.
+
+    Attributes:
+        via_points: joint-space via points ``d`` (K, 3), m.
+        segment_times: duration of each of the K-1 segments (K-1,), s.
+    """
+
+    via_points: Array
+    segment_times: Array
+
+    def __post_init__(self) -> None:
+        vp = np.asarray(self.via_points, dtype=np.float64)
+        if vp.ndim != 2 or vp.shape[1] != 3 or vp.shape[0] < 2:
+            raise ConfigError(f"via_points must have shape (K >= 2, 3), got {vp.shape}")
+        if not np.all(np.isfinite(vp)):
+            raise ConfigError("via_points must be finite")
+        st = np.asarray(self.segment_times, dtype=np.float64)
+        if st.ndim > 1 or (st.ndim == 1 and st.shape[0] != vp.shape[0] - 1):
+            raise ConfigError(
+                f"segment_time must be a scalar or one value per segment ({vp.shape[0] - 1}), got shape {st.shape}"
+            )
+        st = np.broadcast_to(st, (vp.shape[0] - 1,)).copy()
+        if not np.all(np.isfinite(st) & (st > 0.0)):
+            raise ConfigError(f"segment_time must be finite and > 0 s, got {st}")
+        object.__setattr__(self, "via_points", vp)
+        object.__setattr__(self, "segment_times", st)
+        # rest-to-rest quintic on normalised time s in [0, 1]: q = q0 + dq (10 s^3 - 15 s^4 + 6 s^5);
+        # identical to solving eq (48) with zero boundary rates (checked in tests).
+        object.__setattr__(self, "_t_knots", np.concatenate([[0.0], np.cumsum(st)]))
+
+    @property
+    def duration(self) -> float:
+        """Total duration (s)."""
+        return float(self._t_knots[-1])  # type: ignore[attr-defined]
+
+    @property
+    def knot_times(self) -> Array:
+        """Times at which the via points are reached (K,), s."""
+        return self._t_knots  # type: ignore[attr-defined]
+
+    def evaluate(self, t: ArrayLike) -> tuple[Array, Array, Array]:
+        """Reference position (m), velocity (m/s) and acceleration (m/s^2) at times ``t`` (s).
+
+        ``t`` of any shape gives arrays of shape ``t.shape + (3,)``. Before 0 and
+        after :attr:`duration` the reference holds the first/last via point at rest.
+        """
+        t = np.asarray(t, dtype=np.float64)
+        knots = self._t_knots  # type: ignore[attr-defined]
+        k = np.clip(np.searchsorted(knots, t, side="right") - 1, 0, len(self.segment_times) - 1)
+        T = self.segment_times[k]
+        s = np.clip((t - knots[k]) / T, 0.0, 1.0)
+        q0 = self.via_points[k]
+        dq = self.via_points[k + 1] - q0
+        s2 = s * s
+        s3 = s2 * s
+        pos = (10.0 * s3 - 15.0 * s3 * s + 6.0 * s3 * s2)[..., None]
+        vel = ((30.0 * s2 - 60.0 * s3 + 30.0 * s3 * s) / T)[..., None]
+        acc = ((60.0 * s - 180.0 * s2 + 120.0 * s3) / (T * T))[..., None]
+        return q0 + dq * pos, dq * vel, dq * acc
+
+
+def paper_trajectory(
+    params: RobotParams | None = None, segment_time: ArrayLike = DEFAULT_SEGMENT_TIME
+) -> ViaPointTrajectory:
+    """Table 1's eleven via points, mapped to joint space by :func:`inverse_kinematics`."""
+    params = params or RobotParams()
+    d = inverse_kinematics(table1_task_points(), params)
+    return ViaPointTrajectory(d, segment_time)
+
+
+@dataclass(frozen=True)
+class RandomWorkspace:
+    """Region from which random via points are drawn (m).
+
+    A point is accepted if it lies in the cylinder (``radius``, ``z_min`` to
+    ``z_max``), every leg reaches it with elevation ``(z_i - P_z)/L >=
+    min_elevation`` (Table 1's lowest is 0.35), its carriage coordinates are
+    inside the travel limits with ``joint_margin`` to spare, and the joint-space
+    straight line from the previous via point stays non-singular (the quintic
+    follows that line).
+    """
+
+    radius: float = 0.14
+    z_min: float = -0.67
+    z_max: float = -0.36
+    min_elevation: float = 0.3
+    joint_margin: float = 0.03
+
+
+def _segment_ok(d0: Array, d1: Array, params: RobotParams, ws: RandomWorkspace) -> bool:
+    s = np.linspace(0.0, 1.0, 17)[:, None]
+    d = d0 + s * (d1 - d0)
+    P, disc = _fk_core(d, params)
+    if not np.all(disc > 0.0):
+        return False
+    return bool(np.all(min_leg_elevation(P, d, params) >= 0.8 * ws.min_elevation))
+
+
+def random_via_points(
+    rng: np.random.Generator,
+    n_points: int,
+    params: RobotParams | None = None,
+    workspace: RandomWorkspace | None = None,
+    start: ArrayLike | None = None,
+) -> Array:
+    """``n_points`` random task-space via points (n_points, 3), m, after ``start`` (excluded).
+
+    ``start`` (default the home pose, ``d = 0``) is the platform position the chain
+    begins from; each point is drawn uniformly from the :class:`RandomWorkspace`
+    cylinder and accepted as described there. Deterministic given ``rng``.
+    """
+    params = params or RobotParams()
+    ws = workspace or RandomWorkspace()
+    if n_points < 1:
+        raise ConfigError(f"n_points must be >= 1, got {n_points}")
+    prev_P = forward_kinematics(np.zeros(3), params) if start is None else np.asarray(start, float)
+    prev_d = inverse_kinematics(prev_P, params)
+    out = []
+    for _ in range(n_points):
+        for _attempt in range(10_000):
+            rr = ws.radius * np.sqrt(rng.uniform())
+            th = rng.uniform(0.0, 2.0 * np.pi)
+            P = np.array([rr * np.cos(th), rr * np.sin(th), rng.uniform(ws.z_min, ws.z_max)])
+            if not is_reachable(P, params, ws.min_elevation):
+                continue
+            d = inverse_kinematics(P, params)
+            if np.any(d < params.d_min + ws.joint_margin) or np.any(d > params.d_max - ws.joint_margin):
+                continue
+            if not _segment_ok(prev_d, d, params, ws):
+                continue
+            break
+        else:
+            raise ConfigError(
+                f"random_via_points: no admissible via point found in 10000 draws for workspace {ws}; "
+                "the region does not intersect the robot's reachable, non-singular workspace"
+            )
+        out.append(P)
+        prev_P, prev_d = P, d
+    return np.array(out)
+
+
+def random_trajectory(
+    rng: np.random.Generator,
+    n_points: int = 5,
+    params: RobotParams | None = None,
+    segment_time: ArrayLike = DEFAULT_SEGMENT_TIME,
+    workspace: RandomWorkspace | None = None,
+) -> ViaPointTrajectory:
+    """A random quintic chain from the home pose through ``n_points`` random via points."""
+    params = params or RobotParams()
+    P = random_via_points(rng, n_points, params, workspace)
+    d = np.concatenate([np.zeros((1, 3)), inverse_kinematics(P, params)], axis=0)
+    return ViaPointTrajectory(d, segment_time)
