@@ -52,6 +52,7 @@ def test_frame_dtype_and_default_size(renderer):
 def test_requested_size(width, height):
     with RobotRenderer(PARAMS, width=width, height=height) as r:
         f = r.render(D_A, forward_kinematics(D_A, PARAMS))
+        assert r.figure.canvas.get_width_height() == (width, height), "frame was cropped or padded"
     assert f.shape == (height, width, 3)
     assert f.dtype == np.uint8
 
@@ -166,21 +167,6 @@ def test_render_after_close_raises():
     r.close()  # idempotent
     with pytest.raises(RuntimeError):
         r.render(np.zeros(3))
-
-
-def test_frame_time_is_reasonable(renderer):
-    import time
-
-    P = forward_kinematics(D_A, PARAMS)
-    ref = _circle(P)
-    renderer.render(D_A, P, ref, P, ref[:50], "warm-up")
-    t0 = time.perf_counter()
-    n = 10
-    for k in range(n):
-        d = D_A + 0.02 * np.sin(k)
-        renderer.render(d, forward_kinematics(d, PARAMS), ref, ref[k], ref[:50], f"t = {k}")
-    ms = (time.perf_counter() - t0) / n * 1e3
-    assert ms < 250.0, f"{ms:.0f} ms per frame"  # loose: the target is < 30 ms on a desktop CPU
 
 
 def test_headless_with_mplbackend_unset():

@@ -378,15 +378,16 @@ class HumanWindow:
         """False once the window has been disabled (no display, window closed or failed)."""
         return self._backend != "none"
 
-    def _disable(self, reason: str) -> None:
+    def _disable(self, reason: str, stacklevel: int = 4) -> None:
+        # stacklevel 4: _disable <- _open <- show <- the caller of show
         self._backend = "none"
         if not self._warned:
             self._warned = True
             warnings.warn(f"pdr_gym HumanWindow: {reason}; render_mode='human' shows nothing.",
-                          RuntimeWarning, stacklevel=3)
+                          RuntimeWarning, stacklevel=stacklevel)
 
     def _open(self, frame: NDArray[np.uint8]) -> None:
-        if False:
+        if not display_available():
             self._disable("no display available (DISPLAY and WAYLAND_DISPLAY are unset)")
             return
         h, w = frame.shape[:2]
@@ -459,7 +460,7 @@ class HumanWindow:
                 self._show_matplotlib(frame)
         except Exception as exc:  # noqa: BLE001 - a closed or broken window disables display
             self.close()
-            self._disable(f"the window failed ({type(exc).__name__}: {exc})")
+            self._disable(f"the window failed ({type(exc).__name__}: {exc})", stacklevel=3)
 
     def _wait(self) -> None:
         if self.fps:

@@ -1,0 +1,134 @@
+"""Options of ``PDR-Track-v0``, validated in one place (defaults mirrored in ``configs/env/default.yaml``)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from pdr_gym.config import check_keys, load_yaml
+from pdr_gym.controllers.base import Controller
+from pdr_gym.errors import ConfigError
+from pdr_gym.params import RobotParams
+
+__all__ = ["EnvConfig", "BASELINES", "RANDOMIZABLE"]
+
+#: Names accepted by ``baseline=`` (besides ``None`` and a :class:`Controller` instance).
+BASELINES = ("fuzzy", "pd", "computed_torque")
+#: RobotParams fields that ``randomize=`` may vary (fraction of the nominal value, uniform +-).
+RANDOMIZABLE = ("m_c", "m_L", "m_MP", "viscous_friction", "coulomb_friction", "g")
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """All options of :class:`~pdr_gym.envs.PDRTrackEnv` (keyword arguments of ``gym.make``).
+
+    See the environment's docstring for their meaning; units are SI.
+    """
+
+    params: RobotParams = field(default_factory=RobotParams)
+    baseline: str | Controller | None = "fuzzy"
+    baseline_kwargs: Mapping[str, Any] | None = None
+    trajectory: str = "paper"
+    n_via_points: int = 5
+    segment_time: float = 1.0
+    sim_freq: float = 1000.0
+    control_freq: float = 100.0
+    residual_scale: float | None = None
+    error_scale: float = 0.005
+    action_cost: float = 0.01
+    max_step_cost: float = 10.0
+    randomize: Mapping[str, float] | None = None
+    obs_noise_position: float = 0.0
+    obs_noise_velocity: float = 0.0
+    action_delay: int = 0
+    min_elevation: float = 0.1
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "params", RobotParams.coerce(self.params))
+        b = self.baseline
+        if not (b is None or isinstance(b, Controller) or b in BASELINES):
+            raise ConfigError(
+                f"baseline must be one of {BASELINES}, None, or a pdr_gym.controllers.Controller, got {b!r}"
+            )
+        if self.baseline_kwargs is not None and not isinstance(self.baseline_kwargs, Mapping):
+            raise ConfigError(f"baseline_kwargs must be a mapping, got {type(self.baseline_kwargs).__name__}")
+        if self.trajectory not in ("paper", "random"):
+            raise ConfigError(f"trajectory must be 'paper' or 'random', got {self.trajectory!r}")
+        if isinstance(self.n_via_points, bool) or not isinstance(self.n_via_points, int) or not 1 <= self.n_via_points <= 100:
+            raise ConfigError(f"n_via_points must be an integer in [1, 100], got {self.n_via_points!r}")
+        self._positive("segment_time", "s")
+        self._positive("sim_freq", "Hz")
+        self._positive("control_freq", "Hz")
+        ratio = self.sim_freq / self.control_freq
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ConfigError(
+                f"sim_freq / control_freq must be a positive integer (plant steps per agent step), "
+                f"got sim_freq={self.sim_freq}, control_freq={self.control_freq}"
+            )
+        if self.residual_scale is not None:
+            self._positive("residual_scale", "N")
+        self._positive("error_scale", "m")
+        self._nonneg("action_cost")
+        self._positive("max_step_cost", "")
+        self._nonneg("obs_noise_position")
+        self._nonneg("obs_noise_velocity")
+        if isinstance(self.action_delay, bool) or not isinstance(self.action_delay, int) or not 0 <= self.action_delay <= 100:
+            raise ConfigError(f"action_delay must be an integer number of agent steps in [0, 100], got {self.action_delay!r}")
+        if not (isinstance(self.min_elevation, (int, float)) and 0.0 <= self.min_elevation < 1.0):
+            raise ConfigError(f"min_elevation must be in [0, 1), got {self.min_elevation!r}")
+        if self.randomize is not None:
+            if not isinstance(self.randomize, Mapping):
+                raise ConfigError(f"randomize must map parameter names to fractions, got {self.randomize!r}")
+            check_keys(self.randomize.keys(), RANDOMIZABLE, "randomize")
+            for k, v in self.randomize.items():
+                if not (isinstance(v, (int, float)) and 0.0 <= v < 1.0):
+                    raise ConfigError(f"randomize[{k!r}] must be a fraction in [0, 1), got {v!r}")
+
+    def _positive(self, name: str, unit: str) -> None:
+        v = getattr(self, name)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+            raise ConfigError(f"{name} must be a finite number > 0 {unit}, got {v!r}".rstrip())
+
+    def _nonneg(self, name: str) -> None:
+        v = getattr(self, name)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+            raise ConfigError(f"{name} must be a finite number >= 0, got {v!r}")
+
+    # ------------------------------------------------------------------
+    @property
+    def n_sub(self) -> int:
+        """Plant steps per agent step."""
+        return int(round(self.sim_freq / self.control_freq))
+
+    @property
+    def dt(self) -> float:
+        """Plant step (s)."""
+        return 1.0 / self.sim_freq
+
+    @property
+    def effective_residual_scale(self) -> float:
+        """Newtons per unit of action: ``residual_scale``, or 10 N with a baseline, the force limit without."""
+        if self.residual_scale is not None:
+            return float(self.residual_scale)
+        if self.baseline is None:
+            return float(min(self.params.force_limit, 100.0))
+        return 10.0
+
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in dataclasses.fields(cls))
+
+    @classmethod
+    def from_kwargs(cls, **kwargs: Any) -> EnvConfig:
+        check_keys(kwargs.keys(), cls.field_names(), "PDR-Track-v0")
+        return cls(**kwargs)
+
+    @classmethod
+    def from_yaml(cls, path: str | os.PathLike[str], **overrides: Any) -> EnvConfig:
+        data = load_yaml(path)
+        data.update(overrides)
+        return cls.from_kwargs(**data)

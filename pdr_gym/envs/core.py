@@ -1,0 +1,349 @@
+"""The batched tracking task behind both ``PDRTrackEnv`` and ``PDRTrackVectorEnv``.
+
+One :class:`TrackingCore` holds ``N`` robots as arrays and advances all of them
+with one call of the compiled servo loop (:func:`pdr_gym.servo.servo_steps`).
+The single environment is a core with ``N = 1``, so the single and the vector
+environment share every line of the task's logic.
+
+A baseline that is not one of the built-in controllers (a user's
+:class:`~pdr_gym.controllers.Controller`) runs on the generic path: the same
+servo loop in Python with the numpy reference model, batched over the robots.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pdr_gym.config import check_keys
+from pdr_gym.controllers.base import Controller
+from pdr_gym.controllers.classical import ComputedTorqueController, PDController
+from pdr_gym.controllers.fuzzy import FuzzyController
+from pdr_gym.dynamics import rk4_step
+from pdr_gym.envs.config import EnvConfig
+from pdr_gym.errors import ConfigError, UnreachablePoseError
+from pdr_gym.kinematics import _fk_core, inverse_kinematics, min_leg_elevation
+from pdr_gym.params import RobotParams
+from pdr_gym import servo
+from pdr_gym.trajectory import paper_trajectory, random_trajectory, ViaPointTrajectory
+
+__all__ = ["TrackingCore", "make_baseline", "OBS_DIM", "OBS_NAMES", "HELDOUT_SEED_BASE"]
+
+Array = NDArray[np.float64]
+
+#: Observation scales (divide the SI quantity by these).
+POS_SCALE = 0.3  # m
+VEL_SCALE = 1.0  # m/s
+ACC_SCALE = 3.0  # m/s^2
+FORCE_SCALE = 50.0  # N
+
+OBS_NAMES: tuple[str, ...] = (
+    *(f"d{i}" for i in (1, 2, 3)),
+    *(f"d_dot{i}" for i in (1, 2, 3)),
+    *(f"d_ref{i}" for i in (1, 2, 3)),
+    *(f"d_ref_dot{i}" for i in (1, 2, 3)),
+    *(f"d_ref_ddot{i}" for i in (1, 2, 3)),
+    *(f"error{i}" for i in (1, 2, 3)),
+    *(f"base_force{i}" for i in (1, 2, 3)),
+    "phase",
+)
+OBS_DIM = len(OBS_NAMES)
+
+#: Trajectory seeds from here on form the held-out evaluation set (never drawn in training).
+HELDOUT_SEED_BASE = 1_000_000
+
+_RESET_OPTIONS = ("trajectory_seed", "via_points")
+
+
+def make_baseline(
+    baseline: str | Controller | None, kwargs: Mapping[str, Any] | None, model_params: RobotParams
+) -> Controller | None:
+    """The controller for ``baseline=`` (a name, an instance or ``None``)."""
+    kwargs = dict(kwargs or {})
+    if baseline is None:
+        if kwargs:
+            raise ConfigError("baseline_kwargs given but baseline=None")
+        return None
+    if isinstance(baseline, Controller):
+        if kwargs:
+            raise ConfigError("baseline_kwargs only applies to a named baseline, not a Controller instance")
+        return baseline
+    if baseline == "fuzzy":
+        return FuzzyController.from_dict(kwargs)
+    if baseline == "pd":
+        return PDController.from_dict(kwargs, model_params)
+    if baseline == "computed_torque":
+        return ComputedTorqueController.from_dict(kwargs, model_params)
+    raise ConfigError(f"unknown baseline {baseline!r}")
+
+
+class TrackingCore:
+    """``N`` robots tracking quintic references, stepped together.
+
+    Args:
+        num_envs: number of robots.
+        config: the task's options.
+    """
+
+    def __init__(self, num_envs: int, config: EnvConfig) -> None:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ConfigError(f"num_envs must be a positive integer, got {num_envs!r}")
+        self.n = int(num_envs)
+        self.cfg = config
+        p = config.params
+        self.baseline = make_baseline(config.baseline, config.baseline_kwargs, p)
+        try:
+            cid, gains, fz_in, fz_out, model_row = servo.pack_controller(self.baseline)
+            self.compiled = True
+        except TypeError:
+            cid, gains, fz_in, fz_out, model_row = servo.CTRL_NONE, np.zeros(7), np.zeros((3, 5, 4)), np.zeros((3, 5, 3)), None
+            self.compiled = False
+        self._ctrl = (cid, np.ascontiguousarray(gains, float), np.ascontiguousarray(fz_in), np.ascontiguousarray(fz_out))
+        self.nominal_row = servo.pack_params(p)
+        n = self.n
+        self.plant = np.tile(self.nominal_row, (n, 1))
+        self.model = np.tile(model_row if model_row is not None else self.nominal_row, (n, 1))
+        self.plant_params: list[RobotParams] = [p] * n
+        self.residual_scale = config.effective_residual_scale
+        # trajectories
+        self.k_max = max(11, config.n_via_points + 1)
+        self.via = np.zeros((n, self.k_max, 3))
+        self.knots = np.zeros((n, self.k_max))
+        self.nseg = np.ones(n, dtype=np.int64)
+        self.duration = np.ones(n)
+        self.max_steps = np.ones(n, dtype=np.int64)
+        # state
+        self.d = np.zeros((n, 3))
+        self.v = np.zeros((n, 3))
+        self.t = np.zeros(n)
+        self.steps = np.zeros(n, dtype=np.int64)
+        self.push = np.zeros((n, 3))
+        self.residual = np.zeros((n, 3))
+        self.delay_buf = np.zeros((config.action_delay, n, 3))
+        self.active = np.ones(n, dtype=bool)
+        # outputs of the kernel
+        self.status = np.zeros(n, dtype=np.int64)
+        self.sq_err = np.zeros((n, 3))
+        self.sq_force = np.zeros((n, 3))
+        self.base_force = np.zeros((n, 3))
+        self.applied = np.zeros((n, 3))
+        self.obs = np.zeros((n, OBS_DIM), dtype=np.float32)
+        self._paper: ViaPointTrajectory | None = None
+
+    # ------------------------------------------------------------------ reset
+    def _trajectory(self, rng: np.random.Generator, params: RobotParams, options: Mapping[str, Any]) -> ViaPointTrajectory:
+        cfg = self.cfg
+        if "via_points" in options:
+            P = np.asarray(options["via_points"], dtype=np.float64)
+            if P.ndim != 2 or P.shape[1] != 3 or not 2 <= P.shape[0] <= self.k_max:
+                raise ConfigError(
+                    f"options['via_points'] must be task-space points (K, 3) in m with 2 <= K <= {self.k_max}, got shape {P.shape}"
+                )
+            try:
+                d = inverse_kinematics(P, params)
+            except UnreachablePoseError as exc:
+                raise ConfigError(f"options['via_points']: {exc}") from None
+            return ViaPointTrajectory(d, cfg.segment_time)
+        if cfg.trajectory == "paper":
+            if self._paper is None:
+                self._paper = paper_trajectory(params, cfg.segment_time)
+            return self._paper
+        if "trajectory_seed" in options:
+            seed = options["trajectory_seed"]
+            if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+                raise ConfigError(f"options['trajectory_seed'] must be a non-negative integer, got {seed!r}")
+            traj_rng = np.random.default_rng(int(seed))
+        else:
+            traj_rng = np.random.default_rng(int(rng.integers(0, HELDOUT_SEED_BASE)))
+        return random_trajectory(traj_rng, cfg.n_via_points, params, cfg.segment_time)
+
+    def _sample_params(self, rng: np.random.Generator) -> RobotParams:
+        cfg = self.cfg
+        if not cfg.randomize:
+            return cfg.params
+        changes = {k: getattr(cfg.params, k) * (1.0 + rng.uniform(-f, f)) for k, f in cfg.randomize.items()}
+        return cfg.params.replace(**changes)
+
+    def reset_envs(self, idx: Sequence[int] | NDArray[np.integer], rngs: Sequence[np.random.Generator], options: Mapping[str, Any] | None) -> None:
+        """Reset robots ``idx`` (each with its own generator) and write their observations."""
+        options = dict(options or {})
+        check_keys(options.keys(), _RESET_OPTIONS, "reset options")
+        for i in idx:
+            rng = rngs[i]
+            params = self._sample_params(rng)
+            traj = self._trajectory(rng, self.cfg.params, options)  # planned on the nominal model
+            k = traj.via_points.shape[0]
+            self.via[i] = traj.via_points[-1]
+            self.via[i, :k] = traj.via_points
+            self.knots[i] = traj.knot_times[-1]
+            self.knots[i, :k] = traj.knot_times
+            self.nseg[i] = k - 1
+            self.duration[i] = traj.duration
+            self.max_steps[i] = int(round(traj.duration * self.cfg.control_freq))
+            self.plant[i] = servo.pack_params(params)
+            self.plant_params[i] = params
+            self.d[i] = traj.via_points[0]
+            self.v[i] = 0.0
+            self.t[i] = 0.0
+            self.steps[i] = 0
+            self.push[i] = 0.0
+            self.residual[i] = 0.0
+            if self.delay_buf.shape[0]:
+                self.delay_buf[:, i] = 0.0
+            self.status[i] = servo.STATUS_OK
+            self.sq_err[i] = 0.0
+            self.sq_force[i] = 0.0
+            self.applied[i] = 0.0
+        idx = np.asarray(idx, dtype=np.int64)
+        self.base_force[idx] = self._baseline_now(idx)
+        self._write_obs(idx, rngs)
+
+    # ------------------------------------------------------------------ step
+    def _ref_arrays(self, idx: NDArray[np.integer]) -> tuple[Array, Array, Array]:
+        """Vectorised quintic reference at the current time of robots ``idx``."""
+        t = self.t[idx]
+        kn = self.knots[idx]
+        ns = self.nseg[idx]
+        seg = np.clip(np.sum(kn[:, 1:] <= t[:, None], axis=1), 0, ns - 1)
+        rows = np.arange(len(idx))
+        t0 = kn[rows, seg]
+        T = kn[rows, seg + 1] - t0
+        s = np.clip((t - t0) / T, 0.0, 1.0)
+        q0 = self.via[idx, seg]
+        dq = self.via[idx, seg + 1] - q0
+        s2, s3 = s * s, s * s * s
+        pos = q0 + dq * (10 * s3 - 15 * s3 * s + 6 * s3 * s2)[:, None]
+        vel = dq * ((30 * s2 - 60 * s3 + 30 * s3 * s) / T)[:, None]
+        acc = dq * ((60 * s - 180 * s2 + 120 * s3) / (T * T))[:, None]
+        return pos, vel, acc
+
+    def _baseline_now(self, idx: NDArray[np.integer]) -> Array:
+        if self.baseline is None:
+            return np.zeros((len(idx), 3))
+        r, rv, ra = self._ref_arrays(idx)
+        return np.asarray(self.baseline(self.d[idx], self.v[idx], r, rv, ra), dtype=np.float64).reshape(len(idx), 3)
+
+    def step(self, action: NDArray[np.floating], stepping: NDArray[np.bool_]) -> tuple[Array, NDArray[np.bool_], NDArray[np.bool_]]:
+        """Advance robots where ``stepping`` by one agent step; returns (reward, terminated, truncated)."""
+        cfg = self.cfg
+        res = np.asarray(action, dtype=np.float64) * self.residual_scale
+        if self.delay_buf.shape[0]:
+            applied_res = self.delay_buf[0].copy()
+            self.delay_buf[:-1] = self.delay_buf[1:]
+            self.delay_buf[-1] = np.where(stepping[:, None], res, self.delay_buf[-1])
+            res = applied_res
+        self.residual[:] = res
+        np.copyto(self.active, stepping)
+        if self.compiled:
+            cid, gains, fz_in, fz_out = self._ctrl
+            servo.servo_steps(
+                self.d, self.v, self.t, self.plant, self.model, cid, gains, fz_in, fz_out,
+                self.via, self.knots, self.nseg, self.residual, self.push, cfg.dt, cfg.n_sub,
+                cfg.min_elevation, self.active, self.status, self.sq_err, self.sq_force,
+                self.base_force, self.applied,
+            )
+        else:
+            self._step_generic(np.flatnonzero(stepping))
+        self.steps[stepping] += 1
+        mse = self.sq_err / cfg.n_sub
+        cost = np.minimum(np.mean(mse, axis=1) / cfg.error_scale**2, cfg.max_step_cost)
+        a = np.asarray(action, dtype=np.float64)
+        reward = -cost - cfg.action_cost * np.mean(a * a, axis=1)
+        terminated = (self.status != servo.STATUS_OK) & stepping
+        # a failure must never pay: charge the worst step cost for every step left
+        remaining = np.maximum(self.max_steps - self.steps, 0)
+        reward = np.where(terminated, reward - cfg.max_step_cost * (remaining + 1), reward)
+        truncated = (self.steps >= self.max_steps) & stepping & ~terminated
+        return reward, terminated, truncated
+
+    def _step_generic(self, idx: NDArray[np.integer]) -> None:
+        """Python servo loop with the numpy model, for user controllers."""
+        cfg = self.cfg
+        ctrl = self.baseline
+        self.sq_err[idx] = 0.0
+        self.sq_force[idx] = 0.0
+        self.status[idx] = servo.STATUS_OK
+        alive = idx.copy()
+        for _ in range(cfg.n_sub):
+            if len(alive) == 0:
+                break
+            r, rv, ra = self._ref_arrays(alive)
+            d, v = self.d[alive], self.v[alive]
+            self.sq_err[alive] += (r - d) ** 2
+            base = np.zeros_like(d) if ctrl is None else np.asarray(ctrl(d, v, r, rv, ra), dtype=np.float64).reshape(d.shape)
+            fmax = self.plant[alive, servo.IDX_FMAX][:, None]
+            Q = np.clip(base + self.residual[alive], -fmax, fmax)
+            self.sq_force[alive] += Q * Q
+            self.applied[alive] = Q
+            nd = np.empty_like(d)
+            nv = np.empty_like(v)
+            ok_num = np.zeros(len(alive), dtype=bool)
+            elev_ok = np.zeros(len(alive), dtype=bool)
+            with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+                for g_params in {id(self.plant_params[i]): self.plant_params[i] for i in alive}.values():
+                    sel = np.array([self.plant_params[i] is g_params for i in alive])
+                    try:
+                        nd[sel], nv[sel] = rk4_step(d[sel], v[sel], Q[sel], cfg.dt, g_params, self.push[alive][sel])
+                    except UnreachablePoseError:
+                        nd[sel], nv[sel] = np.nan, np.nan
+                    P, disc = _fk_core(nd[sel], g_params)
+                    ok_num[sel] = np.all(np.isfinite(nd[sel]) & np.isfinite(nv[sel]), axis=1) & (disc > 0)
+                    elev_ok[sel] = min_leg_elevation(P, nd[sel], g_params) >= cfg.min_elevation
+            lo = self.plant[alive, servo.IDX_DMIN][:, None]
+            hi = self.plant[alive, servo.IDX_DMAX][:, None]
+            in_lim = np.all((nd >= lo) & (nd <= hi), axis=1)
+            st = np.where(~ok_num, servo.STATUS_DIVERGED, np.where(~in_lim, servo.STATUS_JOINT_LIMIT,
+                          np.where(~elev_ok, servo.STATUS_SINGULAR, servo.STATUS_OK)))
+            upd = ok_num
+            self.d[alive[upd]] = nd[upd]
+            self.v[alive[upd]] = nv[upd]
+            self.t[alive[upd]] += cfg.dt
+            self.status[alive] = st
+            alive = alive[st == servo.STATUS_OK]
+        self.base_force[idx] = self._baseline_now(idx)
+
+    # ------------------------------------------------------------------ observation
+    def _write_obs(self, idx: NDArray[np.integer], rngs: Sequence[np.random.Generator] | None = None,
+                   noise_rng: np.random.Generator | None = None) -> None:
+        cfg = self.cfg
+        idx = np.asarray(idx, dtype=np.int64)
+        r, rv, ra = self._ref_arrays(idx)
+        d = self.d[idx]
+        v = self.v[idx]
+        if cfg.obs_noise_position > 0 or cfg.obs_noise_velocity > 0:
+            if noise_rng is not None:
+                nz = noise_rng.standard_normal((len(idx), 6))
+            else:
+                nz = np.stack([rngs[i].standard_normal(6) for i in idx]) if len(idx) else np.zeros((0, 6))
+            d = d + cfg.obs_noise_position * nz[:, :3]
+            v = v + cfg.obs_noise_velocity * nz[:, 3:]
+        o = self.obs
+        o[idx, 0:3] = d / POS_SCALE
+        o[idx, 3:6] = v / VEL_SCALE
+        o[idx, 6:9] = r / POS_SCALE
+        o[idx, 9:12] = rv / VEL_SCALE
+        o[idx, 12:15] = ra / ACC_SCALE
+        o[idx, 15:18] = (r - d) / cfg.error_scale
+        o[idx, 18:21] = self.base_force[idx] / FORCE_SCALE
+        o[idx, 21] = np.clip(self.t[idx] / self.duration[idx], 0.0, 1.0)
+
+    def write_obs(self, idx: NDArray[np.integer], rngs: Sequence[np.random.Generator] | None = None,
+                  noise_rng: np.random.Generator | None = None) -> None:
+        """Recompute the observation rows ``idx`` after a step."""
+        self._write_obs(idx, rngs, noise_rng)
+
+    def info_arrays(self, idx: NDArray[np.integer] | slice = slice(None)) -> dict[str, Any]:
+        r, _, _ = self._ref_arrays(np.arange(self.n)[idx])
+        return {
+            "tracking_error": r - self.d[idx],
+            "baseline_force": self.base_force[idx].copy(),
+            "applied_force": self.applied[idx].copy(),
+            "residual_force": self.residual[idx].copy(),
+            "sq_error_sum": self.sq_err[idx].copy(),
+            "sq_force_sum": self.sq_force[idx].copy(),
+            "status": self.status[idx].copy(),
+            "time": self.t[idx].copy(),
+        }

@@ -1,0 +1,213 @@
+"""``PDR-Track-v0``: track quintic references with the prismatic Delta robot, on top of a baseline."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from numpy.typing import NDArray
+
+from pdr_gym.envs.config import EnvConfig
+from pdr_gym.envs.core import OBS_DIM, TrackingCore
+from pdr_gym.errors import ConfigError
+from pdr_gym.kinematics import forward_kinematics
+from pdr_gym.servo import STATUS_NAMES
+
+__all__ = ["PDRTrackEnv", "check_action"]
+
+
+def check_action(action: Any, shape: tuple[int, ...]) -> NDArray[np.float64]:
+    """Validate an action: the right shape and finite. Returns it as float64, clipped to [-1, 1]."""
+    try:
+        a = np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"action must be a float array of shape {shape}, got {action!r}") from None
+    if a.shape != shape:
+        raise ValueError(f"action must have shape {shape}, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"action must be finite (no NaN or inf), got {a.tolist()}")
+    return np.clip(a, -1.0, 1.0)
+
+
+class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
+    """Residual reference tracking with the 3-PSS prismatic Delta robot.
+
+    ## Description
+
+    The plant is the paper's robot (Pacheco-Escamilla et al. 2022): three vertical
+    carriages drive a platform through parallelogram links. Its Lagrange model
+    (rigid body, carriage friction, actuator saturation) is integrated with RK4 at
+    ``sim_freq`` (1 kHz). A baseline controller, by default the paper's Mamdani
+    fuzzy controller, runs at the plant rate inside each agent step, as a servo
+    loop would; the agent acts at ``control_freq`` (100 Hz) by adding a
+    **residual** force to the baseline's command before saturation. The task is
+    to track quintic point-to-point references through via points: Table 1's
+    eleven points (``trajectory="paper"``, 10 s) or seeded random ones
+    (``trajectory="random"``).
+
+    ## Action Space
+
+    ``Box(-1, 1, (3,), float32)``: the residual force on each carriage, in units of
+    ``residual_scale`` newtons (default 10 N with a baseline, the force limit
+    with ``baseline=None``). Held constant over the agent step. Zero action
+    reproduces the baseline exactly.
+
+    ## Observation Space
+
+    ``Box(-inf, inf, (22,), float32)``, each block scaled to order 1:
+
+    | index | observation                         | scale (divided by) |
+    |-------|-------------------------------------|--------------------|
+    | 0-2   | carriage positions d (m)            | 0.3 m              |
+    | 3-5   | carriage velocities (m/s)           | 1 m/s              |
+    | 6-8   | reference positions (m)             | 0.3 m              |
+    | 9-11  | reference velocities (m/s)          | 1 m/s              |
+    | 12-14 | reference accelerations (m/s^2)     | 3 m/s^2            |
+    | 15-17 | tracking error d_ref - d (m)        | ``error_scale`` (5 mm) |
+    | 18-20 | baseline force command now (N)      | 50 N               |
+    | 21    | phase t / duration                  | 1                  |
+
+    Positions and velocities carry ``obs_noise_position`` / ``obs_noise_velocity``
+    Gaussian noise (m, m/s) when set (the agent's measurement; the servo loop's
+    baseline sees the true state).
+
+    ## Rewards
+
+    Per agent step, with ``e`` the tracking error at every plant step of the agent
+    step and ``a`` the action::
+
+        r = -min(mean(e^2) / error_scale^2, max_step_cost) - action_cost * mean(a^2)
+
+    ``error_scale = 5 mm``, ``action_cost = 0.01``, ``max_step_cost = 10``. The fuzzy
+    baseline earns about -0.05 per step on the paper trajectory. A terminated
+    episode is charged ``max_step_cost`` for every step it did not run, so failing
+    never pays.
+
+    ## Starting State
+
+    At rest at the trajectory's first via point (the home pose for random
+    trajectories).
+
+    ## Episode End
+
+    * **Termination**: a carriage leaves its travel ``[d_min, d_max]``, the
+      smallest leg elevation falls below ``min_elevation`` (0.1, near the
+      singularity where a link is horizontal) or the plant loses assembly or
+      diverges. The state is frozen at its last valid value (never NaN) and
+      ``info["termination_reason"]`` says which.
+    * **Truncation**: at the end of the trajectory (1000 steps for the paper's).
+
+    ## Info
+
+    ``tracking_error`` (m, at the step's end), ``baseline_force``,
+    ``applied_force`` (saturated, last plant step) and ``residual_force`` (N),
+    ``sq_error_sum`` (m^2, summed over the plant steps, for RMSE at the plant
+    rate), ``sq_force_sum`` (N^2), ``time`` (s), ``termination_reason`` ("" if
+    none).
+
+    ## Arguments
+
+    All keyword arguments of ``gym.make("PDR-Track-v0", ...)`` (defaults in
+    ``configs/env/default.yaml``): ``params`` (RobotParams, dict or YAML path),
+    ``baseline`` ("fuzzy", "pd", "computed_torque", None or a Controller),
+    ``baseline_kwargs``, ``trajectory`` ("paper" or "random"), ``n_via_points``
+    (5), ``segment_time`` (1.0 s), ``sim_freq`` (1000 Hz), ``control_freq``
+    (100 Hz), ``residual_scale`` (N), ``error_scale`` (m), ``action_cost``,
+    ``max_step_cost``, ``randomize`` (e.g. ``{"m_MP": 0.3, "viscous_friction":
+    0.2}``: uniform +-30 %, +-20 % per episode), ``obs_noise_position`` (m),
+    ``obs_noise_velocity`` (m/s), ``action_delay`` (agent steps),
+    ``min_elevation``, ``render_mode``.
+
+    ``reset(options=...)`` accepts ``trajectory_seed`` (an integer: that random
+    trajectory; seeds from :data:`~pdr_gym.envs.core.HELDOUT_SEED_BASE` on are the
+    held-out evaluation set) and ``via_points`` (task-space points (K, 3), m).
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 25}
+
+    def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ConfigError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        self.config = EnvConfig.from_kwargs(**kwargs)
+        self.core = TrackingCore(1, self.config)
+        self.render_mode = render_mode
+        self.action_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
+        self.observation_space = spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32)
+        self._stepping = np.ones(1, dtype=bool)
+        self._renderer: Any = None
+        self._window: Any = None
+        self._trail: list[NDArray[np.float64]] = []
+        self._needs_reset = True
+
+    # ------------------------------------------------------------------ API
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):  # type: ignore[override]
+        super().reset(seed=seed)
+        self.core.reset_envs([0], [self.np_random], options)
+        self._needs_reset = False
+        self._trail = []
+        if self.render_mode == "human":
+            self.render()
+        return self.core.obs[0].copy(), self._info(reason="")
+
+    def step(self, action: Any):  # type: ignore[override]
+        if self._needs_reset:
+            raise RuntimeError("PDRTrackEnv: call reset() before step() (and after an episode ends)")
+        a = check_action(action, (3,))[None]
+        reward, term, trunc = self.core.step(a, self._stepping)
+        self.core.write_obs(np.zeros(1, dtype=np.int64), [self.np_random])
+        terminated, truncated = bool(term[0]), bool(trunc[0])
+        reason = STATUS_NAMES[int(self.core.status[0])] if terminated else ""
+        if terminated or truncated:
+            self._needs_reset = True
+        if self.render_mode == "human":
+            self.render()
+        return self.core.obs[0].copy(), float(reward[0]), terminated, truncated, self._info(reason)
+
+    def _info(self, reason: str) -> dict[str, Any]:
+        info = {k: v[0] for k, v in self.core.info_arrays().items()}
+        info["termination_reason"] = reason
+        return info
+
+    # ------------------------------------------------------------------ rendering
+    def render(self) -> NDArray[np.uint8] | None:
+        if self.render_mode is None:
+            gym.logger.warn('PDRTrackEnv.render() called without render_mode; use gym.make(..., render_mode="rgb_array")')
+            return None
+        from pdr_gym.envs.rendering import HumanWindow, RobotRenderer
+
+        core = self.core
+        if self._renderer is None:
+            self._renderer = RobotRenderer(self.config.params)
+        d = core.d[0]
+        P = forward_kinematics(d, self.config.params)
+        self._trail.append(P)
+        self._trail = self._trail[-150:]
+        k = int(core.nseg[0]) + 1
+        via = core.via[0, :k]
+        ts = np.linspace(0.0, core.duration[0], 40 * k)
+        from pdr_gym.trajectory import ViaPointTrajectory
+
+        ref_path = forward_kinematics(ViaPointTrajectory(via, np.diff(core.knots[0, :k])).evaluate(ts)[0], self.config.params)
+        r, _, _ = core._ref_arrays(np.zeros(1, dtype=np.int64))
+        target = forward_kinematics(r[0], self.config.params)
+        err_mm = float(np.linalg.norm(r[0] - d)) * 1e3
+        frame = self._renderer.render(
+            d, P, reference_path=ref_path, target=target, trail=np.array(self._trail),
+            text=f"t = {core.t[0]:.2f} s\n|e| = {err_mm:.2f} mm",
+        )
+        if self.render_mode == "human":
+            if self._window is None:
+                self._window = HumanWindow(title="PDR-Track-v0", fps=self.metadata["render_fps"])
+            self._window.show(frame)
+            return None
+        return frame
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        if self._window is not None:
+            self._window.close()
+            self._window = None
