@@ -4,6 +4,7 @@ from pdr_gym.errors import ConfigError, PDRError, SimulationError, UnreachablePo
 from pdr_gym.params import RobotParams
 from pdr_gym.kinematics import forward_kinematics, inverse_kinematics, jacobian
 from pdr_gym.dynamics import forward_dynamics, inverse_dynamics
+from pdr_gym.envs import ENV_ID  # registers PDR-Track-v0
 
 __version__ = "0.1.0"
 

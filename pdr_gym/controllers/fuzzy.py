@@ -312,7 +312,7 @@ def output_coefficients(output_params: ArrayLike) -> Array:
     return np.ascontiguousarray(np.stack([area, area * b, area * ((c - b) - (b - a)) / 3.0]))
 
 
-DEFAULT_UNIVERSE, DEFAULT_INPUT_PARAMS, DEFAULT_OUTPUT_PARAMS, _ = validate_fuzzy_params()
+DEFAULT_UNIVERSE, DEFAULT_INPUT_PARAMS, DEFAULT_OUTPUT_PARAMS, _DEFAULT_GAIN = validate_fuzzy_params()
 #: Default input-membership coefficients, ``(4, 3, 5)``.
 DEFAULT_IN_COEF: Array = input_coefficients(DEFAULT_INPUT_PARAMS)
 #: Default output-triangle coefficients, ``(3, 3, 5)``.
@@ -354,17 +354,18 @@ def mamdani_output(
     t += 1.0
     np.minimum(h, t, out=h)
     np.clip(h, 0.0, 1.0, out=h)
-    # q = h (3 - 3h + h^2) into t; g = h (2 - h) into h.
+    area, m_b, m_s = out_coef
+    # Centroid = sum_k moment_k / sum_k area_k with (module docstring)
+    # area_k = A0 g, moment_k = A0 b g + A0 (R - L)/3 q, g = h (2 - h), q = h (3 - 3h + h^2).
     np.subtract(h, 3.0, out=t)
     t *= h
     t += 3.0
-    t *= h
-    g = np.subtract(2.0, h)
-    g *= h
-    area, m_b, m_s = out_coef
-    den = np.einsum("...jk,jk->...j", g, area)
-    num = np.einsum("...jk,jk->...j", g, m_b)
-    num += np.einsum("...jk,jk->...j", t, m_s)
+    t *= h  # q
+    num = np.einsum("...jk,jk->...j", t, m_s)
+    np.subtract(2.0, h, out=t)
+    t *= h  # g
+    num += np.einsum("...jk,jk->...j", t, m_b)
+    den = np.einsum("...jk,jk->...j", t, area)
     den += den == 0.0  # no rule fires: num == 0, output 0 (NaN stays NaN)
     num /= den
     return num

@@ -34,6 +34,7 @@ class EnvConfig:
     baseline_kwargs: Mapping[str, Any] | None = None
     trajectory: str = "paper"
     n_via_points: int = 5
+    trajectory_seeds: tuple[int, ...] | None = None
     segment_time: float = 1.0
     sim_freq: float = 1000.0
     control_freq: float = 100.0
@@ -58,6 +59,16 @@ class EnvConfig:
             raise ConfigError(f"baseline_kwargs must be a mapping, got {type(self.baseline_kwargs).__name__}")
         if self.trajectory not in ("paper", "random"):
             raise ConfigError(f"trajectory must be 'paper' or 'random', got {self.trajectory!r}")
+        if self.trajectory_seeds is not None:
+            try:
+                seeds = tuple(int(x) for x in self.trajectory_seeds)
+            except (TypeError, ValueError):
+                raise ConfigError(f"trajectory_seeds must be a sequence of integers, got {self.trajectory_seeds!r}") from None
+            if not seeds or any(x < 0 for x in seeds):
+                raise ConfigError(f"trajectory_seeds must be a non-empty sequence of integers >= 0, got {self.trajectory_seeds!r}")
+            if self.trajectory != "random":
+                raise ConfigError("trajectory_seeds requires trajectory='random'")
+            object.__setattr__(self, "trajectory_seeds", seeds)
         if isinstance(self.n_via_points, bool) or not isinstance(self.n_via_points, int) or not 1 <= self.n_via_points <= 100:
             raise ConfigError(f"n_via_points must be an integer in [1, 100], got {self.n_via_points!r}")
         self._positive("segment_time", "s")

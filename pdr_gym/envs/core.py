@@ -12,6 +12,7 @@ servo loop in Python with the numpy reference model, batched over the robots.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -30,7 +31,7 @@ from pdr_gym.params import RobotParams
 from pdr_gym import servo
 from pdr_gym.trajectory import paper_trajectory, random_trajectory, ViaPointTrajectory
 
-__all__ = ["TrackingCore", "make_baseline", "OBS_DIM", "OBS_NAMES", "HELDOUT_SEED_BASE"]
+__all__ = ["TrackingCore", "make_baseline", "OBS_DIM", "OBS_NAMES", "HELDOUT_SEED_BASE", "heldout_seeds"]
 
 Array = NDArray[np.float64]
 
@@ -56,6 +57,17 @@ OBS_DIM = len(OBS_NAMES)
 HELDOUT_SEED_BASE = 1_000_000
 
 _RESET_OPTIONS = ("trajectory_seed", "via_points")
+
+
+@functools.lru_cache(maxsize=4096)
+def _seeded_trajectory(seed: int, n_via_points: int, params: RobotParams, segment_time: float) -> ViaPointTrajectory:
+    """The random trajectory of ``seed`` (cached: evaluation sets reuse their seeds)."""
+    return random_trajectory(np.random.default_rng(seed), n_via_points, params, segment_time)
+
+
+def heldout_seeds(n: int = 50) -> list[int]:
+    """The first ``n`` trajectory seeds of the held-out evaluation set."""
+    return list(range(HELDOUT_SEED_BASE, HELDOUT_SEED_BASE + int(n)))
 
 
 def make_baseline(
@@ -132,6 +144,7 @@ class TrackingCore:
         self.applied = np.zeros((n, 3))
         self.obs = np.zeros((n, OBS_DIM), dtype=np.float32)
         self._paper: ViaPointTrajectory | None = None
+        self._seed_cursor = 0
 
     # ------------------------------------------------------------------ reset
     def _trajectory(self, rng: np.random.Generator, params: RobotParams, options: Mapping[str, Any]) -> ViaPointTrajectory:
@@ -151,14 +164,16 @@ class TrackingCore:
             if self._paper is None:
                 self._paper = paper_trajectory(params, cfg.segment_time)
             return self._paper
-        if "trajectory_seed" in options:
-            seed = options["trajectory_seed"]
+        seed = options.get("trajectory_seed")
+        if seed is None and cfg.trajectory_seeds is not None:
+            seed = cfg.trajectory_seeds[self._seed_cursor % len(cfg.trajectory_seeds)]
+            self._seed_cursor += 1
+        if seed is not None:
             if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
                 raise ConfigError(f"options['trajectory_seed'] must be a non-negative integer, got {seed!r}")
-            traj_rng = np.random.default_rng(int(seed))
         else:
-            traj_rng = np.random.default_rng(int(rng.integers(0, HELDOUT_SEED_BASE)))
-        return random_trajectory(traj_rng, cfg.n_via_points, params, cfg.segment_time)
+            seed = int(rng.integers(0, HELDOUT_SEED_BASE))
+        return _seeded_trajectory(int(seed), cfg.n_via_points, params, cfg.segment_time)
 
     def _sample_params(self, rng: np.random.Generator) -> RobotParams:
         cfg = self.cfg

@@ -1,0 +1,156 @@
+"""The native vector environment of ``PDR-Track-v0``: N robots in one batched computation."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.utils import seeding
+from gymnasium.vector.utils import batch_space
+from numpy.typing import NDArray
+
+from pdr_gym.envs.config import EnvConfig
+from pdr_gym.envs.core import OBS_DIM, TrackingCore
+from pdr_gym.envs.pdr_track import PDRTrackEnv
+from pdr_gym.errors import ConfigError
+from pdr_gym.servo import STATUS_NAMES
+
+__all__ = ["PDRTrackVectorEnv"]
+
+
+class PDRTrackVectorEnv(VectorEnv):
+    """``num_envs`` copies of :class:`PDRTrackEnv` stepped by one compiled kernel call.
+
+    Registered as the ``vector_entry_point`` of ``PDR-Track-v0``, so
+    ``gym.make_vec("PDR-Track-v0", num_envs=N)`` returns it (with
+    ``vectorization_mode=None`` or ``"vector_entry_point"``). Same spaces, reward
+    and options as the single environment. Autoreset is Gymnasium's default
+    **next-step** mode (``metadata["autoreset_mode"]``): the step after an
+    episode ends resets that robot, ignores its action and returns its first
+    observation with reward 0.
+
+    Seeding: ``reset(seed=s)`` seeds robot ``i`` with ``s + i``, exactly as
+    ``SyncVectorEnv`` seeds its sub-environments, so robot ``i`` reproduces a
+    single ``PDRTrackEnv`` reset with seed ``s + i`` step for step (observation
+    noise, when enabled, is drawn from one batched generator instead and does not
+    match the single env's stream).
+
+    ``info`` holds arrays of shape ``(num_envs, ...)`` for every key of the single
+    environment's info (``termination_reason`` as an array of strings), each with
+    its ``_key`` mask, as Gymnasium's vector envs do.
+    """
+
+    metadata = {
+        "render_modes": ["rgb_array"],
+        "render_fps": 25,
+        "autoreset_mode": AutoresetMode.NEXT_STEP,
+    }
+
+    def __init__(self, num_envs: int = 1, render_mode: str | None = None, **kwargs: Any) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ConfigError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        kwargs.pop("max_episode_steps", None)  # make_vec may pass the spec's; episodes end with the trajectory
+        self.config = EnvConfig.from_kwargs(**kwargs)
+        self.core = TrackingCore(num_envs, self.config)
+        self.num_envs = self.core.n
+        self.render_mode = render_mode
+        self.single_action_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
+        self.single_observation_space = spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self._rngs: list[np.random.Generator] = []
+        self._noise_rng = np.random.default_rng()
+        self._prev_done = np.zeros(self.num_envs, dtype=bool)
+        self._all = np.arange(self.num_envs)
+        self._masks = {}
+        self._renderer_env: PDRTrackEnv | None = None
+        self._reset_called = False
+
+    def reset(self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None):  # type: ignore[override]
+        super().reset(seed=None)
+        if seed is None:
+            seeds: list[int | None] = [None] * self.num_envs
+        elif isinstance(seed, (int, np.integer)):
+            seeds = [int(seed) + i for i in range(self.num_envs)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != self.num_envs:
+                raise ConfigError(f"reset(seed=list) needs {self.num_envs} seeds, got {len(seeds)}")
+        # the same generator a single env gets from gymnasium.utils.seeding.np_random(seed)
+        self._rngs = [seeding.np_random(s)[0] for s in seeds]
+        self._noise_rng = seeding.np_random(None if seed is None else int(seeds[0] or 0) + 7919)[0]
+        self.core.reset_envs(self._all, self._rngs, options)
+        self._prev_done[:] = False
+        self._reset_called = True
+        info = self._info(np.zeros(self.num_envs, dtype=bool))
+        return self.core.obs.copy(), info
+
+    def step(self, actions: Any):  # type: ignore[override]
+        if not self._reset_called:
+            raise RuntimeError("PDRTrackVectorEnv: call reset() before step()")
+        a = self._check_actions(actions)
+        stepping = ~self._prev_done
+        reward, term, trunc = self.core.step(a, stepping)
+        done_now = term | trunc
+        idx_reset = np.flatnonzero(self._prev_done)
+        if len(idx_reset):
+            self.core.reset_envs(idx_reset, self._rngs, None)
+            reward[idx_reset] = 0.0
+        idx_step = np.flatnonzero(stepping)
+        if self.config.obs_noise_position > 0 or self.config.obs_noise_velocity > 0:
+            self.core.write_obs(idx_step, None, self._noise_rng)
+        else:
+            self.core.write_obs(idx_step if len(idx_step) < self.num_envs else self._all)
+        self._prev_done = done_now
+        info = self._info(term)
+        return self.core.obs.copy(), reward.astype(np.float64), term, trunc, info
+
+    def _check_actions(self, actions: Any) -> NDArray[np.float64]:
+        try:
+            a = np.asarray(actions, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"actions must be a float array of shape ({self.num_envs}, 3)") from None
+        if a.shape != (self.num_envs, 3):
+            raise ValueError(f"actions must have shape ({self.num_envs}, 3), got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            bad = np.flatnonzero(~np.all(np.isfinite(a), axis=1))
+            raise ValueError(f"actions must be finite (no NaN or inf); env(s) {bad[:10].tolist()} got non-finite actions")
+        return np.clip(a, -1.0, 1.0)
+
+    def _info(self, terminated: NDArray[np.bool_]) -> dict[str, Any]:
+        info = self.core.info_arrays()
+        reasons = np.full(self.num_envs, "", dtype=object)
+        if np.any(terminated):
+            for i in np.flatnonzero(terminated):
+                reasons[i] = STATUS_NAMES[int(self.core.status[i])]
+        info["termination_reason"] = reasons
+        if self.num_envs not in self._masks:
+            self._masks[self.num_envs] = np.ones(self.num_envs, dtype=bool)
+        mask = self._masks[self.num_envs]
+        for k in list(info):
+            info["_" + k] = mask
+        return info
+
+    def render(self) -> NDArray[np.uint8] | None:
+        """An RGB frame of robot 0."""
+        if self.render_mode is None:
+            gym.logger.warn("PDRTrackVectorEnv.render() called without render_mode")
+            return None
+        if self._renderer_env is None:
+            self._renderer_env = PDRTrackEnv(render_mode="rgb_array", **self._kwargs_for_render())
+        e = self._renderer_env
+        c, src = e.core, self.core
+        for name in ("d", "v", "t", "via", "knots", "nseg", "duration"):
+            getattr(c, name)[0] = getattr(src, name)[0]
+        return e.render()
+
+    def _kwargs_for_render(self) -> dict[str, Any]:
+        return {"params": self.config.params, "baseline": None}
+
+    def close_extras(self, **kwargs: Any) -> None:
+        if self._renderer_env is not None:
+            self._renderer_env.close()
+            self._renderer_env = None

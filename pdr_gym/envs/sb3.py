@@ -1,0 +1,120 @@
+"""A Stable-Baselines3 ``VecEnv`` over the batched core, so SB3 trains on N robots in one kernel call.
+
+SB3 resets a finished sub-environment in the same step (its terminal
+observation goes to ``infos[i]["terminal_observation"]`` and
+``infos[i]["TimeLimit.truncated"]`` says whether it was a time-out); this
+adapter does exactly that on :class:`~pdr_gym.envs.core.TrackingCore`, without
+a Python loop over the robots except for the few that finish.
+
+    >>> from pdr_gym.envs.sb3 import PDRTrackSB3VecEnv
+    >>> venv = PDRTrackSB3VecEnv(num_envs=8, trajectory="random")
+    >>> from stable_baselines3 import PPO
+    >>> model = PPO("MlpPolicy", venv)  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
+
+from pdr_gym.envs.config import EnvConfig
+from pdr_gym.envs.core import OBS_DIM, TrackingCore
+from pdr_gym.envs.pdr_track import PDRTrackEnv
+from pdr_gym.servo import STATUS_NAMES
+
+__all__ = ["PDRTrackSB3VecEnv"]
+
+
+class PDRTrackSB3VecEnv(VecEnv):
+    """``num_envs`` robots of ``PDR-Track-v0`` as an SB3 ``VecEnv`` (same-step autoreset).
+
+    Args:
+        num_envs: number of robots.
+        seed: base seed; robot ``i`` gets ``seed + i`` (as SB3's ``make_vec_env``).
+        **kwargs: the options of ``PDR-Track-v0``.
+    """
+
+    def __init__(self, num_envs: int = 1, seed: int | None = None, **kwargs: Any) -> None:
+        self.config = EnvConfig.from_kwargs(**kwargs)
+        self.core = TrackingCore(num_envs, self.config)
+        obs_space = spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32)
+        act_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
+        super().__init__(self.core.n, obs_space, act_space)
+        self._seed = seed
+        self._rngs = [seeding.np_random(None if seed is None else seed + i)[0] for i in range(self.num_envs)]
+        self._actions = np.zeros((self.num_envs, 3))
+        self._all = np.arange(self.num_envs)
+        self._stepping = np.ones(self.num_envs, dtype=bool)
+        self.render_mode = None
+
+    def reset(self):  # type: ignore[override]
+        if self._seed is not None:
+            self._rngs = [seeding.np_random(self._seed + i)[0] for i in range(self.num_envs)]
+            self._seed = None  # as SB3: the seed applies to the next reset only
+        self.core.reset_envs(self._all, self._rngs, None)
+        self.reset_infos = [{} for _ in range(self.num_envs)]
+        return self.core.obs.copy()
+
+    def step_async(self, actions: np.ndarray) -> None:
+        a = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, 3)
+        if not np.all(np.isfinite(a)):
+            raise ValueError("actions must be finite (no NaN or inf)")
+        self._actions = np.clip(a, -1.0, 1.0)
+
+    def step_wait(self) -> VecEnvStepReturn:
+        reward, term, trunc = self.core.step(self._actions, self._stepping)
+        self.core.write_obs(self._all, self._rngs)
+        dones = term | trunc
+        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        done_idx = np.flatnonzero(dones)
+        if len(done_idx):
+            for i in done_idx:
+                infos[i]["terminal_observation"] = self.core.obs[i].copy()
+                infos[i]["TimeLimit.truncated"] = bool(trunc[i] and not term[i])
+                infos[i]["termination_reason"] = STATUS_NAMES[int(self.core.status[i])] if term[i] else ""
+            self.core.reset_envs(done_idx, self._rngs, None)
+        return self.core.obs.copy(), reward.astype(np.float32), dones, infos
+
+    def close(self) -> None:
+        pass
+
+    def seed(self, seed: int | None = None) -> Sequence[None | int]:  # type: ignore[override]
+        self._seed = seed
+        return [None if seed is None else seed + i for i in range(self.num_envs)]
+
+    # ------------------------------------------------------------------ attribute plumbing
+    def _indices(self, indices: VecEnvIndices) -> list[int]:
+        if indices is None:
+            return list(range(self.num_envs))
+        if isinstance(indices, int):
+            return [indices]
+        return list(indices)
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        if attr_name == "render_mode":
+            return [None for _ in self._indices(indices)]
+        value = getattr(self.config, attr_name, None) if hasattr(self.config, attr_name) else getattr(self, attr_name)
+        return [value for _ in self._indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        setattr(self, attr_name, value)
+
+    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **method_kwargs: Any) -> list[Any]:
+        raise AttributeError(f"PDRTrackSB3VecEnv has no per-env method {method_name!r}")
+
+    def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:
+        return [False for _ in self._indices(indices)]
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        env = PDRTrackEnv(render_mode="rgb_array", params=self.config.params, baseline=None)
+        c = env.core
+        for name in ("d", "v", "t", "via", "knots", "nseg", "duration"):
+            getattr(c, name)[0] = getattr(self.core, name)[0]
+        frame = env.render()
+        env.close()
+        return [frame] + [None] * (self.num_envs - 1)
