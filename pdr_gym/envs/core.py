@@ -21,8 +21,7 @@ from numpy.typing import NDArray
 
 from pdr_gym.config import check_keys
 from pdr_gym.controllers.base import Controller
-from pdr_gym.controllers.classical import ComputedTorqueController, PDController
-from pdr_gym.controllers.fuzzy import FuzzyController
+from pdr_gym.controllers import make_controller
 from pdr_gym.dynamics import rk4_step
 from pdr_gym.envs.config import EnvConfig
 from pdr_gym.errors import ConfigError, UnreachablePoseError
@@ -74,22 +73,11 @@ def make_baseline(
     baseline: str | Controller | None, kwargs: Mapping[str, Any] | None, model_params: RobotParams
 ) -> Controller | None:
     """The controller for ``baseline=`` (a name, an instance or ``None``)."""
-    kwargs = dict(kwargs or {})
-    if baseline is None:
+    if baseline is None or isinstance(baseline, Controller):
         if kwargs:
-            raise ConfigError("baseline_kwargs given but baseline=None")
-        return None
-    if isinstance(baseline, Controller):
-        if kwargs:
-            raise ConfigError("baseline_kwargs only applies to a named baseline, not a Controller instance")
+            raise ConfigError("baseline_kwargs only applies to a named baseline, not to None or a Controller instance")
         return baseline
-    if baseline == "fuzzy":
-        return FuzzyController.from_dict(kwargs)
-    if baseline == "pd":
-        return PDController.from_dict(kwargs, model_params)
-    if baseline == "computed_torque":
-        return ComputedTorqueController.from_dict(kwargs, model_params)
-    raise ConfigError(f"unknown baseline {baseline!r}")
+    return make_controller(baseline, kwargs, model_params)
 
 
 class TrackingCore:
