@@ -95,11 +95,16 @@ class ViaPointTrajectory:
         st = np.broadcast_to(st, (vp.shape[0] - 1,)).copy()
         if not np.all(np.isfinite(st) & (st > 0.0)):
             raise ConfigError(f"segment_time must be finite and > 0 s, got {st}")
+        vp = vp.copy()
+        vp.flags.writeable = False  # shared by envs and kernels: never mutated in place
+        st.flags.writeable = False
         object.__setattr__(self, "via_points", vp)
         object.__setattr__(self, "segment_times", st)
         # rest-to-rest quintic on normalised time s in [0, 1]: q = q0 + dq (10 s^3 - 15 s^4 + 6 s^5);
         # identical to solving eq (48) with zero boundary rates (checked in tests).
-        object.__setattr__(self, "_t_knots", np.concatenate([[0.0], np.cumsum(st)]))
+        knots = np.concatenate([[0.0], np.cumsum(st)])
+        knots.flags.writeable = False
+        object.__setattr__(self, "_t_knots", knots)
 
     @property
     def duration(self) -> float:

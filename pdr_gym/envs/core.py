@@ -51,6 +51,9 @@ OBS_NAMES: tuple[str, ...] = (
     "phase",
 )
 OBS_DIM = len(OBS_NAMES)
+#: Observations are clipped to +-OBS_CLIP (only reached far outside normal operation,
+#: e.g. a tracking error beyond 10 cm), so the observation space is bounded.
+OBS_CLIP = 20.0
 
 #: Trajectory seeds from here on form the held-out evaluation set (never drawn in training).
 HELDOUT_SEED_BASE = 1_000_000
@@ -332,6 +335,7 @@ class TrackingCore:
         o[idx, 15:18] = (r - d) / cfg.error_scale
         o[idx, 18:21] = self.base_force[idx] / FORCE_SCALE
         o[idx, 21] = np.clip(self.t[idx] / self.duration[idx], 0.0, 1.0)
+        o[idx] = np.clip(o[idx], -OBS_CLIP, OBS_CLIP)
 
     def write_obs(self, idx: NDArray[np.integer], rngs: Sequence[np.random.Generator] | None = None,
                   noise_rng: np.random.Generator | None = None) -> None:

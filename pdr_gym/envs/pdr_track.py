@@ -10,7 +10,7 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from pdr_gym.envs.config import EnvConfig
-from pdr_gym.envs.core import OBS_DIM, TrackingCore
+from pdr_gym.envs.core import OBS_CLIP, OBS_DIM, TrackingCore
 from pdr_gym.errors import ConfigError
 from pdr_gym.kinematics import forward_kinematics
 from pdr_gym.servo import STATUS_NAMES
@@ -56,7 +56,7 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
 
     ## Observation Space
 
-    ``Box(-inf, inf, (22,), float32)``, each block scaled to order 1:
+    ``Box(-20, 20, (22,), float32)``, each block scaled to order 1 (clipped to +-20):
 
     | index | observation                         | scale (divided by) |
     |-------|-------------------------------------|--------------------|
@@ -134,7 +134,7 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self.core = TrackingCore(1, self.config)
         self.render_mode = render_mode
         self.action_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
-        self.observation_space = spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32)
+        self.observation_space = spaces.Box(-OBS_CLIP, OBS_CLIP, (OBS_DIM,), np.float32)
         self._stepping = np.ones(1, dtype=bool)
         self._renderer: Any = None
         self._window: Any = None

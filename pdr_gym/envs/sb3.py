@@ -23,7 +23,7 @@ from gymnasium.utils import seeding
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
 from pdr_gym.envs.config import EnvConfig
-from pdr_gym.envs.core import OBS_DIM, TrackingCore
+from pdr_gym.envs.core import OBS_CLIP, OBS_DIM, TrackingCore
 from pdr_gym.envs.pdr_track import PDRTrackEnv
 from pdr_gym.servo import STATUS_NAMES
 
@@ -42,7 +42,7 @@ class PDRTrackSB3VecEnv(VecEnv):
     def __init__(self, num_envs: int = 1, seed: int | None = None, **kwargs: Any) -> None:
         self.config = EnvConfig.from_kwargs(**kwargs)
         self.core = TrackingCore(num_envs, self.config)
-        obs_space = spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32)
+        obs_space = spaces.Box(-OBS_CLIP, OBS_CLIP, (OBS_DIM,), np.float32)
         act_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
         super().__init__(self.core.n, obs_space, act_space)
         self._seed = seed

@@ -1,0 +1,72 @@
+"""The compiled servo loop agrees with the readable numpy model to 1e-9."""
+
+import numpy as np
+import pytest
+
+from pdr_gym import RobotParams, inverse_dynamics
+from pdr_gym import servo as S
+from pdr_gym.controllers import ComputedTorqueController, FuzzyController, PDController
+from pdr_gym.dynamics import plant_acceleration
+from pdr_gym.rollout import rollout
+from pdr_gym.trajectory import paper_trajectory
+from test_dynamics import random_states
+
+P = RobotParams(coulomb_friction=1.5, coulomb_velocity_eps=0.05)  # exercise every friction term
+
+
+def test_accel_and_inverse_dynamics_match_numpy_model():
+    pk = S.pack_params(P)
+    d, v, a = random_states(200, seed=11)
+    rng = np.random.default_rng(0)
+    Q = rng.normal(0, 20, d.shape)
+    F = rng.normal(0, 3, d.shape)
+    ref_a = plant_acceleration(d, v, Q, P, platform_force=F)
+    ref_q = inverse_dynamics(d, v, a, P)
+    for i in range(len(d)):
+        ok, *acc = S._accel(pk, *d[i], *v[i], *np.clip(Q[i], -100, 100), *F[i])
+        assert ok
+        np.testing.assert_allclose(acc, ref_a[i], rtol=1e-9, atol=1e-9)
+        ok, *q = S._inverse_dynamics(pk, *d[i], *v[i], *a[i])
+        np.testing.assert_allclose(q, ref_q[i], rtol=1e-9, atol=1e-9)
+
+
+def test_fuzzy_kernel_matches_numpy_evaluator():
+    c = FuzzyController()
+    _, gains, fi, fo, _ = S.pack_controller(c)
+    rng = np.random.default_rng(1)
+    e = np.concatenate([rng.uniform(-60, 60, (2000, 3)), rng.uniform(-2.5, 2.5, (2000, 3)),
+                        np.array([[0, 0.2, 0.3], [-1, 1, 2], [-2, 47, -47], [1e6, -1e6, 0.1]])])
+    k = np.array([[S._fuzzy_joint(e[i, j], fi, fo, j, gains[1], gains[2]) for j in range(3)] for i in range(len(e))])
+    np.testing.assert_allclose(k, c.evaluate(e), rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("ctrl", [FuzzyController(), PDController(), ComputedTorqueController()], ids=lambda c: c.name)
+def test_closed_loop_matches_reference_rollout(ctrl):
+    """Same plant steps, same controller: the kernel reproduces rollout() to 1e-9 m."""
+    tr = paper_trajectory(P, segment_time=0.5)  # fast moves, 2 s of it
+    ref = rollout(ctrl, tr, P, duration=2.0)
+    cid, gains, fi, fo, mp = S.pack_controller(ctrl)
+    one = lambda x: np.array(x[None], dtype=np.float64)  # noqa: E731  (a copy: the kernel writes d in place)
+    d, v, t = one(tr.via_points[0]), np.zeros((1, 3)), np.zeros(1)
+    plant = one(S.pack_params(P))
+    model = plant.copy() if mp is None else one(mp)
+    out = dict(status=np.zeros(1, np.int64), sq_err=np.zeros((1, 3)), sq_force=np.zeros((1, 3)),
+               base_force=np.zeros((1, 3)), applied=np.zeros((1, 3)))
+    sq = np.zeros(3)
+    for k in range(200):
+        S.servo_steps(d, v, t, plant, model, cid, gains, fi, fo, one(tr.via_points), one(tr.knot_times),
+                      np.array([10]), np.zeros((1, 3)), np.zeros((1, 3)), 1e-3, 10, 0.05, np.ones(1, bool),
+                      out["status"], out["sq_err"], out["sq_force"], out["base_force"], out["applied"])
+        sq += out["sq_err"][0]
+        np.testing.assert_allclose(d[0], ref.d[10 * (k + 1)], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(v[0], ref.d_dot[10 * (k + 1)], rtol=0, atol=1e-8)
+    assert out["status"][0] == S.STATUS_OK
+    np.testing.assert_allclose(sq, np.sum(ref.error[:-1] ** 2, axis=0), rtol=1e-7)
+
+
+def test_unknown_controller_has_no_kernel():
+    class Mine(FuzzyController):
+        pass
+
+    with pytest.raises(TypeError):
+        S.pack_controller(Mine())
