@@ -373,7 +373,7 @@ def _clip(x, lim):
 @_jit
 def _servo_one(
     i, d, v, t, plant, model, ctrl, gains, fz_in, fz_out, via, knots, nseg,
-    residual, push, dt, n_sub, min_elev, status, sq_err, sq_force, base_force, applied,
+    residual, push, dt, n_sub, min_elev, status, sq_err, max_err, sq_force, base_force, applied,
 ):
     p = plant[i]
     mp = model[i]
@@ -383,6 +383,7 @@ def _servo_one(
     Fx, Fy, Fz = push[i, 0], push[i, 1], push[i, 2]
     fmax = p[_FMAX]
     e0s = e1s = e2s = 0.0
+    m0 = m1 = m2 = 0.0
     f0s = f1s = f2s = 0.0
     Q0 = Q1 = Q2 = 0.0
     st = STATUS_OK
@@ -393,9 +394,13 @@ def _servo_one(
         r0, rv0, ra0 = _reference(vi, kn, ns, ti, 0)
         r1, rv1, ra1 = _reference(vi, kn, ns, ti, 1)
         r2, rv2, ra2 = _reference(vi, kn, ns, ti, 2)
-        e0s += (r0 - d0) ** 2
-        e1s += (r1 - d1) ** 2
-        e2s += (r2 - d2) ** 2
+        er0, er1, er2 = r0 - d0, r1 - d1, r2 - d2
+        e0s += er0 * er0
+        e1s += er1 * er1
+        e2s += er2 * er2
+        m0 = max(m0, abs(er0))
+        m1 = max(m1, abs(er1))
+        m2 = max(m2, abs(er2))
         ok, B0, B1, B2 = _baseline(ctrl, gains, fz_in, fz_out, mp, d0, d1, d2, v0, v1, v2, r0, r1, r2, rv0, rv1, rv2, ra0, ra1, ra2)
         if not ok:
             st = STATUS_DIVERGED
@@ -449,6 +454,7 @@ def _servo_one(
     t[i] = ti
     status[i] = st
     sq_err[i, 0], sq_err[i, 1], sq_err[i, 2] = e0s, e1s, e2s
+    max_err[i, 0], max_err[i, 1], max_err[i, 2] = m0, m1, m2
     sq_force[i, 0], sq_force[i, 1], sq_force[i, 2] = f0s, f1s, f2s
     applied[i, 0], applied[i, 1], applied[i, 2] = Q0, Q1, Q2
     # the baseline's command at the new state and time (for the observation)
@@ -461,20 +467,20 @@ def _servo_one(
 
 @nb.njit(cache=True, nogil=True)
 def _servo_serial(d, v, t, plant, model, ctrl, gains, fz_in, fz_out, via, knots, nseg,
-                  residual, push, dt, n_sub, min_elev, active, status, sq_err, sq_force, base_force, applied):
+                  residual, push, dt, n_sub, min_elev, active, status, sq_err, max_err, sq_force, base_force, applied):
     for i in range(d.shape[0]):
         if active[i]:
             _servo_one(i, d, v, t, plant, model, ctrl, gains, fz_in, fz_out, via, knots, nseg,
-                       residual, push, dt, n_sub, min_elev, status, sq_err, sq_force, base_force, applied)
+                       residual, push, dt, n_sub, min_elev, status, sq_err, max_err, sq_force, base_force, applied)
 
 
 @nb.njit(cache=True, nogil=True, parallel=True)
 def _servo_parallel(d, v, t, plant, model, ctrl, gains, fz_in, fz_out, via, knots, nseg,
-                    residual, push, dt, n_sub, min_elev, active, status, sq_err, sq_force, base_force, applied):
+                    residual, push, dt, n_sub, min_elev, active, status, sq_err, max_err, sq_force, base_force, applied):
     for i in nb.prange(d.shape[0]):
         if active[i]:
             _servo_one(i, d, v, t, plant, model, ctrl, gains, fz_in, fz_out, via, knots, nseg,
-                       residual, push, dt, n_sub, min_elev, status, sq_err, sq_force, base_force, applied)
+                       residual, push, dt, n_sub, min_elev, status, sq_err, max_err, sq_force, base_force, applied)
 
 
 #: Batch size from which :func:`servo_steps` uses the multi-threaded kernel.
@@ -483,7 +489,7 @@ PARALLEL_THRESHOLD = 256
 
 def servo_steps(
     d, v, t, plant, model, ctrl, gains, fz_in, fz_out, via, knots, nseg,
-    residual, push, dt, n_sub, min_elev, active, status, sq_err, sq_force, base_force, applied,
+    residual, push, dt, n_sub, min_elev, active, status, sq_err, max_err, sq_force, base_force, applied,
 ) -> None:
     """Advance a batch of ``N`` robots by ``n_sub`` plant steps in place.
 
@@ -502,10 +508,11 @@ def servo_steps(
         active: which robots to step (N,), bool.
         status: out (N,) int64: STATUS_* of each stepped robot.
         sq_err: out (N, 3): sum over the plant steps of the squared tracking error, m^2.
+        max_err: out (N, 3): largest |tracking error| over the plant steps, m.
         sq_force: out (N, 3): sum of the squared applied force, N^2.
         base_force: out (N, 3): the baseline's command at the final state, N.
         applied: out (N, 3): the applied (saturated) force of the last plant step, N.
     """
     fn = _servo_parallel if d.shape[0] >= PARALLEL_THRESHOLD else _servo_serial
     fn(d, v, t, plant, model, ctrl, gains, fz_in, fz_out, via, knots, nseg,
-       residual, push, dt, n_sub, min_elev, active, status, sq_err, sq_force, base_force, applied)
+       residual, push, dt, n_sub, min_elev, active, status, sq_err, max_err, sq_force, base_force, applied)

@@ -34,7 +34,7 @@ def paper_metrics(baseline, **kw):
         _, term, trunc = core.step(np.zeros((1, 3)), stepping)
         sq += core.sq_err[0]
         n += core.cfg.n_sub
-        mx = np.maximum(mx, np.abs(core.info_arrays()["tracking_error"][0]))
+        mx = np.maximum(mx, core.max_err[0])
         assert not term[0]
         if trunc[0]:
             break
@@ -45,7 +45,7 @@ def test_fuzzy_baseline_rmse_is_pinned():
     """Changes to the plant or the controller must not shift the baseline unnoticed (0.5 %)."""
     rmse, mx = paper_metrics("fuzzy")
     np.testing.assert_allclose(rmse, FUZZY_PAPER_RMSE, rtol=5e-3)
-    np.testing.assert_allclose(mx, FUZZY_PAPER_MAX, rtol=2e-2)  # sampled at the agent rate
+    np.testing.assert_allclose(mx, FUZZY_PAPER_MAX, rtol=5e-3)
     assert np.all(rmse < 1.5e-3)  # "tracks the paper's trajectory to about a millimetre"
 
 

@@ -50,18 +50,21 @@ def test_closed_loop_matches_reference_rollout(ctrl):
     d, v, t = one(tr.via_points[0]), np.zeros((1, 3)), np.zeros(1)
     plant = one(S.pack_params(P))
     model = plant.copy() if mp is None else one(mp)
-    out = dict(status=np.zeros(1, np.int64), sq_err=np.zeros((1, 3)), sq_force=np.zeros((1, 3)),
+    out = dict(status=np.zeros(1, np.int64), sq_err=np.zeros((1, 3)), max_err=np.zeros((1, 3)), sq_force=np.zeros((1, 3)),
                base_force=np.zeros((1, 3)), applied=np.zeros((1, 3)))
     sq = np.zeros(3)
+    mx = np.zeros(3)
     for k in range(200):
         S.servo_steps(d, v, t, plant, model, cid, gains, fi, fo, one(tr.via_points), one(tr.knot_times),
                       np.array([10]), np.zeros((1, 3)), np.zeros((1, 3)), 1e-3, 10, 0.05, np.ones(1, bool),
-                      out["status"], out["sq_err"], out["sq_force"], out["base_force"], out["applied"])
+                      out["status"], out["sq_err"], out["max_err"], out["sq_force"], out["base_force"], out["applied"])
         sq += out["sq_err"][0]
+        mx = np.maximum(mx, out["max_err"][0])
         np.testing.assert_allclose(d[0], ref.d[10 * (k + 1)], rtol=0, atol=1e-9)
         np.testing.assert_allclose(v[0], ref.d_dot[10 * (k + 1)], rtol=0, atol=1e-8)
     assert out["status"][0] == S.STATUS_OK
     np.testing.assert_allclose(sq, np.sum(ref.error[:-1] ** 2, axis=0), rtol=1e-7)
+    np.testing.assert_allclose(mx, np.max(np.abs(ref.error[:-1]), axis=0), rtol=1e-7)
 
 
 def test_unknown_controller_has_no_kernel():

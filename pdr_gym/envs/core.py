@@ -130,6 +130,7 @@ class TrackingCore:
         # outputs of the kernel
         self.status = np.zeros(n, dtype=np.int64)
         self.sq_err = np.zeros((n, 3))
+        self.max_err = np.zeros((n, 3))
         self.sq_force = np.zeros((n, 3))
         self.base_force = np.zeros((n, 3))
         self.applied = np.zeros((n, 3))
@@ -201,6 +202,7 @@ class TrackingCore:
                 self.delay_buf[:, i] = 0.0
             self.status[i] = servo.STATUS_OK
             self.sq_err[i] = 0.0
+            self.max_err[i] = 0.0
             self.sq_force[i] = 0.0
             self.applied[i] = 0.0
         idx = np.asarray(idx, dtype=np.int64)
@@ -248,7 +250,7 @@ class TrackingCore:
             servo.servo_steps(
                 self.d, self.v, self.t, self.plant, self.model, cid, gains, fz_in, fz_out,
                 self.via, self.knots, self.nseg, self.residual, self.push, cfg.dt, cfg.n_sub,
-                cfg.min_elevation, self.active, self.status, self.sq_err, self.sq_force,
+                cfg.min_elevation, self.active, self.status, self.sq_err, self.max_err, self.sq_force,
                 self.base_force, self.applied,
             )
         else:
@@ -270,6 +272,7 @@ class TrackingCore:
         cfg = self.cfg
         ctrl = self.baseline
         self.sq_err[idx] = 0.0
+        self.max_err[idx] = 0.0
         self.sq_force[idx] = 0.0
         self.status[idx] = servo.STATUS_OK
         alive = idx.copy()
@@ -279,6 +282,7 @@ class TrackingCore:
             r, rv, ra = self._ref_arrays(alive)
             d, v = self.d[alive], self.v[alive]
             self.sq_err[alive] += (r - d) ** 2
+            self.max_err[alive] = np.maximum(self.max_err[alive], np.abs(r - d))
             base = np.zeros_like(d) if ctrl is None else np.asarray(ctrl(d, v, r, rv, ra), dtype=np.float64).reshape(d.shape)
             fmax = self.plant[alive, servo.IDX_FMAX][:, None]
             Q = np.clip(base + self.residual[alive], -fmax, fmax)
@@ -350,6 +354,7 @@ class TrackingCore:
             "applied_force": self.applied[idx].copy(),
             "residual_force": self.residual[idx].copy(),
             "sq_error_sum": self.sq_err[idx].copy(),
+            "max_error": self.max_err[idx].copy(),
             "sq_force_sum": self.sq_force[idx].copy(),
             "status": self.status[idx].copy(),
             "time": self.t[idx].copy(),

@@ -1,0 +1,165 @@
+"""``pdr-eval``: evaluate baselines and trained agents on the paper trajectory and held-out random ones.
+
+The project's main job. By default it runs the paper's fuzzy controller on
+Table 1's trajectory, prints per-joint RMSE, max error and control effort,
+and writes ``metrics.json`` and the figures of the paper's Figs 10-13::
+
+    pdr-eval                                          # fuzzy on the paper trajectory
+    pdr-eval --controllers fuzzy pd computed_torque   # the three baselines side by side
+    pdr-eval --trajectory random --n-trajectories 50  # held-out random trajectories
+    pdr-eval --model logs/sac/PDR-Track-v0_1/best_model.zip   # a trained residual agent beside the baselines
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.evaluation import EpisodeBatch, load_agent, run_episodes, summarize
+from pdr_gym.envs.core import heldout_seeds
+from pdr_gym.errors import PDRError
+
+__all__ = ["main", "parse_env_kwargs"]
+
+CONTROLLER_CHOICES = ("fuzzy", "pd", "computed_torque")
+
+
+def parse_env_kwargs(items: list[str] | None) -> dict[str, Any]:
+    """Parse rl-zoo style ``key:value`` pairs (values read as YAML), or one YAML/JSON mapping."""
+    import yaml
+
+    out: dict[str, Any] = {}
+    for item in items or []:
+        item = item.strip()
+        if item.startswith("{"):
+            try:
+                d = yaml.safe_load(item)
+            except yaml.YAMLError as exc:
+                raise PDRError(f"--env-kwargs {item!r} is not a valid mapping: {exc}") from None
+            if not isinstance(d, dict):
+                raise PDRError(f"--env-kwargs {item!r} must be a mapping")
+            out.update(d)
+            continue
+        if ":" not in item:
+            raise PDRError(f"--env-kwargs entries must be key:value, got {item!r}")
+        key, value = item.split(":", 1)
+        try:
+            out[key.strip()] = yaml.safe_load(value) if value.strip() not in ("None", "none") else None
+        except yaml.YAMLError as exc:
+            raise PDRError(f"--env-kwargs {key}: cannot parse value {value!r}: {exc}") from None
+    return out
+
+
+def _table(rows: list[tuple[str, dict[str, Any]]], title: str) -> str:
+    lines = [f"### {title}", "",
+             "| controller | RMSE d1 (mm) | RMSE d2 (mm) | RMSE d3 (mm) | max d1 (mm) | max d2 (mm) | max d3 (mm) | effort (N^2 s) | episodes | failed |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for name, s in rows:
+        rm = s["rmse"]
+        if s["episodes"] > 1:
+            rm_s = [f"{m * 1e3:.3f} +- {sd * 1e3:.3f}" for m, sd in zip(rm, s["rmse_std"])]
+        else:
+            rm_s = [f"{m * 1e3:.3f}" for m in rm]
+        mx = [f"{m * 1e3:.3f}" for m in s["max_error"]]
+        lines.append(f"| {name} | " + " | ".join(rm_s) + " | " + " | ".join(mx)
+                     + f" | {sum(s['effort']):.0f} | {s['episodes']} | {s['terminated']} |")
+    return "\n".join(lines)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="pdr-eval", description=__doc__.split("\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--controllers", nargs="+", default=None, choices=CONTROLLER_CHOICES,
+                   help="baseline controllers to evaluate (default: fuzzy; with --model: all three)")
+    p.add_argument("--model", nargs="+", default=[], help="trained agent(s) (.zip), evaluated beside the baselines")
+    p.add_argument("--algo", default=None, choices=["ppo", "sac", "td3"], help="algorithm of --model if its config.yml is missing")
+    p.add_argument("--trajectory", default="paper", choices=["paper", "random", "both"])
+    p.add_argument("--n-trajectories", type=int, default=50, help="number of held-out random trajectories")
+    p.add_argument("--env-kwargs", nargs="*", default=None, help="env options as key:value (rl-zoo style)")
+    p.add_argument("-o", "--output-dir", default="results/eval", help="where metrics.json and the figures go")
+    p.add_argument("--no-plots", action="store_true", help="skip the figures")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--device", default="cpu")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return _run(args)
+    except PDRError as exc:
+        print(f"pdr-eval: error: {exc}", file=sys.stderr)
+        return 2
+
+
+def _run(args: argparse.Namespace) -> int:
+    if args.n_trajectories < 1:
+        raise PDRError(f"--n-trajectories must be >= 1, got {args.n_trajectories}")
+    env_kwargs = parse_env_kwargs(args.env_kwargs)
+    for forbidden in ("baseline", "trajectory"):
+        if forbidden in env_kwargs:
+            raise PDRError(f"--env-kwargs {forbidden}: use --controllers / --trajectory instead")
+    controllers = args.controllers or (list(CONTROLLER_CHOICES) if args.model else ["fuzzy"])
+    out = Path(args.output_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    progress = not args.no_progress
+    agents = []
+    for m in args.model:
+        policy, agent_kwargs = load_agent(m, args.algo, args.device)
+        kw = {**agent_kwargs, **env_kwargs}
+        kw.pop("trajectory", None)
+        kw.pop("trajectory_seeds", None)
+        agents.append((Path(m).parent.name + "/" + Path(m).stem, policy, kw))
+    suites = ["paper", "random"] if args.trajectory == "both" else [args.trajectory]
+    metrics: dict[str, Any] = {"env_kwargs": env_kwargs, "suites": {}}
+    t0 = time.perf_counter()
+    for suite in suites:
+        seeds = None if suite == "paper" else heldout_seeds(args.n_trajectories)
+        batches: list[EpisodeBatch] = []
+        for name in controllers:
+            batches.append(run_episodes({**env_kwargs, "baseline": name}, None, seeds, name, progress=progress))
+        for name, policy, kw in agents:
+            batches.append(run_episodes(kw, policy, seeds, name, progress=progress))
+        rows = [(b.name, summarize(b)) for b in batches]
+        metrics["suites"][suite] = {
+            "trajectory_seeds": seeds,
+            "results": {name: s for name, s in rows},
+        }
+        title = "paper trajectory (Table 1)" if suite == "paper" else f"{len(seeds)} held-out random trajectories"
+        print(_table(rows, title))
+        print()
+        if not args.no_plots:
+            _figures(batches, out, suite)
+    metrics["wall_time_s"] = time.perf_counter() - t0
+    with (out / "metrics.json").open("w") as fh:
+        json.dump(metrics, fh, indent=2)
+    print(f"wrote {out / 'metrics.json'}" + ("" if args.no_plots else f" and figures in {out}/"))
+    return 0
+
+
+def _figures(batches: list[EpisodeBatch], out: Path, suite: str) -> None:
+    from agents.plots import plot_joint_tracking, plot_path_3d, plot_rmse_bars, plot_tracking_errors
+
+    if suite == "paper":
+        plot_joint_tracking(batches, out / "paper_joint_tracking.png")
+        plot_tracking_errors(batches, out / "paper_tracking_errors.png")
+        plot_path_3d(batches, out / "paper_path_3d.png")
+    else:
+        plot_joint_tracking(batches, out / "random_joint_tracking_ep0.png")
+        plot_tracking_errors(batches, out / "random_tracking_errors_ep0.png")
+        rows = [(b.name, b.rmse.mean(axis=0), b.rmse.std(axis=0)) for b in batches]
+        plot_rmse_bars(rows, out / "random_rmse.png", f"RMSE over {batches[0].n} held-out random trajectories")
+    import matplotlib.pyplot as plt
+
+    plt.close("all")
+    _ = np  # numpy used by callers' arrays
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,213 @@
+"""Batched evaluation of controllers and trained agents on ``PDR-Track-v0`` trajectories.
+
+:func:`run_episodes` runs one episode per trajectory, all robots stepped together
+by the environment's compiled core, and returns the time histories and the
+metrics users report: per-joint RMSE and max |error| over every plant step (m),
+and control effort ``sum_t Q_t^2 dt`` (N^2 s).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pdr_gym.envs.config import EnvConfig
+from pdr_gym.envs.core import TrackingCore, heldout_seeds
+from pdr_gym.errors import ConfigError
+from pdr_gym.servo import STATUS_NAMES
+
+__all__ = ["EpisodeBatch", "Policy", "run_episodes", "summarize", "load_agent", "AgentPolicy"]
+
+Array = NDArray[np.float64]
+#: A policy maps a batch of observations (N, 22) to actions (N, 3) in [-1, 1].
+Policy = Callable[[NDArray[np.float32]], NDArray[np.floating]]
+
+
+@dataclass
+class EpisodeBatch:
+    """Results of one episode per trajectory (N episodes); SI units."""
+
+    name: str
+    t: Array  #: agent-rate sample times (T + 1,), s
+    d: Array  #: carriage positions (N, T + 1, 3), m
+    d_ref: Array  #: reference positions (N, T + 1, 3), m
+    force: Array  #: applied force, last plant step of each agent step (N, T, 3), N
+    rmse: Array  #: per-joint RMSE over all plant steps (N, 3), m
+    max_error: Array  #: per-joint max |error| over all plant steps (N, 3), m
+    effort: Array  #: per-joint sum Q^2 dt (N, 3), N^2 s
+    steps: NDArray[np.int64]  #: agent steps run per episode (N,)
+    termination: list[str] = field(default_factory=list)  #: "" or the reason, per episode
+
+    @property
+    def n(self) -> int:
+        return self.rmse.shape[0]
+
+
+def run_episodes(
+    env_kwargs: Mapping[str, Any],
+    policy: Policy | None = None,
+    trajectory_seeds: Sequence[int] | None = None,
+    name: str = "",
+    record: bool = True,
+    progress: bool = False,
+) -> EpisodeBatch:
+    """Run one episode per trajectory and collect histories and metrics.
+
+    Args:
+        env_kwargs: options of ``PDR-Track-v0`` (the baseline among them).
+        policy: residual policy; ``None`` is the zero residual (the baseline alone).
+        trajectory_seeds: seeds of random trajectories (one episode each); ``None``
+            runs the env's configured trajectory once (the paper's by default).
+        name: label for tables and plots.
+        record: keep time histories (else only metrics).
+        progress: show a progress bar over agent steps.
+    """
+    kw = dict(env_kwargs)
+    if trajectory_seeds is not None:
+        kw["trajectory"] = "random"
+        seeds = list(trajectory_seeds)
+        n = len(seeds)
+    else:
+        seeds = []
+        n = 1
+    cfg = EnvConfig.from_kwargs(**kw)
+    core = TrackingCore(n, cfg)
+    rngs = [np.random.default_rng(1234 + i) for i in range(n)]
+    for i in range(n):
+        core.reset_envs([i], rngs, {"trajectory_seed": seeds[i]} if seeds else None)
+    T = int(core.max_steps.max())
+    d_hist = np.full((n, T + 1, 3), np.nan) if record else np.zeros((0, 0, 3))
+    r_hist = np.full((n, T + 1, 3), np.nan) if record else np.zeros((0, 0, 3))
+    f_hist = np.full((n, T, 3), np.nan) if record else np.zeros((0, 0, 3))
+    idx_all = np.arange(n)
+    if record:
+        d_hist[:, 0] = core.d
+        r_hist[:, 0] = core._ref_arrays(idx_all)[0]
+    sq = np.zeros((n, 3))
+    mx = np.zeros((n, 3))
+    eff = np.zeros((n, 3))
+    done = np.zeros(n, dtype=bool)
+    steps = np.zeros(n, dtype=np.int64)
+    reasons = [""] * n
+    zeros = np.zeros((n, 3))
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=T, desc=f"eval {name}".strip(), unit="step", leave=False)
+    k = 0
+    while not np.all(done):
+        action = zeros if policy is None else np.asarray(policy(core.obs.copy()), dtype=np.float64).reshape(n, 3)
+        if not np.all(np.isfinite(action)):
+            raise ValueError(f"policy {name!r} returned non-finite actions")
+        stepping = ~done
+        _, term, trunc = core.step(np.clip(action, -1.0, 1.0), stepping)
+        core.write_obs(idx_all)
+        sq[stepping] += core.sq_err[stepping]
+        mx[stepping] = np.maximum(mx[stepping], core.max_err[stepping])
+        eff[stepping] += core.sq_force[stepping] * cfg.dt
+        steps[stepping] += 1
+        if record:
+            d_hist[stepping, k + 1] = core.d[stepping]
+            r_hist[stepping, k + 1] = core._ref_arrays(idx_all)[0][stepping]
+            f_hist[stepping, k] = core.applied[stepping]
+        for i in np.flatnonzero(term):
+            reasons[i] = STATUS_NAMES[int(core.status[i])]
+        done |= term | trunc
+        k += 1
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    rmse = np.sqrt(sq / np.maximum(steps * cfg.n_sub, 1)[:, None])
+    t = np.arange(T + 1) / cfg.control_freq
+    return EpisodeBatch(name, t, d_hist, r_hist, f_hist, rmse, mx, eff, steps, reasons)
+
+
+def summarize(batch: EpisodeBatch) -> dict[str, Any]:
+    """Mean and std over the episodes of each metric, JSON-ready (m, N^2 s)."""
+    out: dict[str, Any] = {"episodes": batch.n}
+    for key in ("rmse", "max_error", "effort"):
+        v = getattr(batch, key)
+        out[key] = v.mean(axis=0).tolist()
+        out[key + "_std"] = v.std(axis=0).tolist()
+        out[key + "_mean"] = float(v.mean())
+    per_ep = batch.rmse.mean(axis=1)
+    out["rmse_mean_std"] = float(per_ep.std())
+    out["terminated"] = int(sum(1 for r in batch.termination if r))
+    return out
+
+
+class AgentPolicy:
+    """A trained SB3 model as a :data:`Policy` (deterministic), with its VecNormalize statistics."""
+
+    def __init__(self, model: Any, obs_rms: Any | None = None, clip_obs: float = 10.0, epsilon: float = 1e-8) -> None:
+        self.model = model
+        self.obs_rms = obs_rms
+        self.clip_obs = clip_obs
+        self.epsilon = epsilon
+
+    def __call__(self, obs: NDArray[np.float32]) -> NDArray[np.floating]:
+        if self.obs_rms is not None:
+            obs = np.clip((obs - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.epsilon), -self.clip_obs, self.clip_obs)
+        action, _ = self.model.predict(obs.astype(np.float32), deterministic=True)
+        return action
+
+
+def load_agent(path: str | os.PathLike[str], algo: str | None = None, device: str = "cpu") -> tuple[AgentPolicy, dict[str, Any]]:
+    """Load a trained model ``.zip`` and the env kwargs it was trained with.
+
+    Looks next to the model for ``config.yml`` (written by ``pdr-train``: ``algo``
+    and ``env_kwargs``) and ``vecnormalize.pkl``. Raises :class:`ConfigError` for a
+    missing file or a model whose observation space does not match the env's.
+    """
+    import yaml
+    from stable_baselines3 import PPO, SAC, TD3
+
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"--model {str(p)!r}: file not found")
+    cfg_file = next((c for c in (p.parent / "config.yml", p.parent.parent / "config.yml") if c.is_file()), None)
+    conf: dict[str, Any] = {}
+    if cfg_file is not None:
+        with cfg_file.open() as fh:
+            conf = yaml.safe_load(fh) or {}
+    algo = (algo or conf.get("algo") or "").lower()
+    algos = {"ppo": PPO, "sac": SAC, "td3": TD3}
+    if algo not in algos:
+        raise ConfigError(f"cannot tell the algorithm of {str(p)!r}: pass --algo (one of {sorted(algos)})")
+    try:
+        model = algos[algo].load(str(p), device=device)
+    except Exception as exc:  # corrupted or not an SB3 file
+        raise ConfigError(f"--model {str(p)!r} could not be loaded as {algo.upper()}: {exc}") from None
+    env_kwargs = dict(conf.get("env_kwargs") or {})
+    from pdr_gym.envs.core import OBS_DIM
+
+    if tuple(model.observation_space.shape) != (OBS_DIM,) or tuple(model.action_space.shape) != (3,):
+        raise ConfigError(
+            f"--model {str(p)!r} was trained for observation shape {model.observation_space.shape} and action shape "
+            f"{model.action_space.shape}; PDR-Track-v0 has ({OBS_DIM},) and (3,)"
+        )
+    obs_rms = None
+    clip_obs = 10.0
+    for cand in (p.parent / "vecnormalize.pkl", p.with_name(p.stem.replace("rl_model_", "rl_model_vecnormalize_") + ".pkl")):
+        if cand.is_file():
+            import pickle
+
+            with cand.open("rb") as fh:
+                vn = pickle.load(fh)
+            obs_rms = vn.obs_rms if getattr(vn, "norm_obs", True) else None
+            clip_obs = float(getattr(vn, "clip_obs", 10.0))
+            break
+    return AgentPolicy(model, obs_rms, clip_obs), env_kwargs
+
+
+def default_heldout(n: int) -> list[int]:
+    """The held-out evaluation seeds (the same set everywhere in pdr-gym)."""
+    return heldout_seeds(n)
