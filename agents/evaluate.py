@@ -19,8 +19,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from agents.evaluation import EpisodeBatch, load_agent, run_episodes, summarize
 from pdr_gym.envs.core import heldout_seeds
 from pdr_gym.errors import PDRError
@@ -144,9 +142,10 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _figures(batches: list[EpisodeBatch], out: Path, suite: str) -> None:
-    from agents.plots import plot_joint_tracking, plot_path_3d, plot_rmse_bars, plot_tracking_errors
+    from agents.plots import plot_joint_tracking, plot_path_3d, plot_rmse_bars, plot_robot, plot_tracking_errors
 
     if suite == "paper":
+        plot_robot(batches[0], out / "robot.png")
         plot_joint_tracking(batches, out / "paper_joint_tracking.png")
         plot_tracking_errors(batches, out / "paper_tracking_errors.png")
         plot_path_3d(batches, out / "paper_path_3d.png")
@@ -155,10 +154,6 @@ def _figures(batches: list[EpisodeBatch], out: Path, suite: str) -> None:
         plot_tracking_errors(batches, out / "random_tracking_errors_ep0.png")
         rows = [(b.name, b.rmse.mean(axis=0), b.rmse.std(axis=0)) for b in batches]
         plot_rmse_bars(rows, out / "random_rmse.png", f"RMSE over {batches[0].n} held-out random trajectories")
-    import matplotlib.pyplot as plt
-
-    plt.close("all")
-    _ = np  # numpy used by callers' arrays
 
 
 if __name__ == "__main__":

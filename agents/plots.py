@@ -17,7 +17,7 @@ from pdr_gym.paper_data import table1_task_points  # noqa: E402
 from pdr_gym.params import RobotParams  # noqa: E402
 from pdr_gym.units import m_to_cm  # noqa: E402
 
-__all__ = ["plot_joint_tracking", "plot_tracking_errors", "plot_path_3d", "plot_rmse_bars"]
+__all__ = ["plot_joint_tracking", "plot_tracking_errors", "plot_path_3d", "plot_rmse_bars", "plot_robot"]
 
 _COLORS = ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink"]
 
@@ -106,4 +106,24 @@ def plot_rmse_bars(rows: Sequence[tuple[str, np.ndarray, np.ndarray]], path: Pat
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+    return path
+
+
+def plot_robot(batch: EpisodeBatch, path: Path, params: RobotParams | None = None, episode: int = 0,
+               time_s: float = 6.5) -> Path:
+    """A frame of the environment's renderer at ``time_s`` with the reference path and the trail so far."""
+    from pdr_gym.envs.rendering import RobotRenderer
+
+    params = params or RobotParams()
+    k = int(np.clip(np.searchsorted(batch.t, time_s), 0, len(batch.t) - 1))
+    d = batch.d[episode, k]
+    with RobotRenderer(params, width=520, height=520) as r:
+        frame = r.render(
+            d,
+            reference_path=forward_kinematics(batch.d_ref[episode], params),
+            target=forward_kinematics(batch.d_ref[episode, k], params),
+            trail=forward_kinematics(batch.d[episode, max(0, k - 150): k + 1], params),
+            text=f"{batch.name}, t = {batch.t[k]:.2f} s",
+        )
+    plt.imsave(path, frame)
     return path

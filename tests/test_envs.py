@@ -251,3 +251,11 @@ def test_sb3_vecenv_adapter_same_step_autoreset():
         obs, r, done, infos = v.step(np.zeros((3, 3), np.float32))
     assert done.all() and all("terminal_observation" in i and i["TimeLimit.truncated"] for i in infos)
     assert np.all(obs[:, 21] == 0.0)  # already reset: phase 0
+
+
+def test_default_yaml_equals_the_env_defaults():
+    from pdr_gym.config import repo_configs_dir
+    from pdr_gym.envs.config import EnvConfig
+
+    assert EnvConfig.from_yaml(repo_configs_dir() / "env" / "default.yaml") == EnvConfig()
+    assert EnvConfig.from_yaml(repo_configs_dir() / "env" / "default.yaml", segment_time=2.0).segment_time == 2.0

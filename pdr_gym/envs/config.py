@@ -29,7 +29,7 @@ class EnvConfig:
     See the environment's docstring for their meaning; units are SI.
     """
 
-    params: RobotParams = field(default_factory=RobotParams)
+    params: RobotParams | Mapping[str, Any] | str | None = field(default_factory=RobotParams)
     baseline: str | Controller | None = "fuzzy"
     baseline_kwargs: Mapping[str, Any] | None = None
     trajectory: str = "paper"

@@ -1,0 +1,20 @@
+# PDR-Track-v0 options (pdr_gym.envs.config.EnvConfig); these are the defaults of gym.make("PDR-Track-v0").
+# Load with EnvConfig.from_yaml("configs/env/default.yaml", **overrides). SI units.
+params: null                 # RobotParams fields, a YAML path, or null for the paper's robot (configs/robot/paper.yaml)
+baseline: fuzzy              # fuzzy | pd | computed_torque | null (plain RL on forces)
+baseline_kwargs: null        # the baseline's options, as in configs/controllers/<name>.yaml
+trajectory: paper            # paper (Table 1) | random (seeded random via points)
+n_via_points: 5              # random via points after the home pose
+trajectory_seeds: null       # fixed trajectory seeds cycled at each reset (held-out evaluation set)
+segment_time: 1.0            # s, duration of each quintic segment (the paper gives none)
+sim_freq: 1000.0             # Hz, plant (RK4) and baseline rate
+control_freq: 100.0          # Hz, agent rate; sim_freq / control_freq must be an integer
+residual_scale: null         # N per action unit; null: 10 N with a baseline, the force limit without
+error_scale: 0.005           # m, tracking error that costs 1 per step
+action_cost: 0.01            # weight of mean(action^2)
+max_step_cost: 10.0          # cap of the per-step tracking cost; also charged per step lost to a termination
+randomize: null              # e.g. {m_MP: 0.3, viscous_friction: 0.2}: uniform +-fraction per episode
+obs_noise_position: 0.0      # m, std of the agent's position measurement noise
+obs_noise_velocity: 0.0      # m/s
+action_delay: 0              # agent steps
+min_elevation: 0.1           # singularity threshold on the smallest leg elevation (sine of the link angle)
