@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pdr_gym.controllers.base import Controller
-from pdr_gym.dynamics import rk4_step, saturate
+from pdr_gym.dynamics import rk4_step, saturate, semi_implicit_euler_step
 from pdr_gym.errors import ConfigError
 from pdr_gym.params import RobotParams
 from pdr_gym.trajectory import ViaPointTrajectory
@@ -62,6 +62,8 @@ def rollout(
     params: RobotParams | None = None,
     sim_freq: float = 1000.0,
     duration: float | None = None,
+    integrator: str = "rk4",
+    substeps: int = 1,
 ) -> RolloutResult:
     """Run ``controller`` on the plant along ``trajectory`` from rest at its first via point.
 
@@ -71,6 +73,8 @@ def rollout(
         params: plant parameters (default: the paper's robot).
         sim_freq: plant and controller rate (Hz).
         duration: simulated time (s), default the trajectory's duration.
+        integrator: ``"rk4"`` or ``"euler"`` (semi-implicit).
+        substeps: integrator steps per plant (controller) step.
 
     Returns:
         A :class:`RolloutResult` sampled at every plant step.
@@ -87,10 +91,17 @@ def rollout(
     F = np.empty((T + 1, 3))
     d[0] = ref[0]
     v[0] = 0.0
+    step_fn = {"rk4": rk4_step, "euler": semi_implicit_euler_step}.get(integrator)
+    if step_fn is None:
+        raise ConfigError(f"integrator must be 'rk4' or 'euler', got {integrator!r}")
+    h = dt / substeps
     controller.reset()
     for k in range(T):
         Q = saturate(controller(d[k], v[k], ref[k], ref_v[k], ref_a[k]), params)
         F[k] = Q
-        d[k + 1], v[k + 1] = rk4_step(d[k], v[k], Q, dt, params)
+        x, y = d[k], v[k]
+        for _ in range(substeps):
+            x, y = step_fn(x, y, Q, h, params)
+        d[k + 1], v[k + 1] = x, y
     F[T] = F[T - 1] if T > 0 else 0.0
     return RolloutResult(t=t, d=d, d_dot=v, d_ref=ref, force=F)

@@ -59,6 +59,17 @@ __all__ = [
 # --------------------------------------------------------------------- packing
 _RHO, _L, _LOFF, _MC, _MP, _G, _B, _FC, _VEPS, _FMAX, _DMIN, _DMAX = range(12)
 N_PARAMS = 12
+_T_ERR, _T_ACT, _T_MAXC, _T_CLIP, _T_POS, _T_VEL, _T_ACC, _T_FORCE, _T_METHOD, _T_NINT = range(10)
+
+
+def pack_task(error_scale: float, action_cost: float, max_step_cost: float, obs_clip: float,
+              pos_scale: float, vel_scale: float, acc_scale: float, force_scale: float,
+              integrator: str = "rk4", integrator_substeps: int = 1) -> NDArray[np.float64]:
+    """The task's constants for the kernel: reward and observation scales (SI), the integrator."""
+    return np.array([error_scale, action_cost, max_step_cost, obs_clip, pos_scale, vel_scale, acc_scale,
+                     force_scale, float(METHODS[integrator]), float(integrator_substeps)])
+
+
 #: Column of the force limit, travel limits in a packed parameter row.
 IDX_FMAX, IDX_DMIN, IDX_DMAX = _FMAX, _DMIN, _DMAX
 
@@ -123,7 +134,7 @@ def pack_controller(controller: object | None) -> tuple[int, NDArray[np.float64]
 
 
 # --------------------------------------------------------------------- model (scalar)
-_jit = nb.njit(cache=True, fastmath=False, nogil=True)
+_jit = nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
 
 
 @_jit
@@ -260,6 +271,60 @@ def _inverse_dynamics(p, d0, d1, d2, v0, v1, v2, a0, a1, a2):
     return True, Q0, Q1, Q2
 
 
+# --------------------------------------------------------------------- integrators (scalar)
+METHOD_RK4, METHOD_EULER = 0, 1
+#: Integrators of the plant by name (the env's ``integrator=`` option).
+METHODS = {"rk4": METHOD_RK4, "euler": METHOD_EULER}
+
+
+@_jit
+def _rk4(p, d0, d1, d2, v0, v1, v2, Q0, Q1, Q2, Fx, Fy, Fz, dt):
+    """Classical RK4 with the force held; returns ok and the new state."""
+    ok1, k1a0, k1a1, k1a2 = _accel(p, d0, d1, d2, v0, v1, v2, Q0, Q1, Q2, Fx, Fy, Fz)
+    h = 0.5 * dt
+    w0, w1, w2 = v0 + h * k1a0, v1 + h * k1a1, v2 + h * k1a2
+    ok2, k2a0, k2a1, k2a2 = _accel(p, d0 + h * v0, d1 + h * v1, d2 + h * v2, w0, w1, w2, Q0, Q1, Q2, Fx, Fy, Fz)
+    x0, x1, x2 = v0 + h * k2a0, v1 + h * k2a1, v2 + h * k2a2
+    ok3, k3a0, k3a1, k3a2 = _accel(p, d0 + h * w0, d1 + h * w1, d2 + h * w2, x0, x1, x2, Q0, Q1, Q2, Fx, Fy, Fz)
+    y0, y1, y2 = v0 + dt * k3a0, v1 + dt * k3a1, v2 + dt * k3a2
+    ok4, k4a0, k4a1, k4a2 = _accel(p, d0 + dt * x0, d1 + dt * x1, d2 + dt * x2, y0, y1, y2, Q0, Q1, Q2, Fx, Fy, Fz)
+    c = dt / 6.0
+    return (
+        ok1 and ok2 and ok3 and ok4,
+        d0 + c * (v0 + 2.0 * w0 + 2.0 * x0 + y0),
+        d1 + c * (v1 + 2.0 * w1 + 2.0 * x1 + y1),
+        d2 + c * (v2 + 2.0 * w2 + 2.0 * x2 + y2),
+        v0 + c * (k1a0 + 2.0 * k2a0 + 2.0 * k3a0 + k4a0),
+        v1 + c * (k1a1 + 2.0 * k2a1 + 2.0 * k3a1 + k4a1),
+        v2 + c * (k1a2 + 2.0 * k2a2 + 2.0 * k3a2 + k4a2),
+    )
+
+
+@_jit
+def _euler(p, d0, d1, d2, v0, v1, v2, Q0, Q1, Q2, Fx, Fy, Fz, dt):
+    """Semi-implicit (symplectic) Euler: v += dt a(d, v); d += dt v."""
+    ok, a0, a1, a2 = _accel(p, d0, d1, d2, v0, v1, v2, Q0, Q1, Q2, Fx, Fy, Fz)
+    nv0, nv1, nv2 = v0 + dt * a0, v1 + dt * a1, v2 + dt * a2
+    return ok, d0 + dt * nv0, d1 + dt * nv1, d2 + dt * nv2, nv0, nv1, nv2
+
+
+@_jit
+def _integrate(p, d0, d1, d2, v0, v1, v2, Q0, Q1, Q2, Fx, Fy, Fz, dt, method, n_int):
+    """Advance one plant step ``dt`` in ``n_int`` integrator steps; returns ok, state, leg elevation."""
+    h = dt / n_int
+    for _ in range(n_int):
+        if method == METHOD_EULER:
+            ok, d0, d1, d2, v0, v1, v2 = _euler(p, d0, d1, d2, v0, v1, v2, Q0, Q1, Q2, Fx, Fy, Fz, h)
+        else:
+            ok, d0, d1, d2, v0, v1, v2 = _rk4(p, d0, d1, d2, v0, v1, v2, Q0, Q1, Q2, Fx, Fy, Fz, h)
+        if not ok or not math.isfinite(d0 + d1 + d2 + v0 + v1 + v2):
+            return False, d0, d1, d2, v0, v1, v2, 0.0
+    okp, _Px, _Py, _Pz, _k, uz0, uz1, uz2 = _pose(p, d0, d1, d2)
+    if not okp:
+        return False, d0, d1, d2, v0, v1, v2, 0.0
+    return True, d0, d1, d2, v0, v1, v2, -max(uz0, max(uz1, uz2)) / p[_L]
+
+
 # --------------------------------------------------------------------- fuzzy (scalar)
 @_jit
 def _trap(x, a, b, c, d):
@@ -338,29 +403,6 @@ def _baseline(ctrl, gains, fz_in, fz_out, mp, d0, d1, d2, v0, v1, v2, r0, r1, r2
 
 # --------------------------------------------------------------------- reference (scalar)
 @_jit
-def _reference(via, knots, nseg, t, j):
-    """Quintic rest-to-rest reference of joint j at time t: (pos, vel, acc)."""
-    if t <= knots[0]:
-        return via[0, j], 0.0, 0.0
-    if t >= knots[nseg]:
-        return via[nseg, j], 0.0, 0.0
-    k = 0
-    while k < nseg - 1 and t >= knots[k + 1]:
-        k += 1
-    T = knots[k + 1] - knots[k]
-    s = (t - knots[k]) / T
-    q0 = via[k, j]
-    dq = via[k + 1, j] - q0
-    s2 = s * s
-    s3 = s2 * s
-    return (
-        q0 + dq * (10.0 * s3 - 15.0 * s3 * s + 6.0 * s3 * s2),
-        dq * (30.0 * s2 - 60.0 * s3 + 30.0 * s3 * s) / T,
-        dq * (60.0 * s - 180.0 * s2 + 120.0 * s3) / (T * T),
-    )
-
-
-@_jit
 def _clip(x, lim):
     if x > lim:
         return lim
@@ -369,19 +411,52 @@ def _clip(x, lim):
     return x
 
 
+# --------------------------------------------------------------------- reference, 3 joints
+@_jit
+def _reference3(via, knots, nseg, t):
+    """Quintic reference of all three joints at time t: 9 floats (pos, vel, acc per joint)."""
+    if t <= knots[0]:
+        return via[0, 0], via[0, 1], via[0, 2], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    if t >= knots[nseg]:
+        return via[nseg, 0], via[nseg, 1], via[nseg, 2], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    k = 0
+    while k < nseg - 1 and t >= knots[k + 1]:
+        k += 1
+    T = knots[k + 1] - knots[k]
+    s = (t - knots[k]) / T
+    s2 = s * s
+    s3 = s2 * s
+    bp = 10.0 * s3 - 15.0 * s3 * s + 6.0 * s3 * s2
+    bv = (30.0 * s2 - 60.0 * s3 + 30.0 * s3 * s) / T
+    ba = (60.0 * s - 180.0 * s2 + 120.0 * s3) / (T * T)
+    q0, q1, q2 = via[k, 0], via[k, 1], via[k, 2]
+    dq0, dq1, dq2 = via[k + 1, 0] - q0, via[k + 1, 1] - q1, via[k + 1, 2] - q2
+    return q0 + dq0 * bp, q1 + dq1 * bp, q2 + dq2 * bp, dq0 * bv, dq1 * bv, dq2 * bv, dq0 * ba, dq1 * ba, dq2 * ba
+
+
+# --------------------------------------------------------------------- packed batch state
+#: Columns of the float64 batch state ``X`` (N, NX) and the int64 batch state ``Z`` (N, NZ).
+X_D, X_V, X_T, X_RES, X_PUSH, X_ACT, X_SQE, X_MAXE, X_SQF, X_BASE, X_APPL, X_REW, X_DUR, X_ERR = (
+    0, 3, 6, 7, 10, 13, 16, 19, 22, 25, 28, 31, 32, 33)
+NX = 36
+Z_STATUS, Z_STEPS, Z_MAXSTEPS, Z_NSEG, Z_ACTIVE, Z_TERM, Z_TRUNC = range(7)
+NZ = 7
+
+
 # --------------------------------------------------------------------- one robot
 @_jit
-def _servo_one(
-    i, d, v, t, plant, model, ctrl, gains, fz_in, fz_out, via, knots, nseg,
-    residual, push, dt, n_sub, min_elev, status, sq_err, max_err, sq_force, base_force, applied,
-):
+def _servo_one(i, X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, task, obs, dt, n_sub, min_elev):
     p = plant[i]
     mp = model[i]
-    d0, d1, d2 = d[i, 0], d[i, 1], d[i, 2]
-    v0, v1, v2 = v[i, 0], v[i, 1], v[i, 2]
-    ti = t[i]
-    Fx, Fy, Fz = push[i, 0], push[i, 1], push[i, 2]
+    x = X[i]
+    z = Z[i]
+    d0, d1, d2 = x[X_D], x[X_D + 1], x[X_D + 2]
+    v0, v1, v2 = x[X_V], x[X_V + 1], x[X_V + 2]
+    ti = x[X_T]
+    Fx, Fy, Fz = x[X_PUSH], x[X_PUSH + 1], x[X_PUSH + 2]
+    u0, u1, u2 = x[X_RES], x[X_RES + 1], x[X_RES + 2]
     fmax = p[_FMAX]
+    lo, hi = p[_DMIN], p[_DMAX]
     e0s = e1s = e2s = 0.0
     m0 = m1 = m2 = 0.0
     f0s = f1s = f2s = 0.0
@@ -389,11 +464,11 @@ def _servo_one(
     st = STATUS_OK
     vi = via[i]
     kn = knots[i]
-    ns = nseg[i]
+    ns = z[Z_NSEG]
+    method = int(task[_T_METHOD])
+    n_int = int(task[_T_NINT])
     for _k in range(n_sub):
-        r0, rv0, ra0 = _reference(vi, kn, ns, ti, 0)
-        r1, rv1, ra1 = _reference(vi, kn, ns, ti, 1)
-        r2, rv2, ra2 = _reference(vi, kn, ns, ti, 2)
+        r0, r1, r2, rv0, rv1, rv2, ra0, ra1, ra2 = _reference3(vi, kn, ns, ti)
         er0, er1, er2 = r0 - d0, r1 - d1, r2 - d2
         e0s += er0 * er0
         e1s += er1 * er1
@@ -405,114 +480,126 @@ def _servo_one(
         if not ok:
             st = STATUS_DIVERGED
             break
-        Q0 = _clip(B0 + residual[i, 0], fmax)
-        Q1 = _clip(B1 + residual[i, 1], fmax)
-        Q2 = _clip(B2 + residual[i, 2], fmax)
+        Q0 = _clip(B0 + u0, fmax)
+        Q1 = _clip(B1 + u1, fmax)
+        Q2 = _clip(B2 + u2, fmax)
         f0s += Q0 * Q0
         f1s += Q1 * Q1
         f2s += Q2 * Q2
-        # RK4, force held over the plant step
-        ok1, k1a0, k1a1, k1a2 = _accel(p, d0, d1, d2, v0, v1, v2, Q0, Q1, Q2, Fx, Fy, Fz)
-        h = 0.5 * dt
-        ok2, k2a0, k2a1, k2a2 = _accel(p, d0 + h * v0, d1 + h * v1, d2 + h * v2,
-                                       v0 + h * k1a0, v1 + h * k1a1, v2 + h * k1a2, Q0, Q1, Q2, Fx, Fy, Fz)
-        w0, w1, w2 = v0 + h * k1a0, v1 + h * k1a1, v2 + h * k1a2
-        ok3, k3a0, k3a1, k3a2 = _accel(p, d0 + h * w0, d1 + h * w1, d2 + h * w2,
-                                       v0 + h * k2a0, v1 + h * k2a1, v2 + h * k2a2, Q0, Q1, Q2, Fx, Fy, Fz)
-        x0, x1, x2 = v0 + h * k2a0, v1 + h * k2a1, v2 + h * k2a2
-        ok4, k4a0, k4a1, k4a2 = _accel(p, d0 + dt * x0, d1 + dt * x1, d2 + dt * x2,
-                                       v0 + dt * k3a0, v1 + dt * k3a1, v2 + dt * k3a2, Q0, Q1, Q2, Fx, Fy, Fz)
-        y0, y1, y2 = v0 + dt * k3a0, v1 + dt * k3a1, v2 + dt * k3a2
-        if not (ok1 and ok2 and ok3 and ok4):
-            st = STATUS_DIVERGED
-            break
-        c = dt / 6.0
-        nd0 = d0 + c * (v0 + 2.0 * w0 + 2.0 * x0 + y0)
-        nd1 = d1 + c * (v1 + 2.0 * w1 + 2.0 * x1 + y1)
-        nd2 = d2 + c * (v2 + 2.0 * w2 + 2.0 * x2 + y2)
-        nv0 = v0 + c * (k1a0 + 2.0 * k2a0 + 2.0 * k3a0 + k4a0)
-        nv1 = v1 + c * (k1a1 + 2.0 * k2a1 + 2.0 * k3a1 + k4a1)
-        nv2 = v2 + c * (k1a2 + 2.0 * k2a2 + 2.0 * k3a2 + k4a2)
-        if not (math.isfinite(nd0 + nd1 + nd2 + nv0 + nv1 + nv2)):
-            st = STATUS_DIVERGED
-            break
-        okp, _J, _jw, _pd, _P, elev = _dyn_terms(p, nd0, nd1, nd2, 0.0, 0.0, 0.0)
-        if not okp:
+        ok, nd0, nd1, nd2, nv0, nv1, nv2, elev = _integrate(
+            p, d0, d1, d2, v0, v1, v2, Q0, Q1, Q2, Fx, Fy, Fz, dt, method, n_int)
+        if not ok:
             st = STATUS_DIVERGED
             break
         d0, d1, d2, v0, v1, v2 = nd0, nd1, nd2, nv0, nv1, nv2
         ti += dt
-        lo, hi = p[_DMIN], p[_DMAX]
         if d0 < lo or d1 < lo or d2 < lo or d0 > hi or d1 > hi or d2 > hi:
             st = STATUS_JOINT_LIMIT
             break
         if elev < min_elev:
             st = STATUS_SINGULAR
             break
-    d[i, 0], d[i, 1], d[i, 2] = d0, d1, d2
-    v[i, 0], v[i, 1], v[i, 2] = v0, v1, v2
-    t[i] = ti
-    status[i] = st
-    sq_err[i, 0], sq_err[i, 1], sq_err[i, 2] = e0s, e1s, e2s
-    max_err[i, 0], max_err[i, 1], max_err[i, 2] = m0, m1, m2
-    sq_force[i, 0], sq_force[i, 1], sq_force[i, 2] = f0s, f1s, f2s
-    applied[i, 0], applied[i, 1], applied[i, 2] = Q0, Q1, Q2
+    x[X_D], x[X_D + 1], x[X_D + 2] = d0, d1, d2
+    x[X_V], x[X_V + 1], x[X_V + 2] = v0, v1, v2
+    x[X_T] = ti
+    z[Z_STATUS] = st
+    x[X_SQE], x[X_SQE + 1], x[X_SQE + 2] = e0s, e1s, e2s
+    x[X_MAXE], x[X_MAXE + 1], x[X_MAXE + 2] = m0, m1, m2
+    x[X_SQF], x[X_SQF + 1], x[X_SQF + 2] = f0s, f1s, f2s
+    x[X_APPL], x[X_APPL + 1], x[X_APPL + 2] = Q0, Q1, Q2
     # the baseline's command at the new state and time (for the observation)
-    r0, rv0, ra0 = _reference(vi, kn, ns, ti, 0)
-    r1, rv1, ra1 = _reference(vi, kn, ns, ti, 1)
-    r2, rv2, ra2 = _reference(vi, kn, ns, ti, 2)
+    r0, r1, r2, rv0, rv1, rv2, ra0, ra1, ra2 = _reference3(vi, kn, ns, ti)
     ok, B0, B1, B2 = _baseline(ctrl, gains, fz_in, fz_out, mp, d0, d1, d2, v0, v1, v2, r0, r1, r2, rv0, rv1, rv2, ra0, ra1, ra2)
-    base_force[i, 0], base_force[i, 1], base_force[i, 2] = B0, B1, B2
+    x[X_BASE], x[X_BASE + 1], x[X_BASE + 2] = B0, B1, B2
+    x[X_ERR], x[X_ERR + 1], x[X_ERR + 2] = r0 - d0, r1 - d1, r2 - d2
+    # ---- the agent's side of the step: reward, episode end, observation (see envs/core.py)
+    es, act_cost, max_cost, clip = task[_T_ERR], task[_T_ACT], task[_T_MAXC], task[_T_CLIP]
+    n = z[Z_STEPS] + 1
+    z[Z_STEPS] = n
+    cost = (e0s + e1s + e2s) / (3.0 * n_sub) / (es * es)
+    if cost > max_cost:
+        cost = max_cost
+    a0, a1, a2 = x[X_ACT], x[X_ACT + 1], x[X_ACT + 2]
+    rew = -cost - act_cost * (a0 * a0 + a1 * a1 + a2 * a2) / 3.0
+    te = st != STATUS_OK
+    if te:
+        remaining = z[Z_MAXSTEPS] - n
+        if remaining < 0:
+            remaining = 0
+        rew -= max_cost * (remaining + 1)
+    x[X_REW] = rew
+    z[Z_TERM] = 1 if te else 0
+    z[Z_TRUNC] = 1 if (n >= z[Z_MAXSTEPS] and not te) else 0
+    ps, vs, acs, fs = task[_T_POS], task[_T_VEL], task[_T_ACC], task[_T_FORCE]
+    o = obs[i]
+    o[0] = _clip(d0 / ps, clip)
+    o[1] = _clip(d1 / ps, clip)
+    o[2] = _clip(d2 / ps, clip)
+    o[3] = _clip(v0 / vs, clip)
+    o[4] = _clip(v1 / vs, clip)
+    o[5] = _clip(v2 / vs, clip)
+    o[6] = _clip(r0 / ps, clip)
+    o[7] = _clip(r1 / ps, clip)
+    o[8] = _clip(r2 / ps, clip)
+    o[9] = _clip(rv0 / vs, clip)
+    o[10] = _clip(rv1 / vs, clip)
+    o[11] = _clip(rv2 / vs, clip)
+    o[12] = _clip(ra0 / acs, clip)
+    o[13] = _clip(ra1 / acs, clip)
+    o[14] = _clip(ra2 / acs, clip)
+    o[15] = _clip((r0 - d0) / es, clip)
+    o[16] = _clip((r1 - d1) / es, clip)
+    o[17] = _clip((r2 - d2) / es, clip)
+    o[18] = _clip(B0 / fs, clip)
+    o[19] = _clip(B1 / fs, clip)
+    o[20] = _clip(B2 / fs, clip)
+    ph = ti / x[X_DUR]
+    o[21] = 0.0 if ph < 0.0 else (1.0 if ph > 1.0 else ph)
 
 
-@nb.njit(cache=True, nogil=True)
-def _servo_serial(d, v, t, plant, model, ctrl, gains, fz_in, fz_out, via, knots, nseg,
-                  residual, push, dt, n_sub, min_elev, active, status, sq_err, max_err, sq_force, base_force, applied):
-    for i in range(d.shape[0]):
-        if active[i]:
-            _servo_one(i, d, v, t, plant, model, ctrl, gains, fz_in, fz_out, via, knots, nseg,
-                       residual, push, dt, n_sub, min_elev, status, sq_err, max_err, sq_force, base_force, applied)
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def _servo_serial(X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, task, obs, dt, n_sub, min_elev):
+    for i in range(X.shape[0]):
+        if Z[i, Z_ACTIVE] != 0:
+            _servo_one(i, X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, task, obs, dt, n_sub, min_elev)
 
 
-@nb.njit(cache=True, nogil=True, parallel=True)
-def _servo_parallel(d, v, t, plant, model, ctrl, gains, fz_in, fz_out, via, knots, nseg,
-                    residual, push, dt, n_sub, min_elev, active, status, sq_err, max_err, sq_force, base_force, applied):
-    for i in nb.prange(d.shape[0]):
-        if active[i]:
-            _servo_one(i, d, v, t, plant, model, ctrl, gains, fz_in, fz_out, via, knots, nseg,
-                       residual, push, dt, n_sub, min_elev, status, sq_err, max_err, sq_force, base_force, applied)
+@nb.njit(cache=True, nogil=True, parallel=True, error_model="numpy")
+def _servo_parallel(X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, task, obs, dt, n_sub, min_elev):
+    for i in nb.prange(X.shape[0]):
+        if Z[i, Z_ACTIVE] != 0:
+            _servo_one(i, X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, task, obs, dt, n_sub, min_elev)
 
 
 #: Batch size from which :func:`servo_steps` uses the multi-threaded kernel.
-PARALLEL_THRESHOLD = 256
+PARALLEL_THRESHOLD = 512
 
 
-def servo_steps(
-    d, v, t, plant, model, ctrl, gains, fz_in, fz_out, via, knots, nseg,
-    residual, push, dt, n_sub, min_elev, active, status, sq_err, max_err, sq_force, base_force, applied,
-) -> None:
-    """Advance a batch of ``N`` robots by ``n_sub`` plant steps in place.
+def servo_steps(X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, task, obs, dt, n_sub, min_elev) -> None:
+    """Advance a batch of ``N`` robots by ``n_sub`` plant steps (and one agent step) in place.
 
-    Args (all float64 C-contiguous unless stated; N robots):
-        d, v: carriage state (N, 3), m and m/s; updated in place.
-        t: time of each robot (N,), s; updated in place.
-        plant: packed plant parameters (N, N_PARAMS).
-        model: packed controller-model parameters (N, N_PARAMS) (PD, computed torque).
+    The batch lives in two packed arrays so that a call costs few argument
+    conversions (this matters for small N):
+
+    * ``X`` float64 (N, NX), columns ``X_*``: carriage positions ``d`` (m) and
+      velocities (m/s), time (s), residual force (N, held over the call), external
+      platform force (N), the agent's normalised action (for its cost); written:
+      sums over the plant steps of the squared tracking error (m^2), max |error|
+      (m), sum of squared applied force (N^2), the baseline's force at the final
+      state (N), the last applied (saturated) force (N), the reward, the tracking
+      error at the final state (m); read: the trajectory duration (s, for the phase).
+    * ``Z`` int64 (N, NZ), columns ``Z_*``: status (written, ``STATUS_*``), agent
+      steps taken (incremented), episode length, number of segments, active flag
+      (read), terminated and truncated flags (written).
+
+    Args:
+        plant, model: packed plant and controller-model parameters (N, N_PARAMS).
         ctrl, gains, fz_in, fz_out: the built-in baseline (see :func:`pack_controller`).
-        via: joint via points (N, K, 3), m; knots: their times (N, K), s;
-            nseg: number of segments per robot (N,), int64.
-        residual: agent residual force (N, 3), N, held over the call.
-        push: external platform force (N, 3), N, held over the call.
+        via: joint via points (N, K, 3), m; knots: their times (N, K), s.
+        task: reward/observation scales and integrator (:func:`pack_task`).
+        obs: out (N, 22) float32 observation (layout in ``envs/core.py``).
         dt: plant step, s; n_sub: plant steps per call.
-        min_elev: singularity threshold on the smallest leg elevation (dimensionless).
-        active: which robots to step (N,), bool.
-        status: out (N,) int64: STATUS_* of each stepped robot.
-        sq_err: out (N, 3): sum over the plant steps of the squared tracking error, m^2.
-        max_err: out (N, 3): largest |tracking error| over the plant steps, m.
-        sq_force: out (N, 3): sum of the squared applied force, N^2.
-        base_force: out (N, 3): the baseline's command at the final state, N.
-        applied: out (N, 3): the applied (saturated) force of the last plant step, N.
+        min_elev: singularity threshold on the smallest leg elevation.
     """
-    fn = _servo_parallel if d.shape[0] >= PARALLEL_THRESHOLD else _servo_serial
-    fn(d, v, t, plant, model, ctrl, gains, fz_in, fz_out, via, knots, nseg,
-       residual, push, dt, n_sub, min_elev, active, status, sq_err, max_err, sq_force, base_force, applied)
+    fn = _servo_parallel if X.shape[0] >= PARALLEL_THRESHOLD else _servo_serial
+    fn(X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, task, obs, dt, n_sub, min_elev)

@@ -7,6 +7,8 @@ from pdr_gym import RobotParams, inverse_dynamics
 from pdr_gym import servo as S
 from pdr_gym.controllers import ComputedTorqueController, FuzzyController, PDController
 from pdr_gym.dynamics import plant_acceleration
+from pdr_gym.envs.config import EnvConfig
+from pdr_gym.envs.core import TrackingCore
 from pdr_gym.rollout import rollout
 from pdr_gym.trajectory import paper_trajectory
 from test_dynamics import random_states
@@ -40,31 +42,27 @@ def test_fuzzy_kernel_matches_numpy_evaluator():
     np.testing.assert_allclose(k, c.evaluate(e), rtol=0, atol=1e-9)
 
 
+@pytest.mark.parametrize("integrator, substeps", [("rk4", 1), ("euler", 1), ("rk4", 3)])
 @pytest.mark.parametrize("ctrl", [FuzzyController(), PDController(), ComputedTorqueController()], ids=lambda c: c.name)
-def test_closed_loop_matches_reference_rollout(ctrl):
+def test_closed_loop_matches_reference_rollout(ctrl, integrator, substeps):
     """Same plant steps, same controller: the kernel reproduces rollout() to 1e-9 m."""
     tr = paper_trajectory(P, segment_time=0.5)  # fast moves, 2 s of it
-    ref = rollout(ctrl, tr, P, duration=2.0)
-    cid, gains, fi, fo, mp = S.pack_controller(ctrl)
-    one = lambda x: np.array(x[None], dtype=np.float64)  # noqa: E731  (a copy: the kernel writes d in place)
-    d, v, t = one(tr.via_points[0]), np.zeros((1, 3)), np.zeros(1)
-    plant = one(S.pack_params(P))
-    model = plant.copy() if mp is None else one(mp)
-    out = dict(status=np.zeros(1, np.int64), sq_err=np.zeros((1, 3)), max_err=np.zeros((1, 3)), sq_force=np.zeros((1, 3)),
-               base_force=np.zeros((1, 3)), applied=np.zeros((1, 3)))
-    sq = np.zeros(3)
-    mx = np.zeros(3)
+    ref = rollout(ctrl, tr, P, duration=2.0, integrator=integrator, substeps=substeps)
+    core = TrackingCore(1, EnvConfig(params=P, baseline=ctrl, segment_time=0.5, integrator=integrator,
+                                     integrator_substeps=substeps))
+    assert core.compiled
+    core.reset_envs([0], [np.random.default_rng(0)], None)
+    sq, mx = np.zeros(3), np.zeros(3)
     for k in range(200):
-        S.servo_steps(d, v, t, plant, model, cid, gains, fi, fo, one(tr.via_points), one(tr.knot_times),
-                      np.array([10]), np.zeros((1, 3)), np.zeros((1, 3)), 1e-3, 10, 0.05, np.ones(1, bool),
-                      out["status"], out["sq_err"], out["max_err"], out["sq_force"], out["base_force"], out["applied"])
-        sq += out["sq_err"][0]
-        mx = np.maximum(mx, out["max_err"][0])
-        np.testing.assert_allclose(d[0], ref.d[10 * (k + 1)], rtol=0, atol=1e-9)
-        np.testing.assert_allclose(v[0], ref.d_dot[10 * (k + 1)], rtol=0, atol=1e-8)
-    assert out["status"][0] == S.STATUS_OK
+        core.step(np.zeros((1, 3)), np.ones(1, bool))
+        sq += core.sq_err[0]
+        mx = np.maximum(mx, core.max_err[0])
+        np.testing.assert_allclose(core.d[0], ref.d[10 * (k + 1)], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(core.v[0], ref.d_dot[10 * (k + 1)], rtol=0, atol=1e-8)
+    assert core.status[0] == S.STATUS_OK and core.steps[0] == 200
     np.testing.assert_allclose(sq, np.sum(ref.error[:-1] ** 2, axis=0), rtol=1e-7)
     np.testing.assert_allclose(mx, np.max(np.abs(ref.error[:-1]), axis=0), rtol=1e-7)
+    np.testing.assert_allclose(core.obs[0, 15:18], (ref.d_ref[-1] - ref.d[-1]) / 0.005, rtol=1e-5, atol=1e-5)
 
 
 def test_unknown_controller_has_no_kernel():

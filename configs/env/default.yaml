@@ -9,6 +9,8 @@ trajectory_seeds: null       # fixed trajectory seeds cycled at each reset (held
 segment_time: 1.0            # s, duration of each quintic segment (the paper gives none)
 sim_freq: 1000.0             # Hz, plant (RK4) and baseline rate
 control_freq: 100.0          # Hz, agent rate; sim_freq / control_freq must be an integer
+integrator: rk4              # rk4 | euler (semi-implicit): the plant integrator
+integrator_substeps: 1       # integrator steps per plant (controller) step
 residual_scale: null         # N per action unit; null: 10 N with a baseline, the force limit without
 error_scale: 0.005           # m, tracking error that costs 1 per step
 action_cost: 0.01            # weight of mean(action^2)

@@ -38,6 +38,8 @@ class EnvConfig:
     segment_time: float = 1.0
     sim_freq: float = 1000.0
     control_freq: float = 100.0
+    integrator: str = "rk4"
+    integrator_substeps: int = 1
     residual_scale: float | None = None
     error_scale: float = 0.005
     action_cost: float = 0.01
@@ -80,6 +82,10 @@ class EnvConfig:
                 f"sim_freq / control_freq must be a positive integer (plant steps per agent step), "
                 f"got sim_freq={self.sim_freq}, control_freq={self.control_freq}"
             )
+        if self.integrator not in ("rk4", "euler"):
+            raise ConfigError(f"integrator must be 'rk4' or 'euler' (semi-implicit), got {self.integrator!r}")
+        if isinstance(self.integrator_substeps, bool) or not isinstance(self.integrator_substeps, int) or not 1 <= self.integrator_substeps <= 1000:
+            raise ConfigError(f"integrator_substeps must be an integer in [1, 1000], got {self.integrator_substeps!r}")
         if self.residual_scale is not None:
             self._positive("residual_scale", "N")
         self._positive("error_scale", "m")
@@ -123,6 +129,10 @@ class EnvConfig:
     @property
     def effective_residual_scale(self) -> float:
         """Newtons per unit of action: ``residual_scale``, or 10 N with a baseline, the force limit without."""
+        if self.integrator not in ("rk4", "euler"):
+            raise ConfigError(f"integrator must be 'rk4' or 'euler' (semi-implicit), got {self.integrator!r}")
+        if isinstance(self.integrator_substeps, bool) or not isinstance(self.integrator_substeps, int) or not 1 <= self.integrator_substeps <= 1000:
+            raise ConfigError(f"integrator_substeps must be an integer in [1, 1000], got {self.integrator_substeps!r}")
         if self.residual_scale is not None:
             return float(self.residual_scale)
         if self.baseline is None:

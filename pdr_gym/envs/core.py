@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 from pdr_gym.config import check_keys
 from pdr_gym.controllers.base import Controller
 from pdr_gym.controllers import make_controller
-from pdr_gym.dynamics import rk4_step
+from pdr_gym.dynamics import rk4_step, semi_implicit_euler_step
 from pdr_gym.envs.config import EnvConfig
 from pdr_gym.errors import ConfigError, UnreachablePoseError
 from pdr_gym.kinematics import _fk_core, inverse_kinematics, min_leg_elevation
@@ -115,26 +115,40 @@ class TrackingCore:
         self.k_max = max(11, config.n_via_points + 1)
         self.via = np.zeros((n, self.k_max, 3))
         self.knots = np.zeros((n, self.k_max))
-        self.nseg = np.ones(n, dtype=np.int64)
-        self.duration = np.ones(n)
-        self.max_steps = np.ones(n, dtype=np.int64)
-        # state
-        self.d = np.zeros((n, 3))
-        self.v = np.zeros((n, 3))
-        self.t = np.zeros(n)
-        self.steps = np.zeros(n, dtype=np.int64)
-        self.push = np.zeros((n, 3))
-        self.residual = np.zeros((n, 3))
+        # the batch state lives in two packed arrays handed to the kernel; the names below are views
+        S = servo
+        self.X = np.zeros((n, S.NX))
+        self.Z = np.zeros((n, S.NZ), dtype=np.int64)
+        X, Z = self.X, self.Z
+        self.d = X[:, S.X_D:S.X_D + 3]
+        self.v = X[:, S.X_V:S.X_V + 3]
+        self.t = X[:, S.X_T]
+        self.residual = X[:, S.X_RES:S.X_RES + 3]
+        self.push = X[:, S.X_PUSH:S.X_PUSH + 3]
+        self.action = X[:, S.X_ACT:S.X_ACT + 3]
+        self.sq_err = X[:, S.X_SQE:S.X_SQE + 3]
+        self.max_err = X[:, S.X_MAXE:S.X_MAXE + 3]
+        self.sq_force = X[:, S.X_SQF:S.X_SQF + 3]
+        self.base_force = X[:, S.X_BASE:S.X_BASE + 3]
+        self.applied = X[:, S.X_APPL:S.X_APPL + 3]
+        self.reward = X[:, S.X_REW]
+        self.duration = X[:, S.X_DUR]
+        self.err_now = X[:, S.X_ERR:S.X_ERR + 3]
+        self.duration[:] = 1.0
+        self.status = Z[:, S.Z_STATUS]
+        self.steps = Z[:, S.Z_STEPS]
+        self.max_steps = Z[:, S.Z_MAXSTEPS]
+        self.max_steps[:] = 1
+        self.nseg = Z[:, S.Z_NSEG]
+        self.nseg[:] = 1
+        self.active = Z[:, S.Z_ACTIVE]
+        self.term = Z[:, S.Z_TERM]
+        self.trunc = Z[:, S.Z_TRUNC]
         self.delay_buf = np.zeros((config.action_delay, n, 3))
-        self.active = np.ones(n, dtype=bool)
-        # outputs of the kernel
-        self.status = np.zeros(n, dtype=np.int64)
-        self.sq_err = np.zeros((n, 3))
-        self.max_err = np.zeros((n, 3))
-        self.sq_force = np.zeros((n, 3))
-        self.base_force = np.zeros((n, 3))
-        self.applied = np.zeros((n, 3))
         self.obs = np.zeros((n, OBS_DIM), dtype=np.float32)
+        self._task = servo.pack_task(config.error_scale, config.action_cost, config.max_step_cost, OBS_CLIP,
+                                     POS_SCALE, VEL_SCALE, ACC_SCALE, FORCE_SCALE,
+                                     config.integrator, config.integrator_substeps)
         self._paper: ViaPointTrajectory | None = None
         self._seed_cursor = 0
 
@@ -234,43 +248,62 @@ class TrackingCore:
         r, rv, ra = self._ref_arrays(idx)
         return np.asarray(self.baseline(self.d[idx], self.v[idx], r, rv, ra), dtype=np.float64).reshape(len(idx), 3)
 
-    def step(self, action: NDArray[np.floating], stepping: NDArray[np.bool_]) -> tuple[Array, NDArray[np.bool_], NDArray[np.bool_]]:
-        """Advance robots where ``stepping`` by one agent step; returns (reward, terminated, truncated)."""
+    def step(
+        self,
+        action: NDArray[np.floating],
+        stepping: NDArray[np.bool_],
+        rngs: Sequence[np.random.Generator] | None = None,
+        noise_rng: np.random.Generator | None = None,
+    ) -> tuple[Array, NDArray[np.bool_], NDArray[np.bool_]]:
+        """Advance robots where ``stepping`` by one agent step and write their observations.
+
+        ``action`` is the agent's normalised action (N, 3) in [-1, 1]. Observation
+        noise, if configured, is drawn from ``rngs[i]`` per robot or from ``noise_rng``.
+        Returns ``(reward, terminated, truncated)``, each (N,), False/0 where not stepping.
+        """
         cfg = self.cfg
-        res = np.asarray(action, dtype=np.float64) * self.residual_scale
+        a = np.asarray(action, dtype=np.float64)
+        res = a * self.residual_scale
         if self.delay_buf.shape[0]:
             applied_res = self.delay_buf[0].copy()
             self.delay_buf[:-1] = self.delay_buf[1:]
             self.delay_buf[-1] = np.where(stepping[:, None], res, self.delay_buf[-1])
             res = applied_res
         self.residual[:] = res
-        np.copyto(self.active, stepping)
+        self.action[:] = a
+        all_stepping = bool(stepping.all())
         if self.compiled:
+            self.active[:] = stepping
             cid, gains, fz_in, fz_out = self._ctrl
-            servo.servo_steps(
-                self.d, self.v, self.t, self.plant, self.model, cid, gains, fz_in, fz_out,
-                self.via, self.knots, self.nseg, self.residual, self.push, cfg.dt, cfg.n_sub,
-                cfg.min_elevation, self.active, self.status, self.sq_err, self.max_err, self.sq_force,
-                self.base_force, self.applied,
-            )
+            servo.servo_steps(self.X, self.Z, self.plant, self.model, cid, gains, fz_in, fz_out,
+                              self.via, self.knots, self._task, self.obs, cfg.dt, cfg.n_sub, cfg.min_elevation)
         else:
-            self._step_generic(np.flatnonzero(stepping))
-        self.steps[stepping] += 1
-        mse = self.sq_err / cfg.n_sub
-        cost = np.minimum(np.mean(mse, axis=1) / cfg.error_scale**2, cfg.max_step_cost)
-        a = np.asarray(action, dtype=np.float64)
-        reward = -cost - cfg.action_cost * np.mean(a * a, axis=1)
-        terminated = (self.status != servo.STATUS_OK) & stepping
-        # a failure must never pay: charge the worst step cost for every step left
-        remaining = np.maximum(self.max_steps - self.steps, 0)
-        reward = np.where(terminated, reward - cfg.max_step_cost * (remaining + 1), reward)
-        truncated = (self.steps >= self.max_steps) & stepping & ~terminated
-        return reward, terminated, truncated
+            idx = np.flatnonzero(stepping)
+            self._step_generic(idx)
+            self.steps[idx] += 1
+            cost = np.minimum(np.mean(self.sq_err[idx], axis=1) / cfg.n_sub / cfg.error_scale**2, cfg.max_step_cost)
+            rew = -cost - cfg.action_cost * np.mean(a[idx] ** 2, axis=1)
+            te = self.status[idx] != servo.STATUS_OK
+            # a failure must never pay: charge the worst step cost for every step left
+            remaining = np.maximum(self.max_steps[idx] - self.steps[idx], 0)
+            self.reward[idx] = np.where(te, rew - cfg.max_step_cost * (remaining + 1), rew)
+            self.term[idx] = te
+            self.trunc[idx] = (self.steps[idx] >= self.max_steps[idx]) & ~te
+            self._write_obs(idx)
+        if cfg.obs_noise_position > 0 or cfg.obs_noise_velocity > 0:
+            self._write_obs(np.flatnonzero(stepping), rngs, noise_rng)
+        term = self.term.astype(bool)
+        trunc = self.trunc.astype(bool)
+        if all_stepping:
+            return self.reward.copy(), term, trunc
+        return np.where(stepping, self.reward, 0.0), term & stepping, trunc & stepping
 
     def _step_generic(self, idx: NDArray[np.integer]) -> None:
         """Python servo loop with the numpy model, for user controllers."""
         cfg = self.cfg
         ctrl = self.baseline
+        step_fn = rk4_step if cfg.integrator == "rk4" else semi_implicit_euler_step
+        h = cfg.dt / cfg.integrator_substeps
         self.sq_err[idx] = 0.0
         self.max_err[idx] = 0.0
         self.sq_force[idx] = 0.0
@@ -296,7 +329,10 @@ class TrackingCore:
                 for g_params in {id(self.plant_params[i]): self.plant_params[i] for i in alive}.values():
                     sel = np.array([self.plant_params[i] is g_params for i in alive])
                     try:
-                        nd[sel], nv[sel] = rk4_step(d[sel], v[sel], Q[sel], cfg.dt, g_params, self.push[alive][sel])
+                        x, y = d[sel], v[sel]
+                        for _ in range(cfg.integrator_substeps):
+                            x, y = step_fn(x, y, Q[sel], h, g_params, self.push[alive][sel])
+                        nd[sel], nv[sel] = x, y
                     except UnreachablePoseError:
                         nd[sel], nv[sel] = np.nan, np.nan
                     P, disc = _fk_core(nd[sel], g_params)
@@ -330,6 +366,7 @@ class TrackingCore:
                 nz = np.stack([rngs[i].standard_normal(6) for i in idx]) if len(idx) else np.zeros((0, 6))
             d = d + cfg.obs_noise_position * nz[:, :3]
             v = v + cfg.obs_noise_velocity * nz[:, 3:]
+        self.err_now[idx] = r - self.d[idx]
         o = self.obs
         o[idx, 0:3] = d / POS_SCALE
         o[idx, 3:6] = v / VEL_SCALE
@@ -341,15 +378,9 @@ class TrackingCore:
         o[idx, 21] = np.clip(self.t[idx] / self.duration[idx], 0.0, 1.0)
         o[idx] = np.clip(o[idx], -OBS_CLIP, OBS_CLIP)
 
-    def write_obs(self, idx: NDArray[np.integer], rngs: Sequence[np.random.Generator] | None = None,
-                  noise_rng: np.random.Generator | None = None) -> None:
-        """Recompute the observation rows ``idx`` after a step."""
-        self._write_obs(idx, rngs, noise_rng)
-
     def info_arrays(self, idx: NDArray[np.integer] | slice = slice(None)) -> dict[str, Any]:
-        r, _, _ = self._ref_arrays(np.arange(self.n)[idx])
         return {
-            "tracking_error": r - self.d[idx],
+            "tracking_error": self.err_now[idx].copy(),
             "baseline_force": self.base_force[idx].copy(),
             "applied_force": self.applied[idx].copy(),
             "residual_force": self.residual[idx].copy(),

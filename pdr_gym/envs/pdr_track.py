@@ -20,6 +20,11 @@ __all__ = ["PDRTrackEnv", "check_action"]
 
 def check_action(action: Any, shape: tuple[int, ...]) -> NDArray[np.float64]:
     """Validate an action: the right shape and finite. Returns it as float64, clipped to [-1, 1]."""
+    if type(action) is np.ndarray and action.shape == shape and action.dtype.kind == "f":
+        a = action.astype(np.float64)
+        if np.isfinite(a).all():
+            return np.minimum(np.maximum(a, -1.0, out=a), 1.0, out=a)
+        raise ValueError(f"action must be finite (no NaN or inf), got {a.tolist()}")
     try:
         a = np.asarray(action, dtype=np.float64)
     except (TypeError, ValueError):
@@ -155,8 +160,7 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         if self._needs_reset:
             raise RuntimeError("PDRTrackEnv: call reset() before step() (and after an episode ends)")
         a = check_action(action, (3,))[None]
-        reward, term, trunc = self.core.step(a, self._stepping)
-        self.core.write_obs(np.zeros(1, dtype=np.int64), [self.np_random])
+        reward, term, trunc = self.core.step(a, self._stepping, [self.np_random])
         terminated, truncated = bool(term[0]), bool(trunc[0])
         reason = STATUS_NAMES[int(self.core.status[0])] if terminated else ""
         if terminated or truncated:

@@ -93,17 +93,12 @@ class PDRTrackVectorEnv(VectorEnv):
             raise RuntimeError("PDRTrackVectorEnv: call reset() before step()")
         a = self._check_actions(actions)
         stepping = ~self._prev_done
-        reward, term, trunc = self.core.step(a, stepping)
+        reward, term, trunc = self.core.step(a, stepping, None, self._noise_rng)
         done_now = term | trunc
         idx_reset = np.flatnonzero(self._prev_done)
         if len(idx_reset):
             self.core.reset_envs(idx_reset, self._rngs, None)
             reward[idx_reset] = 0.0
-        idx_step = np.flatnonzero(stepping)
-        if self.config.obs_noise_position > 0 or self.config.obs_noise_velocity > 0:
-            self.core.write_obs(idx_step, None, self._noise_rng)
-        else:
-            self.core.write_obs(idx_step if len(idx_step) < self.num_envs else self._all)
         self._prev_done = done_now
         info = self._info(term)
         return self.core.obs.copy(), reward.astype(np.float64), term, trunc, info

@@ -67,8 +67,7 @@ class PDRTrackSB3VecEnv(VecEnv):
         self._actions = np.clip(a, -1.0, 1.0)
 
     def step_wait(self) -> VecEnvStepReturn:
-        reward, term, trunc = self.core.step(self._actions, self._stepping)
-        self.core.write_obs(self._all, self._rngs)
+        reward, term, trunc = self.core.step(self._actions, self._stepping, self._rngs)
         dones = term | trunc
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
         done_idx = np.flatnonzero(dones)

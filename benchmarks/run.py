@@ -1,0 +1,217 @@
+"""pdr-gym speed benchmarks: one entry point, one table, ratios against references measured in the same run.
+
+    python benchmarks/run.py            # full (about a minute)
+    python benchmarks/run.py --quick    # smaller loops
+    python benchmarks/run.py --json out.json --plot ns_per_step.png
+
+Rows:
+
+* ``single``: ``gym.make("PDR-Track-v0")`` (fuzzy baseline, 10 plant steps per agent
+  step, RK4) stepped with random actions, ``env.step`` only, against
+  ``gym.make("Pendulum-v1")`` timed the same way in the same run.
+* ``vector N``: ``gym.make_vec("PDR-Track-v0", num_envs=N)`` agent steps per second,
+  ns per env step, and peak memory of a fresh process at that N.
+* ``fuzzy``: the exact batched evaluator against scikit-fuzzy (``bench_fuzzy.py``).
+* ``dynamics``: one RK4 plant step, the compiled kernel against the numpy reference.
+
+Timings are the best of a few repeats (``time.perf_counter``). Report the machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+try:
+    import pdr_gym  # noqa: F401
+except ImportError:  # a source checkout without installing
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+import gymnasium as gym
+
+import pdr_gym  # noqa: F401,E402
+
+HERE = Path(__file__).resolve().parent
+
+
+def _best(fn: Any, repeats: int = 3) -> float:
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def bench_single(steps: int) -> dict[str, Any]:
+    """Steps per second of PDR-Track-v0 and Pendulum-v1, random actions, env.step only."""
+
+    def rate(env_id: str, **kw: Any) -> float:
+        env = gym.make(env_id, **kw)
+        env.reset(seed=0)
+        rng = np.random.default_rng(0)
+        acts = rng.uniform(-1, 1, (steps,) + env.action_space.shape).astype(np.float32)
+        if env_id == "Pendulum-v1":
+            acts *= 2.0
+        env.step(acts[0])  # warm-up / JIT
+
+        def loop() -> None:
+            for a in acts:
+                _, _, term, trunc, _ = env.step(a)
+                if term or trunc:
+                    env.reset()
+
+        t = _best(loop)
+        env.close()
+        return steps / t
+
+    pdr = rate("PDR-Track-v0")
+    pend = rate("Pendulum-v1")
+    return {"name": "single env", "steps_per_s": pdr, "ns_per_env_step": 1e9 / pdr,
+            "reference": "Pendulum-v1", "reference_steps_per_s": pend, "ratio": pdr / pend}
+
+
+_MEM_SNIPPET = """
+import resource, sys, numpy as np, gymnasium as gym, pdr_gym
+n = int(sys.argv[1])
+v = gym.make_vec("PDR-Track-v0", num_envs=n, trajectory="random")
+v.reset(seed=0)
+a = np.zeros((n, 3))
+for _ in range(3):
+    v.step(a)
+print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)
+"""
+
+
+def peak_memory(n: int) -> float:
+    """Peak resident memory (bytes) of a fresh process holding and stepping a vector env of n robots."""
+    out = subprocess.run([sys.executable, "-c", _MEM_SNIPPET, str(n)], capture_output=True, text=True, check=True)
+    return float(out.stdout.strip().splitlines()[-1])
+
+
+def bench_vector(ns: list[int], min_env_steps: int, memory: bool) -> list[dict[str, Any]]:
+    rows = []
+    base_mem = peak_memory(1) if memory else float("nan")
+    for n in ns:
+        v = gym.make_vec("PDR-Track-v0", num_envs=n, trajectory="random")
+        v.reset(seed=0)
+        a = np.random.default_rng(0).uniform(-1, 1, (n, 3))
+        v.step(a)
+        k = max(5, min_env_steps // n)
+
+        def loop() -> None:
+            for _ in range(k):
+                v.step(a)
+
+        t = _best(loop)
+        rate = n * k / t
+        rows.append({"name": f"vector N={n}", "n": n, "steps_per_s": rate, "ns_per_env_step": 1e9 / rate,
+                     "peak_memory_bytes": peak_memory(n) if memory else float("nan"),
+                     "baseline_memory_bytes": base_mem})
+        v.close()
+    return rows
+
+
+def bench_dynamics(steps: int) -> dict[str, Any]:
+    """One RK4 plant step: numpy reference (rk4_step) vs the compiled kernel, per robot."""
+    from pdr_gym import RobotParams
+    from pdr_gym.dynamics import rk4_step
+
+    p = RobotParams()
+    d, v, q = np.full(3, -0.1), np.array([0.1, -0.2, 0.05]), np.full(3, 8.0)
+
+    def ref() -> None:
+        x, y = d, v
+        for _ in range(steps // 10):
+            x, y = rk4_step(x, y, q, 1e-3, p)
+
+    t_ref = _best(ref) / (steps // 10)
+    env = gym.make_vec("PDR-Track-v0", num_envs=1, baseline=None)
+    env.reset(seed=0)
+    a = np.zeros((1, 3))
+    env.step(a)
+    k = steps // 10
+
+    def fast() -> None:
+        for _ in range(k):
+            env.step(a)
+
+    t_fast = _best(fast) / (k * env.unwrapped.config.n_sub)
+    return {"name": "dynamics (1 RK4 step, N=1)", "ns_per_env_step": t_fast * 1e9,
+            "reference": "numpy rk4_step", "reference_ns": t_ref * 1e9, "ratio": t_ref / t_fast}
+
+
+def bench_fuzzy(quick: bool) -> list[dict[str, Any]]:
+    sys.path.insert(0, str(HERE))
+    import bench_fuzzy
+
+    return bench_fuzzy.run(quick=True if quick else False)
+
+
+def machine() -> str:
+    return f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}"
+
+
+def format_table(single: dict[str, Any], vec: list[dict[str, Any]], dyn: dict[str, Any], fz: list[dict[str, Any]]) -> str:
+    lines = ["| benchmark | steps/s | ns per env step | reference | ratio | peak memory |", "|---|---|---|---|---|---|"]
+    lines.append(f"| {single['name']} | {single['steps_per_s']:,.0f} | {single['ns_per_env_step']:,.0f} | "
+                 f"Pendulum-v1 {single['reference_steps_per_s']:,.0f}/s | {single['ratio']:.2f} | |")
+    for r in vec:
+        mem = r["peak_memory_bytes"]
+        ms = "" if not np.isfinite(mem) else f"{mem / 2**20:,.0f} MiB"
+        lines.append(f"| {r['name']} | {r['steps_per_s']:,.0f} | {r['ns_per_env_step']:,.0f} | | | {ms} |")
+    lines.append(f"| {dyn['name']} | | {dyn['ns_per_env_step']:,.0f} | numpy {dyn['reference_ns']:,.0f} ns | {dyn['ratio']:,.0f} | |")
+    for r in fz:
+        lines.append(f"| fuzzy evaluator N={r['n_batch']}x3 | | {r['fast_ns_per_error']:,.1f} per error | "
+                     f"scikit-fuzzy {r['skfuzzy_us_per_error']:,.0f} us | {r['ratio']:,.0f} | |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--no-memory", action="store_true", help="skip the per-N peak memory subprocesses")
+    ap.add_argument("--json", default=None)
+    ap.add_argument("--plot", default=None, help="PNG of ns per env step against N")
+    args = ap.parse_args(argv)
+    ns = [1, 16, 256, 1024, 4096, 16384, 65536]
+    single = bench_single(2000 if args.quick else 10000)
+    vec = bench_vector(ns, 200_000 if args.quick else 2_000_000, not args.no_memory)
+    dyn = bench_dynamics(2000 if args.quick else 10000)
+    fz = bench_fuzzy(args.quick)
+    print(f"machine: {machine()}")
+    print(format_table(single, vec, dyn, fz))
+    if args.json:
+        Path(args.json).write_text(json.dumps({"machine": machine(), "single": single, "vector": vec,
+                                               "dynamics": dyn, "fuzzy": fz}, indent=2))
+    if args.plot:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(6, 4))
+        ax.loglog([r["n"] for r in vec], [r["ns_per_env_step"] for r in vec], "o-")
+        ax.axhline(1e9 / 1e6, color="gray", ls="--", label="1M agent steps/s")
+        ax.set_xlabel("number of robots N")
+        ax.set_ylabel("ns per agent step per robot")
+        ax.set_title("PDR-Track-v0 native vector env (fuzzy baseline, 10 RK4 plant steps per agent step)")
+        ax.title.set_fontsize(8)
+        ax.grid(alpha=0.3, which="both")
+        ax.legend()
+        fig.tight_layout()
+        fig.savefig(args.plot, dpi=110)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,26 @@
+# TD3 hyperparameters for residual RL on PDR-Track-v0 (rl-baselines3-zoo format).
+# Usage: pdr-train --algo td3 [-conf this file]. Budget: one seed in <= 30 min on
+# 2 CPU cores; TD3 is ~1.5x cheaper per gradient step than SAC (delayed actor updates).
+PDR-Track-v0:
+  # random quintic references through 5 via points (500 steps); residual_scale
+  # (N per action unit, default 10 N) can be set here or with --env-kwargs
+  env_kwargs:
+    trajectory: random
+  n_envs: 4                   # 4 transitions per gradient step (env steps are ~free)
+  n_timesteps: !!float 1.5e6  # ~375k gradient steps, ~25 min at ~65k steps/min
+  policy: MlpPolicy
+  normalize: false            # observations already O(1)
+  buffer_size: 300000
+  learning_starts: 10000      # uniform random residuals first
+  batch_size: 256
+  learning_rate: !!float 1e-3
+  gamma: 0.98
+  tau: 0.005
+  train_freq: 1
+  gradient_steps: 1
+  policy_delay: 2
+  target_policy_noise: 0.2
+  target_noise_clip: 0.5
+  noise_type: normal          # Gaussian exploration, 0.1 = 1 N with the default residual_scale
+  noise_std: 0.1
+  policy_kwargs: "dict(net_arch=[64, 64])"

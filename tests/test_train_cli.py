@@ -1,0 +1,245 @@
+"""End-to-end tests of the training CLI (agents.train) and of the residual zero initialisation.
+
+Every run is a few hundred timesteps of a tiny network on 100-step episodes
+(``n_via_points: 1``), so the whole file takes well under a minute on 2 CPU cores.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from stable_baselines3.common.vec_env import VecNormalize
+
+from agents.common import ALGOS, companion_paths, parse_env_kwargs
+from agents.residual import output_layer, zero_init_residual
+from agents.train import main
+from pdr_gym.envs.sb3 import PDRTrackSB3VecEnv
+
+REPO = Path(__file__).resolve().parent.parent
+ENV = "PDR-Track-v0"
+SHORT_EPISODES = ["--env-kwargs", "trajectory:'random'", "n_via_points:1"]
+
+TINY = {  # hyperparameter sections of tiny test configs (zoo format)
+    "ppo": {"n_timesteps": 256, "policy": "MlpPolicy", "n_envs": 2, "normalize": True,
+            "n_steps": 32, "batch_size": 32, "n_epochs": 2, "gamma": 0.97,
+            "policy_kwargs": "dict(net_arch=[8, 8], log_std_init=-1.0)", "env_kwargs": {"trajectory": "paper"}},
+    "sac": {"n_timesteps": 300, "policy": "MlpPolicy", "n_envs": 2, "learning_starts": 50, "batch_size": 32,
+            "buffer_size": 2000, "gamma": 0.97, "policy_kwargs": "dict(net_arch=[8, 8])"},
+    "td3": {"n_timesteps": 300, "policy": "MlpPolicy", "n_envs": 2, "learning_starts": 50, "batch_size": 32,
+            "buffer_size": 2000, "gamma": 0.97, "noise_type": "normal", "noise_std": 0.1,
+            "policy_kwargs": "dict(net_arch=[8, 8])"},
+}
+
+
+def write_conf(tmp_path: Path, algo: str, **changes) -> Path:
+    section = {**TINY[algo], **changes}
+    path = tmp_path / f"{algo}_tiny.yml"
+    path.write_text(yaml.safe_dump({ENV: section}))
+    return path
+
+
+def run_dirs(log: Path, algo: str) -> list[Path]:
+    return sorted((log / algo).glob(f"{ENV}_*"), key=lambda p: int(p.name.rsplit("_", 1)[1]))
+
+
+# --------------------------------------------------------------------------- residual initialisation
+@pytest.mark.parametrize("algo", ["ppo", "sac", "td3"])
+def test_zero_init_residual_outputs_exactly_the_baseline(algo):
+    env = PDRTrackSB3VecEnv(num_envs=2, seed=0, trajectory="random", n_via_points=1)
+    model = ALGOS[algo]("MlpPolicy", env, policy_kwargs={"net_arch": [16, 16]}, seed=0, device="cpu")
+    obs = np.random.default_rng(1).normal(0.0, 3.0, (64, env.observation_space.shape[0])).astype(np.float32)
+    assert np.any(model.predict(obs, deterministic=True)[0] != 0.0)  # SB3's own init is not the baseline
+    zero_init_residual(model)
+    action, _ = model.predict(obs, deterministic=True)
+    assert action.shape == (64, 3)
+    np.testing.assert_array_equal(action, 0.0)
+    layer = output_layer(model)
+    assert not layer.weight.any() and not layer.bias.any()
+    if algo == "td3":  # the target actor starts at the baseline too
+        for p, q in zip(model.actor.parameters(), model.actor_target.parameters()):
+            assert np.array_equal(p.detach().numpy(), q.detach().numpy())
+    if algo == "sac":  # exploration noise layer untouched
+        assert model.actor.log_std.weight.abs().sum() > 0
+    # the environment really is the baseline under that policy: zero residual force
+    env.step(model.predict(env.reset(), deterministic=True)[0])
+    np.testing.assert_array_equal(env.core.residual, 0.0)
+
+
+# --------------------------------------------------------------------------- end to end
+@pytest.mark.parametrize("algo", ["ppo", "sac", "td3"])
+def test_train_checkpoint_eval_config_and_resume(tmp_path, algo):
+    log = tmp_path / "logs"
+    conf = write_conf(tmp_path, algo)
+    common = ["--algo", algo, "-conf", str(conf), "-f", str(log), "--verbose", "0", *SHORT_EPISODES]
+    assert main([*common, "--seed", "3", "--eval-freq", "100", "--eval-episodes", "1", "--save-freq", "128"]) == 0
+
+    (run,) = run_dirs(log, algo)
+    assert run.name == f"{ENV}_1"
+    assert (run / "rl_model_128_steps.zip").is_file()
+    vecnorm, buffer = companion_paths(run / "rl_model_128_steps.zip")
+    assert vecnorm.is_file() == (algo == "ppo")  # normalize: true only in the PPO config
+    assert buffer.is_file() == (algo != "ppo")
+    assert (run / "best_model.zip").is_file()
+    evals = np.load(run / "evaluations.npz")
+    assert len(evals["timesteps"]) >= 2 and evals["results"].shape[1] == 1
+    assert np.all(evals["ep_lengths"] == 100)  # n_via_points: 1 -> 100-step held-out trajectories
+    final = run / f"{ENV}.zip"
+    assert final.is_file()
+    assert (run / "vecnormalize.pkl").is_file() == (algo == "ppo")
+    assert (run / "replay_buffer.pkl").is_file() == (algo != "ppo")
+    assert (run / "args.yml").is_file() and (run / "monitor.csv").is_file() and (run / "progress.csv").is_file()
+
+    config = yaml.safe_load((run / "config.yml").read_text())
+    section, meta = config[ENV], config["run"]
+    assert section["batch_size"] == 32 and section["gamma"] == 0.97 and section["n_envs"] == 2
+    assert section["n_timesteps"] == TINY[algo]["n_timesteps"]  # from the file: no -n given
+    assert "learning_rate" in section  # SB3 defaults recorded too: fully resolved
+    assert section["env_kwargs"] == {"trajectory": "random", "n_via_points": 1}  # CLI over the file
+    assert meta["seed"] == 3 and meta["algo"] == algo and meta["residual_init"] == "zero"
+    assert meta["versions"]["stable_baselines3"] and meta["versions"]["torch"]
+
+    first = ALGOS[algo].load(final, device="cpu")
+    assert first.num_timesteps >= TINY[algo]["n_timesteps"]
+
+    # continue training from the final model: a new run folder, the step count goes on
+    assert main([*common, "-i", str(final), "-n", "64", "--eval-freq", "-1"]) == 0
+    run2 = run_dirs(log, algo)[-1]
+    assert run2.name == f"{ENV}_2"
+    second = ALGOS[algo].load(run2 / f"{ENV}.zip", device="cpu")
+    assert second.num_timesteps >= first.num_timesteps + 64
+    if algo == "ppo":  # normalisation statistics carried over and still updated
+        before = VecNormalize.load(str(run / "vecnormalize.pkl"), PDRTrackSB3VecEnv(2, n_via_points=1))
+        after = VecNormalize.load(str(run2 / "vecnormalize.pkl"), PDRTrackSB3VecEnv(2, n_via_points=1))
+        assert after.obs_rms.count > before.obs_rms.count
+        # config.yml is itself a hyperparameter file: the run can be reproduced from it
+        assert main(["--algo", "ppo", "-conf", str(run / "config.yml"), "-f", str(log), "--verbose", "0",
+                     "-n", "64", "--eval-freq", "-1"]) == 0
+    else:  # the replay buffer came along: it holds both runs' transitions
+        second.load_replay_buffer(run2 / "replay_buffer.pkl")
+        first.load_replay_buffer(run / "replay_buffer.pkl")
+        assert second.replay_buffer.size() == first.replay_buffer.size() + 64 // 2
+
+
+def test_keyboard_interrupt_saves_everything(tmp_path, monkeypatch, capsys):
+    """Ctrl-C in the middle of an update (here: PPO.train raising it) still writes model and stats."""
+    ppo = ALGOS["ppo"]
+    real_train = ppo.train
+    calls = []
+
+    def interrupted_train(self):
+        calls.append(self.num_timesteps)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        real_train(self)
+
+    monkeypatch.setattr(ppo, "train", interrupted_train)
+    log = tmp_path / "logs"
+    rc = main(["--algo", "ppo", "-conf", str(write_conf(tmp_path, "ppo", n_timesteps=10_000)), "-f", str(log),
+               "--verbose", "0", "--eval-freq", "-1", *SHORT_EPISODES])
+    assert rc == 130
+    (run,) = run_dirs(log, "ppo")
+    model = ppo.load(run / f"{ENV}.zip", device="cpu")
+    assert model.num_timesteps == calls[-1] == 128  # two rollouts of 32 steps x 2 envs
+    assert (run / "vecnormalize.pkl").is_file()
+    err = capsys.readouterr().err
+    assert "Interrupted at 128 timesteps" in err and str(run / f"{ENV}.zip") in err
+
+
+def test_sigint_to_a_real_training_process_saves_model_and_replay_buffer(tmp_path):
+    """A real Ctrl-C (SIGINT) to ``python -m agents.train``: exit 130, nothing lost."""
+    log = tmp_path / "logs"
+    conf = write_conf(tmp_path, "sac", n_timesteps=1_000_000)
+    cmd = [sys.executable, "-m", "agents.train", "--algo", "sac", "-conf", str(conf), "-f", str(log),
+           "--verbose", "0", "--eval-freq", "-1", "--save-freq", "100", *SHORT_EPISODES]
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        deadline = time.monotonic() + 60
+        while not list(log.glob(f"sac/{ENV}_1/rl_model_replay_buffer_*_steps.pkl")):  # training is under way
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline, "no checkpoint within 60 s"
+            time.sleep(0.1)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err
+    run = log / "sac" / f"{ENV}_1"
+    assert "Interrupted at" in err and str(run / "replay_buffer.pkl") in err
+    model = ALGOS["sac"].load(run / f"{ENV}.zip", device="cpu")
+    assert model.num_timesteps >= 100
+    model.load_replay_buffer(run / "replay_buffer.pkl")
+    assert model.replay_buffer.size() == min(model.num_timesteps // 2, 1000)  # 2 envs, buffer_size 2000
+
+
+# --------------------------------------------------------------------------- errors
+def test_unknown_algo_is_a_usage_error(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["--algo", "dqn"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "--algo" in err and "'dqn'" in err and "ppo" in err
+
+
+def test_unknown_hyperparameter_key_is_named(tmp_path, capsys):
+    conf = write_conf(tmp_path, "ppo", n_stepz=64)
+    assert main(["--algo", "ppo", "-conf", str(conf), "-f", str(tmp_path / "logs")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "'n_stepz'" in err and "did you mean 'n_steps'" in err and str(conf) in err
+    assert not (tmp_path / "logs").exists()  # nothing written for a rejected configuration
+
+
+def test_bad_hyperparameter_value_is_named(tmp_path, capsys):
+    conf = write_conf(tmp_path, "ppo", policy_kwargs="dict(net_arch=[8, 8]")
+    assert main(["--algo", "ppo", "-conf", str(conf), "-f", str(tmp_path / "logs")]) == 2
+    assert "policy_kwargs" in capsys.readouterr().err
+
+
+def test_missing_conf_file_is_named(tmp_path, capsys):
+    missing = tmp_path / "nope.yml"
+    assert main(["--algo", "sac", "-conf", str(missing), "-f", str(tmp_path / "logs")]) == 2
+    err = capsys.readouterr().err
+    assert "--conf-file" in err and str(missing) in err
+
+
+def test_conf_file_without_the_env_section(tmp_path, capsys):
+    conf = tmp_path / "other.yml"
+    conf.write_text(yaml.safe_dump({"Pendulum-v1": {"n_timesteps": 10}}))
+    assert main(["--algo", "td3", "-conf", str(conf), "-f", str(tmp_path / "logs")]) == 2
+    err = capsys.readouterr().err
+    assert ENV in err and "Pendulum-v1" in err
+
+
+@pytest.mark.parametrize("kwarg, named", [("n_via_pointz:3", "n_via_pointz"), ("n_via_points:0", "n_via_points"),
+                                          ("trajectory:'spiral'", "trajectory")])
+def test_bad_env_kwargs_surface_the_env_config_error(tmp_path, capsys, kwarg, named):
+    conf = write_conf(tmp_path, "ppo")
+    assert main(["--algo", "ppo", "-conf", str(conf), "-f", str(tmp_path / "logs"), "--env-kwargs", kwarg]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and named in err and "Traceback" not in err
+    assert not (tmp_path / "logs").exists()
+
+
+def test_malformed_env_kwargs_is_a_usage_error(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["--algo", "ppo", "--env-kwargs", "residual_scale"])
+    assert exc.value.code == 2
+    assert "key:value" in capsys.readouterr().err
+
+
+def test_env_kwargs_syntax_zoo_pairs_and_mappings():
+    assert parse_env_kwargs(["trajectory:'random'", "baseline:None", "residual_scale:5.0", "randomize:{m_MP: 0.3}"]) == {
+        "trajectory": "random", "baseline": None, "residual_scale": 5.0, "randomize": {"m_MP": 0.3}}
+    assert parse_env_kwargs(['{"n_via_points": 1, "baseline": null}']) == {"n_via_points": 1, "baseline": None}
+    assert parse_env_kwargs(["{trajectory: random, baseline: None}"]) == {"trajectory": "random", "baseline": None}
+    with pytest.raises(ValueError, match="key:value"):
+        parse_env_kwargs(["residual_scale=5"])
