@@ -107,8 +107,7 @@ def run_episodes(
         if not np.all(np.isfinite(action)):
             raise ValueError(f"policy {name!r} returned non-finite actions")
         stepping = ~done
-        _, term, trunc = core.step(np.clip(action, -1.0, 1.0), stepping)
-        core.write_obs(idx_all)
+        _, term, trunc = core.step(np.clip(action, -1.0, 1.0), stepping, rngs)
         sq[stepping] += core.sq_err[stepping]
         mx[stepping] = np.maximum(mx[stepping], core.max_err[stepping])
         eff[stepping] += core.sq_force[stepping] * cfg.dt
