@@ -438,14 +438,19 @@ def _reference3(via, knots, nseg, t):
 #: Columns of the float64 batch state ``X`` (N, NX) and the int64 batch state ``Z`` (N, NZ).
 X_D, X_V, X_T, X_RES, X_PUSH, X_ACT, X_SQE, X_MAXE, X_SQF, X_BASE, X_APPL, X_REW, X_DUR, X_ERR = (
     0, 3, 6, 7, 10, 13, 16, 19, 22, 25, 28, 31, 32, 33)
-NX = 36
-Z_STATUS, Z_STEPS, Z_MAXSTEPS, Z_NSEG, Z_ACTIVE, Z_TERM, Z_TRUNC = range(7)
-NZ = 7
+# servo-loop perturbations (robustness): noise std of the measured position (m), velocity (m/s)
+# and of the actuator force (N); first-order actuator lag (s); measurement low-pass coefficient
+# (0 = off); the lag's and the filter's states
+X_SIGP, X_SIGV, X_SIGA, X_LAG, X_FALPHA, X_QACT, X_FILT = 36, 37, 38, 39, 40, 41, 44
+NX = 50
+Z_STATUS, Z_STEPS, Z_MAXSTEPS, Z_NSEG, Z_ACTIVE, Z_TERM, Z_TRUNC, Z_MDELAY, Z_ADELAY, Z_HEAD = range(10)
+NZ = 10
 
 
 # --------------------------------------------------------------------- one robot
 @_jit
-def _servo_one(i, X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, task, obs, dt, n_sub, min_elev):
+def _servo_one(i, X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, task, obs, dt, n_sub, min_elev,
+               noise, hist_meas, hist_cmd):
     p = plant[i]
     mp = model[i]
     x = X[i]
@@ -467,6 +472,15 @@ def _servo_one(i, X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, ta
     ns = z[Z_NSEG]
     method = int(task[_T_METHOD])
     n_int = int(task[_T_NINT])
+    # perturbations of the servo loop (all off by default)
+    has_noise = noise.shape[1] > 0
+    sp, sv, sa = x[X_SIGP], x[X_SIGV], x[X_SIGA]
+    alpha = x[X_FALPHA]
+    lag = x[X_LAG]
+    lag_c = 1.0 - math.exp(-dt / lag) if lag > 0.0 else 1.0
+    md, ad = z[Z_MDELAY], z[Z_ADELAY]
+    hm, hc = hist_meas.shape[1], hist_cmd.shape[1]
+    head = z[Z_HEAD]
     for _k in range(n_sub):
         r0, r1, r2, rv0, rv1, rv2, ra0, ra1, ra2 = _reference3(vi, kn, ns, ti)
         er0, er1, er2 = r0 - d0, r1 - d1, r2 - d2
@@ -476,13 +490,54 @@ def _servo_one(i, X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, ta
         m0 = max(m0, abs(er0))
         m1 = max(m1, abs(er1))
         m2 = max(m2, abs(er2))
-        ok, B0, B1, B2 = _baseline(ctrl, gains, fz_in, fz_out, mp, d0, d1, d2, v0, v1, v2, r0, r1, r2, rv0, rv1, rv2, ra0, ra1, ra2)
+        # what the controller measures: noise, low-pass filter, delay
+        y0, y1, y2, w0, w1, w2 = d0, d1, d2, v0, v1, v2
+        if has_noise:
+            nz = noise[i, _k]
+            y0 += sp * nz[0]
+            y1 += sp * nz[1]
+            y2 += sp * nz[2]
+            w0 += sv * nz[3]
+            w1 += sv * nz[4]
+            w2 += sv * nz[5]
+        if alpha > 0.0:
+            f = x[X_FILT:X_FILT + 6]
+            f[0] += alpha * (y0 - f[0])
+            f[1] += alpha * (y1 - f[1])
+            f[2] += alpha * (y2 - f[2])
+            f[3] += alpha * (w0 - f[3])
+            f[4] += alpha * (w1 - f[4])
+            f[5] += alpha * (w2 - f[5])
+            y0, y1, y2, w0, w1, w2 = f[0], f[1], f[2], f[3], f[4], f[5]
+        head += 1
+        if md > 0:
+            hrow = hist_meas[i, head % hm]
+            hrow[0], hrow[1], hrow[2], hrow[3], hrow[4], hrow[5] = y0, y1, y2, w0, w1, w2
+            old = hist_meas[i, (head - md) % hm]
+            y0, y1, y2, w0, w1, w2 = old[0], old[1], old[2], old[3], old[4], old[5]
+        ok, B0, B1, B2 = _baseline(ctrl, gains, fz_in, fz_out, mp, y0, y1, y2, w0, w1, w2, r0, r1, r2, rv0, rv1, rv2, ra0, ra1, ra2)
         if not ok:
             st = STATUS_DIVERGED
             break
-        Q0 = _clip(B0 + u0, fmax)
-        Q1 = _clip(B1 + u1, fmax)
-        Q2 = _clip(B2 + u2, fmax)
+        c0, c1, c2 = B0 + u0, B1 + u1, B2 + u2
+        if ad > 0:  # the command reaches the actuator ad plant steps later
+            crow = hist_cmd[i, head % hc]
+            crow[0], crow[1], crow[2] = c0, c1, c2
+            old = hist_cmd[i, (head - ad) % hc]
+            c0, c1, c2 = old[0], old[1], old[2]
+        if has_noise:
+            c0 += sa * nz[6]
+            c1 += sa * nz[7]
+            c2 += sa * nz[8]
+        if lag > 0.0:  # first-order actuator response, exact for a command held over the step
+            qa = x[X_QACT:X_QACT + 3]
+            qa[0] += lag_c * (c0 - qa[0])
+            qa[1] += lag_c * (c1 - qa[1])
+            qa[2] += lag_c * (c2 - qa[2])
+            c0, c1, c2 = qa[0], qa[1], qa[2]
+        Q0 = _clip(c0, fmax)
+        Q1 = _clip(c1, fmax)
+        Q2 = _clip(c2, fmax)
         f0s += Q0 * Q0
         f1s += Q1 * Q1
         f2s += Q2 * Q2
@@ -503,6 +558,7 @@ def _servo_one(i, X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, ta
     x[X_V], x[X_V + 1], x[X_V + 2] = v0, v1, v2
     x[X_T] = ti
     z[Z_STATUS] = st
+    z[Z_HEAD] = head
     x[X_SQE], x[X_SQE + 1], x[X_SQE + 2] = e0s, e1s, e2s
     x[X_MAXE], x[X_MAXE + 1], x[X_MAXE + 2] = m0, m1, m2
     x[X_SQF], x[X_SQF + 1], x[X_SQF + 2] = f0s, f1s, f2s
@@ -558,24 +614,29 @@ def _servo_one(i, X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, ta
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
-def _servo_serial(X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, task, obs, dt, n_sub, min_elev):
+def _servo_serial(X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, task, obs, dt, n_sub, min_elev,
+                  noise, hist_meas, hist_cmd):
     for i in range(X.shape[0]):
         if Z[i, Z_ACTIVE] != 0:
-            _servo_one(i, X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, task, obs, dt, n_sub, min_elev)
+            _servo_one(i, X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, task, obs, dt, n_sub, min_elev,
+                       noise, hist_meas, hist_cmd)
 
 
 @nb.njit(cache=True, nogil=True, parallel=True, error_model="numpy")
-def _servo_parallel(X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, task, obs, dt, n_sub, min_elev):
+def _servo_parallel(X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, task, obs, dt, n_sub, min_elev,
+                    noise, hist_meas, hist_cmd):
     for i in nb.prange(X.shape[0]):
         if Z[i, Z_ACTIVE] != 0:
-            _servo_one(i, X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, task, obs, dt, n_sub, min_elev)
+            _servo_one(i, X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, task, obs, dt, n_sub, min_elev,
+                       noise, hist_meas, hist_cmd)
 
 
 #: Batch size from which :func:`servo_steps` uses the multi-threaded kernel.
 PARALLEL_THRESHOLD = 512
 
 
-def servo_steps(X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, task, obs, dt, n_sub, min_elev) -> None:
+def servo_steps(X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, task, obs, dt, n_sub, min_elev,
+                noise, hist_meas, hist_cmd) -> None:
     """Advance a batch of ``N`` robots by ``n_sub`` plant steps (and one agent step) in place.
 
     The batch lives in two packed arrays so that a call costs few argument
@@ -600,6 +661,18 @@ def servo_steps(X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, task
         obs: out (N, 22) float32 observation (layout in ``envs/core.py``).
         dt: plant step, s; n_sub: plant steps per call.
         min_elev: singularity threshold on the smallest leg elevation.
+        noise: standard normal draws (N, n_sub, 9) for the measured position,
+            velocity and the actuator force, scaled by ``X_SIG*``; shape (N, 0, 9)
+            when the loop is noise-free.
+        hist_meas: (N, H, 6) ring buffer of measurements for a measurement delay of
+            ``Z_MDELAY < H`` plant steps; hist_cmd: (N, H', 3) the same for commands.
+
+    The servo loop at each plant step: the controller measures the state (plus
+    noise, through the optional first-order low-pass filter
+    ``y += alpha (y_meas - y)``, ``Z_MDELAY`` steps late), its command plus the
+    residual reaches the actuator ``Z_ADELAY`` steps late, plus actuator noise,
+    through the optional first-order lag ``tau`` (``X_LAG``), saturated.
     """
     fn = _servo_parallel if X.shape[0] >= PARALLEL_THRESHOLD else _servo_serial
-    fn(X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, task, obs, dt, n_sub, min_elev)
+    fn(X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, task, obs, dt, n_sub, min_elev,
+       noise, hist_meas, hist_cmd)

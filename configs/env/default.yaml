@@ -20,3 +20,12 @@ obs_noise_position: 0.0      # m, std of the agent's position measurement noise
 obs_noise_velocity: 0.0      # m/s
 action_delay: 0              # agent steps
 min_elevation: 0.1           # singularity threshold on the smallest leg elevation (sine of the link angle)
+# servo-loop perturbations (what the baseline controller measures and what the actuator does)
+meas_noise_position: 0.0     # m, std of the controller's position measurement noise (per plant step)
+meas_noise_velocity: 0.0     # m/s
+meas_filter_cutoff: 0.0      # Hz, first-order low-pass filter on the measurement; 0 = off
+meas_delay: 0.0              # s, measurement delay (rounded to plant steps)
+command_delay: 0.0           # s, actuator command delay (rounded to plant steps)
+actuator_noise: 0.0          # N, std of additive actuator force noise (per plant step)
+actuator_lag: 0.0            # s, first-order actuator response time constant; 0 = ideal
+pushes: null                 # e.g. {count: 3, force: 5.0, duration: 0.1}: random platform pushes (N, s) per episode

@@ -49,6 +49,14 @@ class EnvConfig:
     obs_noise_velocity: float = 0.0
     action_delay: int = 0
     min_elevation: float = 0.1
+    meas_noise_position: float = 0.0
+    meas_noise_velocity: float = 0.0
+    meas_filter_cutoff: float = 0.0
+    meas_delay: float = 0.0
+    command_delay: float = 0.0
+    actuator_noise: float = 0.0
+    actuator_lag: float = 0.0
+    pushes: Mapping[str, float] | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "params", RobotParams.coerce(self.params))
@@ -97,6 +105,23 @@ class EnvConfig:
             raise ConfigError(f"action_delay must be an integer number of agent steps in [0, 100], got {self.action_delay!r}")
         if not (isinstance(self.min_elevation, (int, float)) and 0.0 <= self.min_elevation < 1.0):
             raise ConfigError(f"min_elevation must be in [0, 1), got {self.min_elevation!r}")
+        for name in ("meas_noise_position", "meas_noise_velocity", "meas_filter_cutoff", "actuator_noise", "actuator_lag"):
+            self._nonneg(name)
+        for name in ("meas_delay", "command_delay"):
+            self._nonneg(name)
+            if getattr(self, name) > 1.0:
+                raise ConfigError(f"{name} must be at most 1 s, got {getattr(self, name)!r}")
+        if self.pushes is not None:
+            if not isinstance(self.pushes, Mapping):
+                raise ConfigError(f"pushes must be a mapping like {{count: 3, force: 5.0, duration: 0.1}}, got {self.pushes!r}")
+            check_keys(self.pushes.keys(), ("count", "force", "duration"), "pushes")
+            c = self.pushes.get("count", 3)
+            if isinstance(c, bool) or not isinstance(c, int) or not 0 <= c <= 100:
+                raise ConfigError(f"pushes['count'] must be an integer in [0, 100], got {c!r}")
+            for k, default in (("force", 5.0), ("duration", 0.1)):
+                v = self.pushes.get(k, default)
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                    raise ConfigError(f"pushes[{k!r}] must be a finite number >= 0, got {v!r}")
         if self.randomize is not None:
             if not isinstance(self.randomize, Mapping):
                 raise ConfigError(f"randomize must map parameter names to fractions, got {self.randomize!r}")
@@ -138,6 +163,21 @@ class EnvConfig:
         if self.baseline is None:
             return float(min(self.params.force_limit, 100.0))
         return 10.0
+
+    @property
+    def meas_delay_steps(self) -> int:
+        """Measurement delay in plant steps."""
+        return int(round(self.meas_delay * self.sim_freq))
+
+    @property
+    def command_delay_steps(self) -> int:
+        """Command (actuator) delay in plant steps."""
+        return int(round(self.command_delay * self.sim_freq))
+
+    @property
+    def loop_noise(self) -> bool:
+        """Whether the servo loop draws noise (measurement or actuator)."""
+        return self.meas_noise_position > 0 or self.meas_noise_velocity > 0 or self.actuator_noise > 0
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:

@@ -145,12 +145,38 @@ class TrackingCore:
         self.term = Z[:, S.Z_TERM]
         self.trunc = Z[:, S.Z_TRUNC]
         self.delay_buf = np.zeros((config.action_delay, n, 3))
+        # servo-loop perturbations (see pdr_gym.servo.servo_steps)
+        X[:, S.X_SIGP] = config.meas_noise_position
+        X[:, S.X_SIGV] = config.meas_noise_velocity
+        X[:, S.X_SIGA] = config.actuator_noise
+        X[:, S.X_LAG] = config.actuator_lag
+        fc = config.meas_filter_cutoff
+        X[:, S.X_FALPHA] = 1.0 - np.exp(-2.0 * np.pi * fc * config.dt) if fc > 0 else 0.0
+        Z[:, S.Z_MDELAY] = config.meas_delay_steps
+        Z[:, S.Z_ADELAY] = config.command_delay_steps
+        self.hist_meas = np.zeros((n, config.meas_delay_steps + 1, 6))
+        self.hist_cmd = np.zeros((n, config.command_delay_steps + 1, 3))
+        self._no_noise = np.zeros((n, 0, 9))
+        pu = dict(config.pushes or {})
+        self.n_pushes = int(pu.get("count", 3)) if config.pushes is not None else 0
+        self.push_force = float(pu.get("force", 5.0))
+        self.push_duration = float(pu.get("duration", 0.1))
+        self.push_sched = np.zeros((n, max(self.n_pushes, 1), 5))  # start (s), end (s), Fx, Fy, Fz (N)
         self.obs = np.zeros((n, OBS_DIM), dtype=np.float32)
         self._task = servo.pack_task(config.error_scale, config.action_cost, config.max_step_cost, OBS_CLIP,
                                      POS_SCALE, VEL_SCALE, ACC_SCALE, FORCE_SCALE,
                                      config.integrator, config.integrator_substeps)
         self._paper: ViaPointTrajectory | None = None
         self._seed_cursor = 0
+        self._fallback_rng = np.random.default_rng(0)
+        needs_kernel = (config.loop_noise or config.meas_filter_cutoff > 0 or config.meas_delay_steps > 0
+                        or config.command_delay_steps > 0 or config.actuator_lag > 0)
+        if needs_kernel and not self.compiled:
+            raise ConfigError(
+                "servo-loop perturbations (meas_noise_*, meas_filter_cutoff, meas_delay, command_delay, actuator_noise, "
+                "actuator_lag) need a built-in baseline (fuzzy, pd, computed_torque or None); a custom Controller "
+                "runs on the generic Python path, which does not model them"
+            )
 
     # ------------------------------------------------------------------ reset
     def _trajectory(self, rng: np.random.Generator, params: RobotParams, options: Mapping[str, Any]) -> ViaPointTrajectory:
@@ -215,6 +241,18 @@ class TrackingCore:
             if self.delay_buf.shape[0]:
                 self.delay_buf[:, i] = 0.0
             self.status[i] = servo.STATUS_OK
+            self.hist_meas[i] = np.concatenate([self.d[i], self.v[i]])
+            self.hist_cmd[i] = 0.0
+            self.X[i, servo.X_QACT:servo.X_QACT + 3] = 0.0
+            self.X[i, servo.X_FILT:servo.X_FILT + 6] = np.concatenate([self.d[i], self.v[i]])
+            self.Z[i, servo.Z_HEAD] = 0
+            if self.n_pushes:
+                starts = np.sort(rng.uniform(0.0, max(traj.duration - self.push_duration, 0.0), self.n_pushes))
+                direction = rng.standard_normal((self.n_pushes, 3))
+                direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+                self.push_sched[i, :, 0] = starts
+                self.push_sched[i, :, 1] = starts + self.push_duration
+                self.push_sched[i, :, 2:] = self.push_force * direction
             self.sq_err[i] = 0.0
             self.max_err[i] = 0.0
             self.sq_force[i] = 0.0
@@ -272,11 +310,17 @@ class TrackingCore:
         self.residual[:] = res
         self.action[:] = a
         all_stepping = bool(stepping.all())
+        if self.n_pushes:
+            ps = self.push_sched
+            on = (self.t[:, None] >= ps[:, :, 0]) & (self.t[:, None] < ps[:, :, 1])
+            self.push[:] = np.einsum("np,npk->nk", on.astype(np.float64), ps[:, :, 2:])
         if self.compiled:
             self.active[:] = stepping
             cid, gains, fz_in, fz_out = self._ctrl
+            noise = self._draw_loop_noise(rngs, noise_rng) if cfg.loop_noise else self._no_noise
             servo.servo_steps(self.X, self.Z, self.plant, self.model, cid, gains, fz_in, fz_out,
-                              self.via, self.knots, self._task, self.obs, cfg.dt, cfg.n_sub, cfg.min_elevation)
+                              self.via, self.knots, self._task, self.obs, cfg.dt, cfg.n_sub, cfg.min_elevation,
+                              noise, self.hist_meas, self.hist_cmd)
         else:
             idx = np.flatnonzero(stepping)
             self._step_generic(idx)
@@ -297,6 +341,14 @@ class TrackingCore:
         if all_stepping:
             return self.reward.copy(), term, trunc
         return np.where(stepping, self.reward, 0.0), term & stepping, trunc & stepping
+
+    def _draw_loop_noise(self, rngs: Sequence[np.random.Generator] | None, noise_rng: np.random.Generator | None) -> Array:
+        """Standard normal draws (N, n_sub, 9) for the servo loop's measurement and actuator noise."""
+        shape = (self.cfg.n_sub, 9)
+        if noise_rng is not None or rngs is None:
+            g = noise_rng if noise_rng is not None else self._fallback_rng
+            return g.standard_normal((self.n,) + shape)
+        return np.stack([rngs[i].standard_normal(shape) for i in range(self.n)])
 
     def _step_generic(self, idx: NDArray[np.integer]) -> None:
         """Python servo loop with the numpy model, for user controllers."""
