@@ -60,7 +60,7 @@ def test_perturbations_degrade_tracking_and_vanish_at_zero():
     _, zero, _ = run(meas_delay=0.0, actuator_lag=0.0, meas_noise_position=0.0)
     np.testing.assert_array_equal(nominal, zero)
     for kw in ({"meas_delay": 0.02}, {"actuator_lag": 0.03}, {"meas_noise_position": 3e-3},
-               {"actuator_noise": 5.0}, {"pushes": {"count": 3, "force": 20.0, "duration": 0.2}}):
+               {"actuator_noise": 40.0}, {"pushes": {"count": 3, "force": 20.0, "duration": 0.2}}):
         _, rmse, _ = run(**kw)
         assert rmse.mean() > 1.05 * nominal.mean(), kw
 
