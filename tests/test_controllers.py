@@ -60,11 +60,11 @@ def test_classical_baselines_track_the_paper_trajectory():
 def test_computed_torque_with_wrong_model_is_worse():
     good, _ = paper_metrics("computed_torque")
     bad_model = RobotParams(m_MP=0.6, viscous_friction=10.0)
-    from pdr_gym.envs.core import make_baseline
-
-    ct = make_baseline("computed_torque", None, bad_model)
-    bad, _ = paper_metrics(ct)
+    bad, _ = paper_metrics("computed_torque", model_params=bad_model)
     assert np.all(bad > 2 * good)
+    # and the same mismatch seen from the plant side: heavier platform, nominal model
+    bad_plant, _ = paper_metrics("computed_torque", params=RobotParams(m_MP=0.0), model_params=RobotParams())
+    assert np.all(bad_plant > 2 * good)
 
 
 def test_pd_holds_the_home_pose_with_gravity_compensation():

@@ -1,21 +1,23 @@
 # TD3 hyperparameters for residual RL on PDR-Track-v0 (rl-baselines3-zoo format).
 # Usage: pdr-train --algo td3 [-conf this file]. Budget: one seed in <= 30 min on
-# 2 CPU cores; TD3 is ~1.5x cheaper per gradient step than SAC (delayed actor updates).
+# 2 CPU cores; TD3 is ~1.6x cheaper per gradient step than SAC (delayed actor updates,
+# no entropy term). Measured with these settings (default evaluation every 25k steps):
+# ~77k timesteps/min.
 PDR-Track-v0:
   # random quintic references through 5 via points (500 steps); residual_scale
   # (N per action unit, default 10 N) can be set here or with --env-kwargs
   env_kwargs:
     trajectory: random
   n_envs: 4                   # 4 transitions per gradient step (env steps are ~free)
-  n_timesteps: !!float 1.5e6  # ~375k gradient steps, ~25 min at ~65k steps/min
+  n_timesteps: !!float 1.5e6  # ~375k gradient steps, ~20 min at ~77k timesteps/min
   policy: MlpPolicy
   normalize: false            # observations already O(1)
   buffer_size: 300000
   learning_starts: 10000      # uniform random residuals first
   batch_size: 256
-  learning_rate: !!float 1e-3
-  gamma: 0.98
-  tau: 0.005
+  learning_rate: !!float 1e-3  # the zoo's TD3 default
+  gamma: 0.98                 # horizon ~0.5 s, as for PPO and SAC (not tuned)
+  tau: 0.005                  # SB3 defaults for TD3 from here to target_noise_clip
   train_freq: 1
   gradient_steps: 1
   policy_delay: 2

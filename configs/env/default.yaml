@@ -1,6 +1,7 @@
 # PDR-Track-v0 options (pdr_gym.envs.config.EnvConfig); these are the defaults of gym.make("PDR-Track-v0").
 # Load with EnvConfig.from_yaml("configs/env/default.yaml", **overrides). SI units.
 params: null                 # RobotParams fields, a YAML path, or null for the paper's robot (configs/robot/paper.yaml)
+model_params: null           # the baseline's model of the robot (PD, computed torque); null: the same as params
 baseline: fuzzy              # fuzzy | pd | computed_torque | null (plain RL on forces)
 baseline_kwargs: null        # the baseline's options, as in configs/controllers/<name>.yaml
 trajectory: paper            # paper (Table 1) | random (seeded random via points)

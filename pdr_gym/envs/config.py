@@ -30,6 +30,7 @@ class EnvConfig:
     """
 
     params: RobotParams | Mapping[str, Any] | str | None = field(default_factory=RobotParams)
+    model_params: RobotParams | Mapping[str, Any] | str | None = None
     baseline: str | Controller | None = "fuzzy"
     baseline_kwargs: Mapping[str, Any] | None = None
     trajectory: str = "paper"
@@ -60,6 +61,8 @@ class EnvConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "params", RobotParams.coerce(self.params))
+        if self.model_params is not None:
+            object.__setattr__(self, "model_params", RobotParams.coerce(self.model_params))
         b = self.baseline
         if not (b is None or isinstance(b, Controller) or b in BASELINES):
             raise ConfigError(
@@ -141,6 +144,11 @@ class EnvConfig:
             raise ConfigError(f"{name} must be a finite number >= 0, got {v!r}")
 
     # ------------------------------------------------------------------
+    @property
+    def controller_model(self) -> RobotParams:
+        """The baseline's model of the robot: ``model_params``, or the plant's ``params``."""
+        return self.model_params if self.model_params is not None else self.params  # type: ignore[return-value]
+
     @property
     def n_sub(self) -> int:
         """Plant steps per agent step."""

@@ -97,7 +97,7 @@ class TrackingCore:
         self.n = int(num_envs)
         self.cfg = config
         p = config.params
-        self.baseline = make_baseline(config.baseline, config.baseline_kwargs, p)
+        self.baseline = make_baseline(config.baseline, config.baseline_kwargs, config.controller_model)
         try:
             cid, gains, fz_in, fz_out, model_row = servo.pack_controller(self.baseline)
             self.compiled = True
