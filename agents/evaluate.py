@@ -29,29 +29,13 @@ CONTROLLER_CHOICES = ("fuzzy", "pd", "computed_torque")
 
 
 def parse_env_kwargs(items: list[str] | None) -> dict[str, Any]:
-    """Parse rl-zoo style ``key:value`` pairs (values read as YAML), or one YAML/JSON mapping."""
-    import yaml
+    """rl-zoo style ``key:value`` pairs (values read as YAML), or one YAML/JSON mapping (see agents.common)."""
+    from agents.common import parse_env_kwargs as _parse
 
-    out: dict[str, Any] = {}
-    for item in items or []:
-        item = item.strip()
-        if item.startswith("{"):
-            try:
-                d = yaml.safe_load(item)
-            except yaml.YAMLError as exc:
-                raise PDRError(f"--env-kwargs {item!r} is not a valid mapping: {exc}") from None
-            if not isinstance(d, dict):
-                raise PDRError(f"--env-kwargs {item!r} must be a mapping")
-            out.update(d)
-            continue
-        if ":" not in item:
-            raise PDRError(f"--env-kwargs entries must be key:value, got {item!r}")
-        key, value = item.split(":", 1)
-        try:
-            out[key.strip()] = yaml.safe_load(value) if value.strip() not in ("None", "none") else None
-        except yaml.YAMLError as exc:
-            raise PDRError(f"--env-kwargs {key}: cannot parse value {value!r}: {exc}") from None
-    return out
+    try:
+        return _parse(list(items or []))
+    except ValueError as exc:
+        raise PDRError(f"--env-kwargs: {exc}") from None
 
 
 def _table(rows: list[tuple[str, dict[str, Any]]], title: str) -> str:

@@ -193,17 +193,18 @@ def load_agent(path: str | os.PathLike[str], algo: str | None = None, device: st
             f"--model {str(p)!r} was trained for observation shape {model.observation_space.shape} and action shape "
             f"{model.action_space.shape}; PDR-Track-v0 has ({OBS_DIM},) and (3,)"
         )
+    from agents.common import companion_paths
+
     obs_rms = None
     clip_obs = 10.0
-    for cand in (p.parent / "vecnormalize.pkl", p.with_name(p.stem.replace("rl_model_", "rl_model_vecnormalize_") + ".pkl")):
-        if cand.is_file():
-            import pickle
+    stats, _ = companion_paths(p)  # best_model -> best_model_vecnormalize.pkl, checkpoints -> theirs
+    if stats.is_file():
+        import pickle
 
-            with cand.open("rb") as fh:
-                vn = pickle.load(fh)
-            obs_rms = vn.obs_rms if getattr(vn, "norm_obs", True) else None
-            clip_obs = float(getattr(vn, "clip_obs", 10.0))
-            break
+        with stats.open("rb") as fh:
+            vn = pickle.load(fh)
+        obs_rms = vn.obs_rms if getattr(vn, "norm_obs", True) else None
+        clip_obs = float(getattr(vn, "clip_obs", 10.0))
     return AgentPolicy(model, obs_rms, clip_obs), env_kwargs
 
 

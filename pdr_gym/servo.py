@@ -59,14 +59,14 @@ __all__ = [
 # --------------------------------------------------------------------- packing
 _RHO, _L, _LOFF, _MC, _MP, _G, _B, _FC, _VEPS, _FMAX, _DMIN, _DMAX = range(12)
 N_PARAMS = 12
-_T_ERR, _T_ACT, _T_MAXC, _T_CLIP, _T_POS, _T_VEL, _T_ACC, _T_FORCE, _T_METHOD, _T_NINT = range(10)
+_T_ERR, _T_ACT, _T_MAXC, _T_PEN, _T_CLIP, _T_POS, _T_VEL, _T_ACC, _T_FORCE, _T_METHOD, _T_NINT = range(11)
 
 
-def pack_task(error_scale: float, action_cost: float, max_step_cost: float, obs_clip: float,
+def pack_task(error_scale: float, action_cost: float, max_step_cost: float, termination_penalty: float, obs_clip: float,
               pos_scale: float, vel_scale: float, acc_scale: float, force_scale: float,
               integrator: str = "rk4", integrator_substeps: int = 1) -> NDArray[np.float64]:
     """The task's constants for the kernel: reward and observation scales (SI), the integrator."""
-    return np.array([error_scale, action_cost, max_step_cost, obs_clip, pos_scale, vel_scale, acc_scale,
+    return np.array([error_scale, action_cost, max_step_cost, termination_penalty, obs_clip, pos_scale, vel_scale, acc_scale,
                      force_scale, float(METHODS[integrator]), float(integrator_substeps)])
 
 
@@ -579,10 +579,7 @@ def _servo_one(i, X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, ta
     rew = -cost - act_cost * (a0 * a0 + a1 * a1 + a2 * a2) / 3.0
     te = st != STATUS_OK
     if te:
-        remaining = z[Z_MAXSTEPS] - n
-        if remaining < 0:
-            remaining = 0
-        rew -= max_cost * (remaining + 1)
+        rew -= task[_T_PEN]
     x[X_REW] = rew
     z[Z_TERM] = 1 if te else 0
     z[Z_TRUNC] = 1 if (n >= z[Z_MAXSTEPS] and not te) else 0

@@ -160,7 +160,7 @@ def test_leaving_the_joint_limits_terminates_with_a_reason_and_no_nan():
         if term:
             break
     assert term and info["termination_reason"] == "joint_limit"
-    assert r < -100  # failing is charged for the steps not run
+    assert r <= -500  # failing is charged the termination penalty
     with pytest.raises(RuntimeError, match="reset"):
         e.step(np.zeros(3, np.float32))
 

@@ -99,11 +99,12 @@ def test_train_checkpoint_eval_config_and_resume(tmp_path, algo):
 
     config = yaml.safe_load((run / "config.yml").read_text())
     section, meta = config[ENV], config["run"]
+    assert config["algo"] == algo and config["seed"] == 3 and config["env"] == ENV
     assert section["batch_size"] == 32 and section["gamma"] == 0.97 and section["n_envs"] == 2
     assert section["n_timesteps"] == TINY[algo]["n_timesteps"]  # from the file: no -n given
     assert "learning_rate" in section  # SB3 defaults recorded too: fully resolved
     assert section["env_kwargs"] == {"trajectory": "random", "n_via_points": 1}  # CLI over the file
-    assert meta["seed"] == 3 and meta["algo"] == algo and meta["residual_init"] == "zero"
+    assert config["env_kwargs"] == section["env_kwargs"] and meta["residual_init"] == "zero"
     assert meta["versions"]["stable_baselines3"] and meta["versions"]["torch"]
 
     first = ALGOS[algo].load(final, device="cpu")
@@ -126,6 +127,29 @@ def test_train_checkpoint_eval_config_and_resume(tmp_path, algo):
         second.load_replay_buffer(run2 / "replay_buffer.pkl")
         first.load_replay_buffer(run / "replay_buffer.pkl")
         assert second.replay_buffer.size() == first.replay_buffer.size() + 64 // 2
+
+
+def test_same_seed_same_agent(tmp_path):
+    log = tmp_path / "logs"
+    args = ["--algo", "ppo", "-conf", str(write_conf(tmp_path, "ppo")), "-f", str(log), "--verbose", "0",
+            "--eval-freq", "-1", *SHORT_EPISODES]
+    assert main([*args, "--seed", "5"]) == 0 and main([*args, "--seed", "5"]) == 0 and main([*args, "--seed", "6"]) == 0
+    a, b, c = (ALGOS["ppo"].load(run / f"{ENV}.zip", device="cpu").policy.state_dict() for run in run_dirs(log, "ppo"))
+    assert all(np.array_equal(a[k].numpy(), b[k].numpy()) for k in a)
+    assert not all(np.array_equal(a[k].numpy(), c[k].numpy()) for k in a)
+
+
+def test_resume_errors_are_named(tmp_path, capsys):
+    log = tmp_path / "logs"
+    args = ["-f", str(log), "--verbose", "0", "--eval-freq", "-1", *SHORT_EPISODES]
+    assert main(["--algo", "ppo", "-i", str(tmp_path / "missing.zip"), *args]) == 2
+    assert "--trained-agent" in capsys.readouterr().err
+    assert main(["--algo", "td3", "-conf", str(write_conf(tmp_path, "td3", n_timesteps=100)), *args]) == 0
+    saved = run_dirs(log, "td3")[0] / f"{ENV}.zip"
+    assert main(["--algo", "ppo", "-conf", str(write_conf(tmp_path, "ppo")), "-i", str(saved), *args]) == 2
+    err = capsys.readouterr().err
+    assert "--trained-agent" in err and str(saved) in err
+    assert not (log / "ppo").exists() or not list((log / "ppo").iterdir())  # no half-made run left
 
 
 def test_keyboard_interrupt_saves_everything(tmp_path, monkeypatch, capsys):

@@ -15,7 +15,8 @@ integrator_substeps: 1       # integrator steps per plant (controller) step
 residual_scale: null         # N per action unit; null: 10 N with a baseline, the force limit without
 error_scale: 0.005           # m, tracking error that costs 1 per step
 action_cost: 0.01            # weight of mean(action^2)
-max_step_cost: 10.0          # cap of the per-step tracking cost; also charged per step lost to a termination
+max_step_cost: 10.0          # cap of the per-step tracking cost
+termination_penalty: 500.0   # charged once on termination: max_step_cost / (1 - 0.98), so failing never pays
 randomize: null              # e.g. {m_MP: 0.3, viscous_friction: 0.2}: uniform +-fraction per episode
 obs_noise_position: 0.0      # m, std of the agent's position measurement noise
 obs_noise_velocity: 0.0      # m/s

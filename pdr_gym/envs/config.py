@@ -45,6 +45,7 @@ class EnvConfig:
     error_scale: float = 0.005
     action_cost: float = 0.01
     max_step_cost: float = 10.0
+    termination_penalty: float = 500.0
     randomize: Mapping[str, float] | None = None
     obs_noise_position: float = 0.0
     obs_noise_velocity: float = 0.0
@@ -102,6 +103,7 @@ class EnvConfig:
         self._positive("error_scale", "m")
         self._nonneg("action_cost")
         self._positive("max_step_cost", "")
+        self._nonneg("termination_penalty")
         self._nonneg("obs_noise_position")
         self._nonneg("obs_noise_velocity")
         if isinstance(self.action_delay, bool) or not isinstance(self.action_delay, int) or not 0 <= self.action_delay <= 100:

@@ -163,7 +163,8 @@ class TrackingCore:
         self.push_duration = float(pu.get("duration", 0.1))
         self.push_sched = np.zeros((n, max(self.n_pushes, 1), 5))  # start (s), end (s), Fx, Fy, Fz (N)
         self.obs = np.zeros((n, OBS_DIM), dtype=np.float32)
-        self._task = servo.pack_task(config.error_scale, config.action_cost, config.max_step_cost, OBS_CLIP,
+        self._task = servo.pack_task(config.error_scale, config.action_cost, config.max_step_cost,
+                                     config.termination_penalty, OBS_CLIP,
                                      POS_SCALE, VEL_SCALE, ACC_SCALE, FORCE_SCALE,
                                      config.integrator, config.integrator_substeps)
         self._paper: ViaPointTrajectory | None = None
@@ -328,9 +329,7 @@ class TrackingCore:
             cost = np.minimum(np.mean(self.sq_err[idx], axis=1) / cfg.n_sub / cfg.error_scale**2, cfg.max_step_cost)
             rew = -cost - cfg.action_cost * np.mean(a[idx] ** 2, axis=1)
             te = self.status[idx] != servo.STATUS_OK
-            # a failure must never pay: charge the worst step cost for every step left
-            remaining = np.maximum(self.max_steps[idx] - self.steps[idx], 0)
-            self.reward[idx] = np.where(te, rew - cfg.max_step_cost * (remaining + 1), rew)
+            self.reward[idx] = np.where(te, rew - cfg.termination_penalty, rew)
             self.term[idx] = te
             self.trunc[idx] = (self.steps[idx] >= self.max_steps[idx]) & ~te
             self._write_obs(idx)
@@ -341,6 +340,10 @@ class TrackingCore:
         if all_stepping:
             return self.reward.copy(), term, trunc
         return np.where(stepping, self.reward, 0.0), term & stepping, trunc & stepping
+
+    def rewind_trajectory_seeds(self) -> None:
+        """Start ``trajectory_seeds`` from its first seed again (on a seeded reset)."""
+        self._seed_cursor = 0
 
     def _draw_loop_noise(self, rngs: Sequence[np.random.Generator] | None, noise_rng: np.random.Generator | None) -> Array:
         """Standard normal draws (N, n_sub, 9) for the servo loop's measurement and actuator noise."""

@@ -86,9 +86,10 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         r = -min(mean(e^2) / error_scale^2, max_step_cost) - action_cost * mean(a^2)
 
     ``error_scale = 5 mm``, ``action_cost = 0.01``, ``max_step_cost = 10``. The fuzzy
-    baseline earns about -0.05 per step on the paper trajectory. A terminated
-    episode is charged ``max_step_cost`` for every step it did not run, so failing
-    never pays.
+    baseline earns about -0.05 per step on the paper trajectory. A terminating step
+    is charged ``termination_penalty`` = 500, the discounted cost of
+    ``max_step_cost`` forever at gamma = 0.98 (``max_step_cost / (1 - gamma)``), so
+    failing never pays for an agent that discounts at gamma >= 0.98.
 
     ## Starting State
 
@@ -120,7 +121,7 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     ``baseline_kwargs``, ``trajectory`` ("paper" or "random"), ``n_via_points``
     (5), ``segment_time`` (1.0 s), ``sim_freq`` (1000 Hz), ``control_freq``
     (100 Hz), ``residual_scale`` (N), ``error_scale`` (m), ``action_cost``,
-    ``max_step_cost``, ``randomize`` (e.g. ``{"m_MP": 0.3, "viscous_friction":
+    ``max_step_cost``, ``termination_penalty`` (N/A units, reward), ``randomize`` (e.g. ``{"m_MP": 0.3, "viscous_friction":
     0.2}``: uniform +-30 %, +-20 % per episode), ``obs_noise_position`` (m),
     ``obs_noise_velocity`` (m/s), ``action_delay`` (agent steps),
     ``min_elevation``, ``render_mode``.
@@ -149,6 +150,8 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     # ------------------------------------------------------------------ API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):  # type: ignore[override]
         super().reset(seed=seed)
+        if seed is not None:
+            self.core.rewind_trajectory_seeds()
         self.core.reset_envs([0], [self.np_random], options)
         self._needs_reset = False
         self._trail = []

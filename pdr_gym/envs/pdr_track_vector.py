@@ -82,6 +82,8 @@ class PDRTrackVectorEnv(VectorEnv):
         # the same generator a single env gets from gymnasium.utils.seeding.np_random(seed)
         self._rngs = [seeding.np_random(s)[0] for s in seeds]
         self._noise_rng = seeding.np_random(None if seed is None else int(seeds[0] or 0) + 7919)[0]
+        if seed is not None:
+            self.core.rewind_trajectory_seeds()
         self.core.reset_envs(self._all, self._rngs, options)
         self._prev_done[:] = False
         self._reset_called = True

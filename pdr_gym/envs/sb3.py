@@ -55,6 +55,7 @@ class PDRTrackSB3VecEnv(VecEnv):
     def reset(self):  # type: ignore[override]
         if self._seed is not None:
             self._rngs = [seeding.np_random(self._seed + i)[0] for i in range(self.num_envs)]
+            self.core.rewind_trajectory_seeds()
             self._seed = None  # as SB3: the seed applies to the next reset only
         self.core.reset_envs(self._all, self._rngs, None)
         self.reset_infos = [{} for _ in range(self.num_envs)]
