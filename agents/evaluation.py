@@ -11,7 +11,6 @@ from __future__ import annotations
 import os
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -19,10 +18,10 @@ from numpy.typing import NDArray
 
 from pdr_gym.envs.config import EnvConfig
 from pdr_gym.envs.core import TrackingCore, heldout_seeds
-from pdr_gym.errors import ConfigError
+from pdr_gym.pretrained import ResidualPolicy, load_model
 from pdr_gym.servo import STATUS_NAMES
 
-__all__ = ["EpisodeBatch", "Policy", "run_episodes", "summarize", "load_agent", "AgentPolicy"]
+__all__ = ["EpisodeBatch", "Policy", "run_episodes", "summarize", "load_agent"]
 
 Array = NDArray[np.float64]
 #: A policy maps a batch of observations (N, 22) to actions (N, 3) in [-1, 1].
@@ -143,69 +142,10 @@ def summarize(batch: EpisodeBatch) -> dict[str, Any]:
     return out
 
 
-class AgentPolicy:
-    """A trained SB3 model as a :data:`Policy` (deterministic), with its VecNormalize statistics."""
-
-    def __init__(self, model: Any, obs_rms: Any | None = None, clip_obs: float = 10.0, epsilon: float = 1e-8) -> None:
-        self.model = model
-        self.obs_rms = obs_rms
-        self.clip_obs = clip_obs
-        self.epsilon = epsilon
-
-    def __call__(self, obs: NDArray[np.float32]) -> NDArray[np.floating]:
-        if self.obs_rms is not None:
-            obs = np.clip((obs - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.epsilon), -self.clip_obs, self.clip_obs)
-        action, _ = self.model.predict(obs.astype(np.float32), deterministic=True)
-        return action
-
-
-def load_agent(path: str | os.PathLike[str], algo: str | None = None, device: str = "cpu") -> tuple[AgentPolicy, dict[str, Any]]:
-    """Load a trained model ``.zip`` and the env kwargs it was trained with.
-
-    Looks next to the model for ``config.yml`` (written by ``pdr-train``: ``algo``
-    and ``env_kwargs``) and ``vecnormalize.pkl``. Raises :class:`ConfigError` for a
-    missing file or a model whose observation space does not match the env's.
-    """
-    import yaml
-    from stable_baselines3 import PPO, SAC, TD3
-
-    p = Path(path)
-    if not p.is_file():
-        raise ConfigError(f"--model {str(p)!r}: file not found")
-    cfg_file = next((c for c in (p.parent / "config.yml", p.parent.parent / "config.yml") if c.is_file()), None)
-    conf: dict[str, Any] = {}
-    if cfg_file is not None:
-        with cfg_file.open() as fh:
-            conf = yaml.safe_load(fh) or {}
-    algo = (algo or conf.get("algo") or "").lower()
-    algos = {"ppo": PPO, "sac": SAC, "td3": TD3}
-    if algo not in algos:
-        raise ConfigError(f"cannot tell the algorithm of {str(p)!r}: pass --algo (one of {sorted(algos)})")
-    try:
-        model = algos[algo].load(str(p), device=device)
-    except Exception as exc:  # corrupted or not an SB3 file
-        raise ConfigError(f"--model {str(p)!r} could not be loaded as {algo.upper()}: {exc}") from None
-    env_kwargs = dict(conf.get("env_kwargs") or {})
-    from pdr_gym.envs.core import OBS_DIM
-
-    if tuple(model.observation_space.shape) != (OBS_DIM,) or tuple(model.action_space.shape) != (3,):
-        raise ConfigError(
-            f"--model {str(p)!r} was trained for observation shape {model.observation_space.shape} and action shape "
-            f"{model.action_space.shape}; PDR-Track-v0 has ({OBS_DIM},) and (3,)"
-        )
-    from agents.common import companion_paths
-
-    obs_rms = None
-    clip_obs = 10.0
-    stats, _ = companion_paths(p)  # best_model -> best_model_vecnormalize.pkl, checkpoints -> theirs
-    if stats.is_file():
-        import pickle
-
-        with stats.open("rb") as fh:
-            vn = pickle.load(fh)
-        obs_rms = vn.obs_rms if getattr(vn, "norm_obs", True) else None
-        clip_obs = float(getattr(vn, "clip_obs", 10.0))
-    return AgentPolicy(model, obs_rms, clip_obs), env_kwargs
+def load_agent(path: str | os.PathLike[str], algo: str | None = None, device: str = "cpu") -> tuple[ResidualPolicy, dict[str, Any]]:
+    """Load a trained model ``.zip`` and the env kwargs it was trained with (see :func:`pdr_gym.pretrained.load_model`)."""
+    policy = load_model(path, algo, device)
+    return policy, dict(policy.env_kwargs)
 
 
 def default_heldout(n: int) -> list[int]:

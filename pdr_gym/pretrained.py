@@ -1,0 +1,129 @@
+"""Trained residual policies: load an SB3 model with its observation statistics as a batched policy.
+
+``pdr_gym.pretrained.load()`` returns the residual PPO agent shipped with the
+package (trained by ``pdr-train --algo ppo`` on random trajectories, on top of
+the fuzzy baseline; see README "Results")::
+
+    import gymnasium as gym, pdr_gym
+    from pdr_gym.pretrained import load
+
+    policy = load()
+    env = gym.make("PDR-Track-v0", **policy.env_kwargs)
+    obs, _ = env.reset(seed=0)
+    obs, reward, terminated, truncated, info = env.step(policy(obs))
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pdr_gym.errors import ConfigError
+
+__all__ = ["ResidualPolicy", "load", "load_model", "PRETRAINED_DIR", "available"]
+
+#: Where the shipped models live (inside the installed package).
+PRETRAINED_DIR = Path(__file__).resolve().parent / "assets" / "pretrained"
+
+
+class ResidualPolicy:
+    """A trained SB3 model as a deterministic policy ``obs -> action`` (batched or single).
+
+    Applies the VecNormalize observation statistics the model was trained with.
+
+    Attributes:
+        model: the SB3 algorithm.
+        env_kwargs: the ``PDR-Track-v0`` options it was trained with (trajectory excluded).
+    """
+
+    def __init__(self, model: Any, env_kwargs: dict[str, Any], obs_rms: Any | None = None,
+                 clip_obs: float = 10.0, epsilon: float = 1e-8) -> None:
+        self.model = model
+        self.env_kwargs = env_kwargs
+        self.obs_rms = obs_rms
+        self.clip_obs = clip_obs
+        self.epsilon = epsilon
+
+    def __call__(self, obs: NDArray[np.floating]) -> NDArray[np.float32]:
+        obs = np.asarray(obs, dtype=np.float32)
+        if self.obs_rms is not None:
+            obs = np.clip((obs - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.epsilon),
+                          -self.clip_obs, self.clip_obs).astype(np.float32)
+        action, _ = self.model.predict(obs, deterministic=True)
+        return np.asarray(action, dtype=np.float32)
+
+
+def _stats_path(model_path: Path) -> Path:
+    """The VecNormalize file that belongs to a model file (pdr-train's names)."""
+    import re
+
+    stem = model_path.name[:-4] if model_path.name.endswith(".zip") else model_path.name
+    m = re.fullmatch(r"(.*)_(\d+)_steps", stem)
+    if m:
+        return model_path.parent / f"{m.group(1)}_vecnormalize_{m.group(2)}_steps.pkl"
+    if stem == "best_model":
+        return model_path.parent / "best_model_vecnormalize.pkl"
+    return model_path.parent / "vecnormalize.pkl"
+
+
+def load_model(path: str | os.PathLike[str], algo: str | None = None, device: str = "cpu") -> ResidualPolicy:
+    """Load a model ``.zip`` written by ``pdr-train`` (``config.yml`` beside it names the algorithm).
+
+    Raises:
+        ConfigError: missing file, unknown algorithm, or a model made for other spaces.
+    """
+    import yaml
+    from stable_baselines3 import PPO, SAC, TD3
+
+    from pdr_gym.envs.core import OBS_DIM
+
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"model file {str(p)!r} not found")
+    conf: dict[str, Any] = {}
+    for c in (p.parent / "config.yml", p.parent.parent / "config.yml"):
+        if c.is_file():
+            conf = yaml.safe_load(c.read_text()) or {}
+            break
+    algo = (algo or conf.get("algo") or "").lower()
+    algos = {"ppo": PPO, "sac": SAC, "td3": TD3}
+    if algo not in algos:
+        raise ConfigError(f"cannot tell the algorithm of {str(p)!r}: give algo= one of {sorted(algos)}")
+    try:
+        model = algos[algo].load(str(p), device=device)
+    except Exception as exc:  # not an SB3 file, or another algorithm's
+        raise ConfigError(f"model {str(p)!r} could not be loaded as {algo.upper()}: {exc}") from None
+    if tuple(model.observation_space.shape) != (OBS_DIM,) or tuple(model.action_space.shape) != (3,):
+        raise ConfigError(
+            f"model {str(p)!r} was trained for observation shape {model.observation_space.shape} and action "
+            f"shape {model.action_space.shape}; PDR-Track-v0 has ({OBS_DIM},) and (3,)"
+        )
+    env_kwargs = {k: v for k, v in dict(conf.get("env_kwargs") or {}).items() if k not in ("trajectory", "trajectory_seeds")}
+    obs_rms, clip_obs = None, 10.0
+    stats = _stats_path(p)
+    if stats.is_file():
+        with stats.open("rb") as fh:
+            vn = pickle.load(fh)
+        obs_rms = vn.obs_rms if getattr(vn, "norm_obs", True) else None
+        clip_obs = float(getattr(vn, "clip_obs", 10.0))
+    return ResidualPolicy(model, env_kwargs, obs_rms, clip_obs)
+
+
+def available() -> list[str]:
+    """Names of the shipped models."""
+    if not PRETRAINED_DIR.is_dir():
+        return []
+    return sorted(d.name for d in PRETRAINED_DIR.iterdir() if (d / "model.zip").is_file())
+
+
+def load(name: str = "ppo_residual", device: str = "cpu") -> ResidualPolicy:
+    """A shipped model by name (see :func:`available`)."""
+    folder = PRETRAINED_DIR / name
+    if not (folder / "model.zip").is_file():
+        raise ConfigError(f"no pretrained model {name!r}; available: {available()}")
+    return load_model(folder / "model.zip", device=device)

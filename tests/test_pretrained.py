@@ -1,0 +1,51 @@
+"""The shipped residual model loads in one line and beats the fuzzy baseline on the paper trajectory."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import pdr_gym  # noqa: F401
+from agents.evaluation import run_episodes
+from pdr_gym import ConfigError
+from pdr_gym.pretrained import available, load, load_model
+from test_controllers import FUZZY_PAPER_RMSE
+
+
+def test_shipped_model_beats_the_fuzzy_baseline_on_the_paper_trajectory():
+    assert "ppo_residual" in available()
+    policy = load()
+    batch = run_episodes(policy.env_kwargs, policy, None, "ppo_residual", record=False)
+    assert not batch.termination[0]
+    assert np.all(batch.rmse[0] < FUZZY_PAPER_RMSE)
+    assert batch.rmse[0].mean() < 0.6 * FUZZY_PAPER_RMSE.mean()  # measured: -69 %
+
+
+def test_shipped_model_drives_the_gymnasium_env():
+    policy = load()
+    env = gym.make("PDR-Track-v0", **policy.env_kwargs)
+    obs, _ = env.reset(seed=0)
+    a = policy(obs)
+    assert a.shape == (3,) and np.all(np.abs(a) <= 1)
+    obs, r, term, trunc, info = env.step(a)
+    assert np.all(np.isfinite(obs)) and not term
+
+
+def test_bad_model_files_give_clear_errors(tmp_path):
+    with pytest.raises(ConfigError, match="no pretrained model"):
+        load("nope")
+    with pytest.raises(ConfigError, match="not found"):
+        load_model(tmp_path / "missing.zip")
+    f = tmp_path / "junk.zip"
+    f.write_bytes(b"not a zip")
+    with pytest.raises(ConfigError, match="could not be loaded"):
+        load_model(f, algo="ppo")
+    with pytest.raises(ConfigError, match="algorithm"):
+        load_model(f)
+
+
+def test_model_for_another_observation_space_is_refused(tmp_path):
+    from stable_baselines3 import PPO
+
+    PPO("MlpPolicy", gym.make("Pendulum-v1"), n_steps=64).save(tmp_path / "pendulum.zip")
+    with pytest.raises(ConfigError, match="observation shape"):
+        load_model(tmp_path / "pendulum.zip", algo="ppo")
