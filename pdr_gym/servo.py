@@ -163,16 +163,17 @@ def _pose(p, d0, d1, d2):
     q2x = ny * a2z - nz * a2y
     q2y = nz * a2x - nx * a2z
     q2z = nx * a2y - ny * a2x
-    P0x = (b2 * q1x + b3 * q2x) / nn
-    P0y = (b2 * q1y + b3 * q2y) / nn
-    P0z = (b2 * q1z + b3 * q2z) / nn
+    inv_nn = 1.0 / nn
+    P0x = (b2 * q1x + b3 * q2x) * inv_nn
+    P0y = (b2 * q1y + b3 * q2y) * inv_nn
+    P0z = (b2 * q1z + b3 * q2z) * inv_nn
     ex, ey, ez = P0x - c0x, P0y - c0y, P0z - z0
     ne = nx * ex + ny * ey + nz * ez
     disc = ne * ne - nn * (ex * ex + ey * ey + ez * ez - Lk * Lk)
     if not disc > 0.0:
         return False, 0.0, 0.0, 0.0, (0.0,) * 9, 0.0, 0.0, 0.0
     sg = 1.0 if nz > 0.0 else -1.0
-    t = (-ne - sg * math.sqrt(disc)) / nn
+    t = (-ne - sg * math.sqrt(disc)) * inv_nn
     Px, Py, Pz = P0x + t * nx, P0y + t * ny, P0z + t * nz
     u0x, u0y, u0z = Px - c0x, Py - c0y, Pz - z0
     u1x, u1y, u1z = Px - c1x, Py - c1y, Pz - z1
@@ -195,10 +196,10 @@ def _pose(p, d0, d1, d2):
 
 @_jit
 def _dyn_terms(p, d0, d1, d2, v0, v1, v2):
-    """Returns ok, (J columns 9), (Jp^{-1} w)(3), Pdot(3), P(3), elevation."""
+    """Returns ok, (J columns 9), (Jp^{-1} w)(3), Pdot(3), P(3)."""
     ok, Px, Py, Pz, k, uz0, uz1, uz2 = _pose(p, d0, d1, d2)
     if not ok:
-        return False, (0.0,) * 9, (0.0,) * 3, (0.0,) * 3, (0.0,) * 3, 0.0
+        return False, (0.0,) * 9, (0.0,) * 3, (0.0,) * 3, (0.0,) * 3
     # J = Jp^{-1} diag(uz): column i = k_i * uz_i
     J = (k[0] * uz0, k[1] * uz0, k[2] * uz0, k[3] * uz1, k[4] * uz1, k[5] * uz1, k[6] * uz2, k[7] * uz2, k[8] * uz2)
     Pdx = J[0] * v0 + J[3] * v1 + J[6] * v2
@@ -209,8 +210,7 @@ def _dyn_terms(p, d0, d1, d2, v0, v1, v2):
     w1 = s - 2.0 * Pdz * v1 + v1 * v1
     w2 = s - 2.0 * Pdz * v2 + v2 * v2
     jw = (k[0] * w0 + k[3] * w1 + k[6] * w2, k[1] * w0 + k[4] * w1 + k[7] * w2, k[2] * w0 + k[5] * w1 + k[8] * w2)
-    elev = -max(uz0, max(uz1, uz2)) / p[_L]
-    return True, J, jw, (Pdx, Pdy, Pdz), (Px, Py, Pz), elev
+    return True, J, jw, (Pdx, Pdy, Pdz), (Px, Py, Pz)
 
 
 @_jit
@@ -224,7 +224,7 @@ def _friction(p, v):
 @_jit
 def _accel(p, d0, d1, d2, v0, v1, v2, Q0, Q1, Q2, Fx, Fy, Fz):
     """Plant acceleration with friction (Q already saturated). Returns ok, a0, a1, a2."""
-    ok, J, jw, _pd, _P, _e = _dyn_terms(p, d0, d1, d2, v0, v1, v2)
+    ok, J, jw, _pd, _P = _dyn_terms(p, d0, d1, d2, v0, v1, v2)
     if not ok:
         return False, 0.0, 0.0, 0.0
     m, M, g = p[_MC], p[_MP], p[_G]
@@ -257,7 +257,7 @@ def _accel(p, d0, d1, d2, v0, v1, v2, Q0, Q1, Q2, Fx, Fy, Fz):
 @_jit
 def _inverse_dynamics(p, d0, d1, d2, v0, v1, v2, a0, a1, a2):
     """Rigid-body Q for accelerations a; returns ok, Q0, Q1, Q2."""
-    ok, J, jw, _pd, _P, _e = _dyn_terms(p, d0, d1, d2, v0, v1, v2)
+    ok, J, jw, _pd, _P = _dyn_terms(p, d0, d1, d2, v0, v1, v2)
     if not ok:
         return False, 0.0, 0.0, 0.0
     m, M, g = p[_MC], p[_MP], p[_G]
