@@ -55,6 +55,7 @@ def run_episodes(
     name: str = "",
     record: bool = True,
     progress: bool = False,
+    seed: int = 1234,
 ) -> EpisodeBatch:
     """Run one episode per trajectory and collect histories and metrics.
 
@@ -66,6 +67,8 @@ def run_episodes(
         name: label for tables and plots.
         record: keep time histories (else only metrics).
         progress: show a progress bar over agent steps.
+        seed: episode ``i`` draws its randomness (noise, pushes, randomised
+            parameters) from ``default_rng(seed + i)``.
     """
     kw = dict(env_kwargs)
     if trajectory_seeds is not None:
@@ -77,7 +80,7 @@ def run_episodes(
         n = 1
     cfg = EnvConfig.from_kwargs(**kw)
     core = TrackingCore(n, cfg)
-    rngs = [np.random.default_rng(1234 + i) for i in range(n)]
+    rngs = [np.random.default_rng(seed + i) for i in range(n)]
     for i in range(n):
         core.reset_envs([i], rngs, {"trajectory_seed": seeds[i]} if seeds else None)
     T = int(core.max_steps.max())

@@ -222,7 +222,8 @@ class TrackingCore:
         for i in idx:
             rng = rngs[i]
             params = self._sample_params(rng)
-            traj = self._trajectory(rng, self.cfg.params, options)  # planned on the nominal model
+            # planned on the configured robot, before randomisation (only geometry and travel matter)
+            traj = self._trajectory(rng, self.cfg.params, options)
             k = traj.via_points.shape[0]
             self.via[i] = traj.via_points[-1]
             self.via[i, :k] = traj.via_points
