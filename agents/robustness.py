@@ -291,6 +291,17 @@ def run_point(env_kwargs: Mapping[str, Any], policy: Policy | None, trajectory_s
             "termination": list(b.termination)}
 
 
+def _display_path(path: str) -> str:
+    """``path`` relative to the repository (or the working directory) when it lies inside it."""
+    p = Path(path).resolve()
+    for root in (repo_configs_dir().parent, Path.cwd()):
+        try:
+            return str(p.relative_to(root.resolve()))
+        except ValueError:
+            continue
+    return str(path)
+
+
 # --------------------------------------------------------------------------- the cache
 class ResultCache:
     """Append-only JSON-lines file: one record per computed (controller, suite, grid point).
@@ -608,7 +619,7 @@ def _run(args: argparse.Namespace) -> int:
 
     report: dict[str, Any] = {
         "benchmark": PROG,
-        "config": str(args.conf),
+        "config": _display_path(args.conf),
         "config_data": conf,
         "success_threshold": threshold,
         "seed": seed,
