@@ -259,3 +259,17 @@ def test_default_yaml_equals_the_env_defaults():
 
     assert EnvConfig.from_yaml(repo_configs_dir() / "env" / "default.yaml") == EnvConfig()
     assert EnvConfig.from_yaml(repo_configs_dir() / "env" / "default.yaml", segment_time=2.0).segment_time == 2.0
+
+
+def test_record_video_wrapper_writes_a_video(tmp_path):
+    env = gym.wrappers.RecordVideo(
+        gym.make("PDR-Track-v0", render_mode="rgb_array", trajectory="random", n_via_points=1),
+        str(tmp_path), episode_trigger=lambda e: True, disable_logger=True)
+    env.reset(seed=0)
+    done = False
+    while not done:
+        _, _, term, trunc, _ = env.step(np.zeros(3, np.float32))
+        done = term or trunc
+    env.close()
+    videos = list(tmp_path.glob("*.mp4"))
+    assert len(videos) == 1 and videos[0].stat().st_size > 10_000
