@@ -18,6 +18,8 @@ Every mistake in a hyperparameter file or an ``--env-kwargs`` value raises
 
 from __future__ import annotations
 
+import argparse
+
 import inspect
 import os
 import platform
@@ -106,6 +108,16 @@ def parse_env_kwargs(items: list[str]) -> dict[str, Any]:
         except yaml.YAMLError as exc:
             raise ValueError(f"cannot parse {item!r} as YAML: {exc}") from None
     return out
+
+
+class StoreEnvKwargs(argparse.Action):
+    """argparse action: ``--env-kwargs key:value ...`` or ``--env-kwargs '{key: value}'`` -> dict (values are YAML)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):  # type: ignore[no-untyped-def]
+        try:
+            setattr(namespace, self.dest, parse_env_kwargs(list(values)))
+        except ValueError as exc:
+            parser.error(f"argument {option_string}: {exc}")
 
 
 def python_expr(value: Any, key: str, where: str) -> Any:

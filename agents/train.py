@@ -56,6 +56,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize
 
 from agents.common import (
     ALGOS,
+    StoreEnvKwargs,
     OFF_POLICY,
     algo_defaults,
     companion_paths,
@@ -64,7 +65,6 @@ from agents.common import (
     make_vec_env,
     new_run_dir,
     package_versions,
-    parse_env_kwargs,
     resolve_hyperparams,
     to_yaml_safe,
 )
@@ -80,16 +80,6 @@ EVAL_SEED = 0
 
 
 # --------------------------------------------------------------------------- command line
-class _StoreEnvKwargs(argparse.Action):
-    """``--env-kwargs key:value ...`` or ``--env-kwargs '{key: value}'`` -> dict (values are YAML)."""
-
-    def __call__(self, parser, namespace, values, option_string=None):
-        try:
-            setattr(namespace, self.dest, parse_env_kwargs(list(values)))
-        except ValueError as exc:
-            parser.error(f"argument {option_string}: {exc}")
-
-
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="pdr-train",
@@ -101,7 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-n", "--n-timesteps", type=int, default=-1,
                    help="timesteps to train (default: the hyperparameter file's n_timesteps); with -i, timesteps more")
     p.add_argument("--seed", type=int, default=0, help="random seed of agent and environments (default: %(default)s)")
-    p.add_argument("--env-kwargs", nargs="+", action=_StoreEnvKwargs, default={}, metavar="KEY:VALUE",
+    p.add_argument("--env-kwargs", nargs="+", action=StoreEnvKwargs, default={}, metavar="KEY:VALUE",
                    help="environment keyword arguments, key:value pairs (values are YAML; None = null) "
                         "or one YAML/JSON mapping; override the file's env_kwargs")
     p.add_argument("-conf", "--conf-file", default=None,

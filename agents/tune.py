@@ -81,6 +81,7 @@ from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
 from agents.common import (
     ALGOS,
+    StoreEnvKwargs,
     OFF_POLICY,
     ZOO_KEYS,
     algo_param_names,
@@ -92,7 +93,6 @@ from agents.common import (
 )
 from agents.evaluation import run_episodes
 from agents.residual import zero_init_residual
-from agents.train import _StoreEnvKwargs
 from pdr_gym.config import check_keys, load_yaml, repo_configs_dir
 from pdr_gym.envs import ENV_ID
 from pdr_gym.envs.config import EnvConfig
@@ -544,7 +544,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--algo", required=True, choices=sorted(ALGOS), help="RL algorithm")
     p.add_argument("--env", default=ENV_ID, help="environment id (default: %(default)s, the only one with this objective)")
-    p.add_argument("--env-kwargs", nargs="+", action=_StoreEnvKwargs, default={}, metavar="KEY:VALUE",
+    p.add_argument("--env-kwargs", nargs="+", action=StoreEnvKwargs, default={}, metavar="KEY:VALUE",
                    help="environment keyword arguments over the base file's env_kwargs (as pdr-train); "
                         "an option fixed here is not sampled")
     p.add_argument("-n", "--n-timesteps", type=int, default=-1,
