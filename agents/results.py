@@ -49,6 +49,14 @@ def _group(conf: dict[str, Any]) -> str:
     return f"{conf['algo'].upper()} {kind}"
 
 
+def _eval_episodes(run: Path) -> int:
+    """Episodes per evaluation during training (args.yml of a pdr-train run; 10 by default)."""
+    f = run / "args.yml"
+    if f.is_file():
+        return int((yaml.safe_load(f.read_text()) or {}).get("eval_episodes", 10))
+    return 10
+
+
 def _train_time(run: Path) -> float:
     f = run / "progress.csv"
     if not f.is_file():
@@ -141,12 +149,29 @@ def _run(args: argparse.Namespace) -> int:
     print(table)
     (out / "results.md").write_text(table + "\n")
     (out / "results.json").write_text(json.dumps(summary, indent=2))
-    _plot_curves(curves, out / "learning_curves.png")
+    _plot_curves(curves, out / "learning_curves.png", baseline_return(_eval_episodes(runs[0])))
     print(f"wrote {out}/results.md, results.json, learning_curves.png")
     return 0
 
 
-def _plot_curves(curves: dict[str, list[tuple[np.ndarray, np.ndarray]]], path: Path) -> None:
+def baseline_return(n_episodes: int) -> float:
+    """Mean episode return of the fuzzy baseline alone on pdr-train's evaluation trajectories."""
+    from pdr_gym.envs.sb3 import PDRTrackSB3VecEnv
+
+    venv = PDRTrackSB3VecEnv(num_envs=1, seed=0, trajectory="random", trajectory_seeds=heldout_seeds(n_episodes))
+    venv.reset()
+    returns, total = [], 0.0
+    while len(returns) < n_episodes:
+        _, r, done, _ = venv.step(np.zeros((1, 3), np.float32))
+        total += float(r[0])
+        if done[0]:
+            returns.append(total)
+            total = 0.0
+    return float(np.mean(returns))
+
+
+def _plot_curves(curves: dict[str, list[tuple[np.ndarray, np.ndarray]]], path: Path,
+                 baseline_return: float | None = None) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -157,9 +182,10 @@ def _plot_curves(curves: dict[str, list[tuple[np.ndarray, np.ndarray]]], path: P
         n = min(len(t) for t, _ in cs)
         t = cs[0][0][:n]
         y = np.array([c[1][:n] for c in cs])
-        m, s = y.mean(0), y.std(0)
-        ax.plot(t, m, label=f"{g} ({len(cs)} seeds)")
-        ax.fill_between(t, m - s, m + s, alpha=0.2)
+        ax.plot(t, y.mean(0), label=f"{g} ({len(cs)} seeds, mean; band: min-max)")
+        ax.fill_between(t, y.min(0), y.max(0), alpha=0.2)
+    if baseline_return is not None:
+        ax.axhline(baseline_return, color="k", ls="--", lw=1, label="fuzzy baseline alone")
     ax.set_xlabel("timesteps")
     ax.set_ylabel("mean evaluation return (held-out trajectories)")
     ax.set_yscale("symlog", linthresh=10)
