@@ -19,4 +19,5 @@ __all__ = [
     "PDRError",
     "SimulationError",
     "UnreachablePoseError",
+    "ENV_ID",
 ]

@@ -66,7 +66,7 @@ class SympyDelta:
         z = me.dynamicsymbols("z1:4")
         Px, Py, Pz = me.dynamicsymbols("P_x P_y P_z")
         q = list(z) + [Px, Py, Pz]
-        qd = [qi.diff(t) for qi in q]
+
         Qs = sp.symbols("Q1:4")
         Fs = sp.symbols("F_x F_y F_z")
 

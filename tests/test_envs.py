@@ -10,7 +10,6 @@ import pdr_gym  # noqa: F401  (registers the env)
 from pdr_gym import ConfigError
 from pdr_gym.controllers import FuzzyController
 from pdr_gym.envs.core import heldout_seeds
-from pdr_gym.envs.pdr_track import PDRTrackEnv
 from pdr_gym.envs.pdr_track_vector import PDRTrackVectorEnv
 from pdr_gym.rollout import rollout
 from pdr_gym.trajectory import paper_trajectory
