@@ -121,10 +121,17 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     ``baseline_kwargs``, ``trajectory`` ("paper" or "random"), ``n_via_points``
     (5), ``segment_time`` (1.0 s), ``sim_freq`` (1000 Hz), ``control_freq``
     (100 Hz), ``residual_scale`` (N), ``error_scale`` (m), ``action_cost``,
-    ``max_step_cost``, ``termination_penalty`` (N/A units, reward), ``randomize`` (e.g. ``{"m_MP": 0.3, "viscous_friction":
+    ``max_step_cost``, ``termination_penalty``, ``randomize`` (e.g. ``{"m_MP": 0.3, "viscous_friction":
     0.2}``: uniform +-30 %, +-20 % per episode), ``obs_noise_position`` (m),
     ``obs_noise_velocity`` (m/s), ``action_delay`` (agent steps),
-    ``min_elevation``, ``render_mode``.
+    ``min_elevation``, ``trajectory_seeds``, ``model_params`` (the baseline's
+    model of the robot, for model mismatch), ``integrator`` ("rk4" or "euler")
+    and ``integrator_substeps``, the servo-loop perturbations
+    ``meas_noise_position`` (m), ``meas_noise_velocity`` (m/s),
+    ``meas_filter_cutoff`` (Hz), ``meas_delay`` and ``command_delay`` (s),
+    ``actuator_noise`` (N), ``actuator_lag`` (s), ``pushes`` (``{count, force
+    (N), duration (s)}``), and ``render_mode``. :class:`~pdr_gym.envs.config.EnvConfig`
+    validates them all.
 
     ``reset(options=...)`` accepts ``trajectory_seed`` (an integer: that random
     trajectory; seeds from :data:`~pdr_gym.envs.core.HELDOUT_SEED_BASE` on are the
