@@ -629,7 +629,7 @@ def _servo_parallel(X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, 
 
 
 #: Batch size from which :func:`servo_steps` uses the multi-threaded kernel.
-PARALLEL_THRESHOLD = 512
+PARALLEL_THRESHOLD = 1
 
 
 def servo_steps(X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, task, obs, dt, n_sub, min_elev,

@@ -13,6 +13,7 @@ from pdr_gym.envs.config import EnvConfig
 from pdr_gym.envs.core import OBS_CLIP, OBS_DIM, TrackingCore
 from pdr_gym.errors import ConfigError
 from pdr_gym.kinematics import forward_kinematics
+from pdr_gym import servo
 from pdr_gym.servo import STATUS_NAMES
 
 __all__ = ["PDRTrackEnv", "check_action"]
@@ -180,9 +181,21 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         return self.core.obs[0].copy(), float(reward[0]), terminated, truncated, self._info(reason)
 
     def _info(self, reason: str) -> dict[str, Any]:
-        info = {k: v[0] for k, v in self.core.info_arrays().items()}
-        info["termination_reason"] = reason
-        return info
+        # one copy of the robot's packed state row; the entries are views into it
+        x = self.core.X[0].copy()
+        S = servo
+        return {
+            "tracking_error": x[S.X_ERR:S.X_ERR + 3],
+            "baseline_force": x[S.X_BASE:S.X_BASE + 3],
+            "applied_force": x[S.X_APPL:S.X_APPL + 3],
+            "residual_force": x[S.X_RES:S.X_RES + 3],
+            "sq_error_sum": x[S.X_SQE:S.X_SQE + 3],
+            "max_error": x[S.X_MAXE:S.X_MAXE + 3],
+            "sq_force_sum": x[S.X_SQF:S.X_SQF + 3],
+            "status": int(self.core.status[0]),
+            "time": float(x[S.X_T]),
+            "termination_reason": reason,
+        }
 
     # ------------------------------------------------------------------ rendering
     def render(self) -> NDArray[np.uint8] | None:
