@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pdr_gym.envs.config import EnvConfig
-from pdr_gym.envs.core import TrackingCore, heldout_seeds
+from pdr_gym.envs.core import TrackingCore
 from pdr_gym.pretrained import ResidualPolicy, load_model
 from pdr_gym.servo import STATUS_NAMES
 
@@ -149,8 +149,3 @@ def load_agent(path: str | os.PathLike[str], algo: str | None = None, device: st
     """Load a trained model ``.zip`` and the env kwargs it was trained with (see :func:`pdr_gym.pretrained.load_model`)."""
     policy = load_model(path, algo, device)
     return policy, dict(policy.env_kwargs)
-
-
-def default_heldout(n: int) -> list[int]:
-    """The held-out evaluation seeds (the same set everywhere in pdr-gym)."""
-    return heldout_seeds(n)

@@ -54,7 +54,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from pdr_gym.kinematics import _fk_core, inv3, leg_vectors
+from pdr_gym.kinematics import _fk_core, inv3, jacobians_from_pose
 from pdr_gym.errors import UnreachablePoseError
 from pdr_gym.params import RobotParams
 
@@ -104,9 +104,7 @@ def pose(d: ArrayLike, d_dot: ArrayLike, params: RobotParams) -> Pose:
             f"dynamics: carriage positions d have no assembly (links cannot close); "
             f"first bad d = {d[np.unravel_index(np.argmin(disc), disc.shape)] if disc.ndim else d} m"
         )
-    u = leg_vectors(P, d, params)
-    Jp_inv, _ = inv3(u)
-    J = Jp_inv * u[..., None, :, 2]
+    Jp_inv, J = jacobians_from_pose(P, d, params)
     P_dot = np.einsum("...ij,...j->...i", J, d_dot)
     # w_i = |P_dot - d_dot_i e_z|^2, the squared rate of leg vector i
     w = np.sum(P_dot * P_dot, axis=-1)[..., None] - 2.0 * P_dot[..., 2:3] * d_dot + d_dot * d_dot

@@ -196,11 +196,11 @@ def inv3(A: Array) -> tuple[Array, Array]:
     return inv, det
 
 
-def jacobian_from_pose(P: Array, d: Array, params: RobotParams) -> Array:
-    """``J = J_p^{-1} J_d`` at a known pose ``(P, d)``; shape (..., 3, 3), dimensionless."""
+def jacobians_from_pose(P: Array, d: Array, params: RobotParams) -> tuple[Array, Array]:
+    """``(J_p^{-1}, J = J_p^{-1} J_d)`` at a known pose ``(P, d)``; (..., 3, 3) each, 1/m and dimensionless."""
     u = leg_vectors(P, d, params)
     Jp_inv, _ = inv3(u)
-    return Jp_inv * u[..., None, :, 2]  # right-multiply by diag(u_iz)
+    return Jp_inv, Jp_inv * u[..., None, :, 2]  # right-multiply by diag(u_iz)
 
 
 def jacobian(d: ArrayLike, params: RobotParams | None = None) -> Array:
@@ -215,7 +215,7 @@ def jacobian(d: ArrayLike, params: RobotParams | None = None) -> Array:
     params = params or RobotParams()
     d = _as_points(d, "d")
     P = forward_kinematics(d, params)
-    return jacobian_from_pose(P, d, params)
+    return jacobians_from_pose(P, d, params)[1]
 
 
 def min_leg_elevation(P: Array, d: Array, params: RobotParams) -> Array:

@@ -610,15 +610,6 @@ def _servo_one(i, X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, ta
     o[21] = 0.0 if ph < 0.0 else (1.0 if ph > 1.0 else ph)
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
-def _servo_serial(X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, task, obs, dt, n_sub, min_elev,
-                  noise, hist_meas, hist_cmd):
-    for i in range(X.shape[0]):
-        if Z[i, Z_ACTIVE] != 0:
-            _servo_one(i, X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, task, obs, dt, n_sub, min_elev,
-                       noise, hist_meas, hist_cmd)
-
-
 @nb.njit(cache=True, nogil=True, parallel=True, error_model="numpy")
 def _servo_parallel(X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, task, obs, dt, n_sub, min_elev,
                     noise, hist_meas, hist_cmd):
@@ -626,10 +617,6 @@ def _servo_parallel(X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, 
         if Z[i, Z_ACTIVE] != 0:
             _servo_one(i, X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, task, obs, dt, n_sub, min_elev,
                        noise, hist_meas, hist_cmd)
-
-
-#: Batch size from which :func:`servo_steps` uses the multi-threaded kernel.
-PARALLEL_THRESHOLD = 1
 
 
 def servo_steps(X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, task, obs, dt, n_sub, min_elev,
@@ -670,6 +657,6 @@ def servo_steps(X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, task
     residual reaches the actuator ``Z_ADELAY`` steps late, plus actuator noise,
     through the optional first-order lag ``tau`` (``X_LAG``), saturated.
     """
-    fn = _servo_parallel if X.shape[0] >= PARALLEL_THRESHOLD else _servo_serial
-    fn(X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, task, obs, dt, n_sub, min_elev,
+    # the prange build serves every batch size: it is faster than a serial build even on one thread
+    _servo_parallel(X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, task, obs, dt, n_sub, min_elev,
        noise, hist_meas, hist_cmd)

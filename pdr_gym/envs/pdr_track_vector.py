@@ -65,7 +65,7 @@ class PDRTrackVectorEnv(VectorEnv):
         self._noise_rng = np.random.default_rng()
         self._prev_done = np.zeros(self.num_envs, dtype=bool)
         self._all = np.arange(self.num_envs)
-        self._masks = {}
+        self._mask = np.ones(self.num_envs, dtype=bool)
         self._renderer_env: PDRTrackEnv | None = None
         self._reset_called = False
 
@@ -124,11 +124,8 @@ class PDRTrackVectorEnv(VectorEnv):
             for i in np.flatnonzero(terminated):
                 reasons[i] = STATUS_NAMES[int(self.core.status[i])]
         info["termination_reason"] = reasons
-        if self.num_envs not in self._masks:
-            self._masks[self.num_envs] = np.ones(self.num_envs, dtype=bool)
-        mask = self._masks[self.num_envs]
         for k in list(info):
-            info["_" + k] = mask
+            info["_" + k] = self._mask
         return info
 
     def render(self) -> NDArray[np.uint8] | None:
