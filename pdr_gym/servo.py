@@ -5,26 +5,42 @@ The readable numpy model (:mod:`pdr_gym.kinematics`, :mod:`pdr_gym.dynamics`,
 numpy calls per plant step, which dominates at any batch size the environment
 uses, so the environment's hot path runs this module instead: the same
 equations written once more as scalar code compiled with numba
-(``cache=True``), one robot per loop iteration, with no allocation per step.
-Tests compare it against the numpy model to 1e-9.
+(``cache=True``), with no allocation per plant step. Tests compare it against
+the numpy model to 1e-9.
 
-One call of :func:`servo_steps` advances every robot of a batch by ``n_sub``
-plant steps of ``dt`` s. At each plant step ``k`` it evaluates the quintic
-reference at ``t_k``, the baseline controller on the measured state, adds the
-agent's residual force (held over the agent step), saturates, and integrates
-the rigid body with friction by RK4 (force held over the plant step). It also
-accumulates the squared tracking error and squared applied force (for RMSE and
-effort at the plant rate) and checks the state: a robot that leaves its travel
-limits, approaches a singular pose or loses assembly stops integrating (its
-state is frozen at the last valid step, never NaN) and gets a status code.
+One call of :func:`servo_steps` validates and takes the agents' actions, then
+advances every stepping robot by ``n_sub`` plant steps of ``dt`` s. At each
+plant step it evaluates the quintic reference at ``t_k``, the baseline
+controller on the measured state, adds the agent's residual force (held over
+the agent step), saturates, and integrates the rigid body with friction by RK4
+(force held over the plant step). It accumulates the squared tracking error
+and squared applied force (RMSE and effort at the plant rate) and checks the
+state: a robot that leaves its travel limits, approaches a singular pose or
+loses assembly stops integrating (its state is frozen at the last valid step,
+never NaN) and gets a status code. Then it writes reward, episode flags and
+observation.
 
-Packed parameters
------------------
-Robot parameters travel as float64 rows of length :data:`N_PARAMS` built by
-:func:`pack_params` (one row per robot, so that plants can be randomised).
-Controllers are identified by :data:`CTRL_NONE`, :data:`CTRL_FUZZY`,
-:data:`CTRL_PD`, :data:`CTRL_CT` with a float64 gain vector (see
-:func:`pack_controller`).
+Structure of arrays
+-------------------
+The stepping robots are processed in blocks of :data:`BLOCK` lanes. A block
+lives in a scratch array ``W`` (one row per quantity, one column per robot),
+and each stage of a plant step (reference, baseline, saturation, the four RK4
+stages, the pose check, the masked state update) is a branch-free loop over
+the lanes, which LLVM vectorises (AVX2/AVX-512: 4-8 robots per instruction).
+A robot that stops keeps its lane but no longer updates. The servo-loop
+perturbations (noise, filter, delays, lag) are per-lane loops that run only
+when configured. Batches of up to :data:`SERIAL_MAX` robots run in a serial
+build (a parallel launch costs ~1.5 us); larger ones run their blocks in
+parallel (``prange``).
+
+Packed arrays
+-------------
+The batch lives in four arrays so that a call converts few arguments (this
+matters at N = 1): ``X`` (per-robot float64 state, columns ``X_*``), ``Z``
+(per-robot int64 counters, ``Z_*``), ``R`` (per-robot constants: plant and
+controller-model parameters, via points and knot times, see :func:`r_layout`)
+and ``C`` (constants shared by the batch: controller, task, integrator,
+:func:`pack_constants`).
 """
 
 from __future__ import annotations
@@ -44,6 +60,8 @@ __all__ = [
     "N_PARAMS",
     "pack_params",
     "pack_controller",
+    "pack_constants",
+    "r_layout",
     "servo_steps",
     "CTRL_NONE",
     "CTRL_FUZZY",
@@ -59,17 +77,6 @@ __all__ = [
 # --------------------------------------------------------------------- packing
 _RHO, _L, _LOFF, _MC, _MP, _G, _B, _FC, _VEPS, _FMAX, _DMIN, _DMAX = range(12)
 N_PARAMS = 12
-_T_ERR, _T_ACT, _T_MAXC, _T_PEN, _T_CLIP, _T_POS, _T_VEL, _T_ACC, _T_FORCE, _T_METHOD, _T_NINT = range(11)
-
-
-def pack_task(error_scale: float, action_cost: float, max_step_cost: float, termination_penalty: float, obs_clip: float,
-              pos_scale: float, vel_scale: float, acc_scale: float, force_scale: float,
-              integrator: str = "rk4", integrator_substeps: int = 1) -> NDArray[np.float64]:
-    """The task's constants for the kernel: reward and observation scales (SI), the integrator."""
-    return np.array([error_scale, action_cost, max_step_cost, termination_penalty, obs_clip, pos_scale, vel_scale, acc_scale,
-                     force_scale, float(METHODS[integrator]), float(integrator_substeps)])
-
-
 #: Column of the force limit, travel limits in a packed parameter row.
 IDX_FMAX, IDX_DMIN, IDX_DMAX = _FMAX, _DMIN, _DMAX
 
@@ -81,11 +88,39 @@ STATUS_NAMES = {
     STATUS_SINGULAR: "near_singular",
     STATUS_DIVERGED: "diverged",
 }
+METHOD_RK4, METHOD_EULER = 0, 1
+#: Integrators of the plant by name (the env's ``integrator=`` option).
+METHODS = {"rk4": METHOD_RK4, "euler": METHOD_EULER}
 
 _COS = np.cos(np.arange(3) * 2.0 * np.pi / 3.0)
 _SIN = np.sin(np.arange(3) * 2.0 * np.pi / 3.0)
 _C0, _C1, _C2 = float(_COS[0]), float(_COS[1]), float(_COS[2])
 _S0, _S1, _S2 = float(_SIN[0]), float(_SIN[1]), float(_SIN[2])
+
+#: Columns of the float64 batch state ``X`` (N, NX + ring buffers). The info entries
+#: (ERR .. SQF) are contiguous so that the single env copies them in one slice.
+X_D, X_V, X_T = 0, 3, 6
+X_ERR, X_BASE, X_APPL, X_RES, X_SQE, X_MAXE, X_SQF = 7, 10, 13, 16, 19, 22, 25
+X_PUSH, X_ACT, X_REW, X_DUR = 28, 31, 34, 35
+# servo-loop perturbations (robustness): noise std of the measured position (m), velocity (m/s)
+# and of the actuator force (N); first-order actuator lag (s); measurement low-pass coefficient
+# (0 = off); the lag's and the filter's states
+X_SIGP, X_SIGV, X_SIGA, X_LAG, X_FALPHA, X_QACT, X_FILT = 36, 37, 38, 39, 40, 41, 44
+NX = 50  # the ring buffers of measurement (H_m x 6) and command (H_c x 3) delays follow
+Z_STATUS, Z_STEPS, Z_MAXSTEPS, Z_NSEG, Z_TERM, Z_TRUNC, Z_MDELAY, Z_ADELAY, Z_HEAD, Z_SEG = range(10)
+NZ = 10
+
+# shared constants C
+(C_CTRL, C_DT, C_NSUB, C_MINEL, C_RSCALE, C_OWNRES, C_HM, C_HC, C_PERTURB,
+ C_ERR, C_ACTC, C_MAXC, C_PEN, C_CLIP, C_POS, C_VEL, C_ACC, C_FORCE, C_METHOD, C_NINT) = range(20)
+C_GAINS = C_NINT + 1  # 7 gains
+C_FZ = C_GAINS + 7  # fuzzy table (3 joints x 5 sets x 9)
+_FZW = 9
+NC = C_FZ + 3 * 5 * _FZW
+#: Robots per block (lanes of the vectorised loops).
+BLOCK = 64
+#: Batches up to this size run in the serial build.
+SERIAL_MAX = 64
 
 
 def pack_params(params: RobotParams) -> NDArray[np.float64]:
@@ -104,6 +139,13 @@ def pack_params(params: RobotParams) -> NDArray[np.float64]:
     p[_DMIN] = params.d_min
     p[_DMAX] = params.d_max
     return p
+
+
+def r_layout(k_max: int) -> tuple[int, int, int, int, int]:
+    """Column offsets of a per-robot constant row ``R``: plant, model, via (k_max x 3), knots, width."""
+    via = 2 * N_PARAMS
+    knots = via + 3 * k_max
+    return 0, N_PARAMS, via, knots, knots + k_max
 
 
 def pack_controller(controller: object | None) -> tuple[int, NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64] | None]:
@@ -133,523 +175,832 @@ def pack_controller(controller: object | None) -> tuple[int, NDArray[np.float64]
     raise TypeError(f"no compiled kernel for controller {controller!r}")
 
 
-# --------------------------------------------------------------------- model (scalar)
-_jit = nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
+def fuzzy_table(fz_in: NDArray[np.float64], fz_out: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Per joint and rule the coefficients of :func:`_fuzzy_s`: (3, 5, 9).
+
+    Input trapezoid ``[a, b, c, d]`` (cm): ``a, d`` and the left/right ramps
+    ``L = (x - a) il + sl``, ``R = (d - x) ir + sr`` (a vertical edge has ``il = 0,
+    sl = 1``). Output triangle ``[a, b, c]``: full area ``A0``, apex ``b`` and
+    ``(R - L)/3`` of its widths (the centroid formula of :mod:`pdr_gym.controllers.fuzzy`).
+    """
+    t = np.zeros((3, 5, _FZW))
+    for j in range(3):
+        for k in range(5):
+            a, b, c, d = fz_in[j, k]
+            oa, ob, oc = fz_out[j, k]
+            lw, rw = ob - oa, oc - ob
+            t[j, k] = [a, d, 1.0 / (b - a) if b > a else 0.0, 0.0 if b > a else 1.0,
+                       1.0 / (d - c) if d > c else 0.0, 0.0 if d > c else 1.0,
+                       0.5 * (lw + rw), ob, (rw - lw) / 3.0]
+    return t
+
+
+def pack_task(error_scale: float, action_cost: float, max_step_cost: float, termination_penalty: float, obs_clip: float,
+              pos_scale: float, vel_scale: float, acc_scale: float, force_scale: float,
+              integrator: str = "rk4", integrator_substeps: int = 1) -> NDArray[np.float64]:
+    """The task's constants: reward and observation scales (SI), the integrator (C_ERR .. C_NINT)."""
+    return np.array([error_scale, action_cost, max_step_cost, termination_penalty, obs_clip, pos_scale, vel_scale, acc_scale,
+                     force_scale, float(METHODS[integrator]), float(integrator_substeps)])
+
+
+def pack_constants(controller: object | None, task: NDArray[np.float64], dt: float, n_sub: int, min_elevation: float,
+                   residual_scale: float, meas_ring: int = 1, cmd_ring: int = 1,
+                   perturbed: bool = False) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
+    """The shared constant vector ``C`` of a batch and the controller's model row (or None).
+
+    Args:
+        controller: a built-in controller or None (:func:`pack_controller`).
+        task: :func:`pack_task`. dt: plant step (s); n_sub: plant steps per agent step.
+        min_elevation: singularity threshold on the smallest leg elevation.
+        residual_scale: N per action unit.
+        meas_ring, cmd_ring: lengths of the delay ring buffers held in ``X`` after :data:`NX`.
+        perturbed: the servo loop has perturbations (noise, filter, delays, lag), so the
+            measurement and actuation stages run.
+    """
+    cid, gains, fz_in, fz_out, model_row = pack_controller(controller)
+    C = np.zeros(NC)
+    C[C_CTRL] = cid
+    C[C_DT] = dt
+    C[C_NSUB] = n_sub
+    C[C_MINEL] = min_elevation
+    C[C_RSCALE] = residual_scale
+    C[C_OWNRES] = 1.0
+    C[C_HM] = meas_ring
+    C[C_HC] = cmd_ring
+    C[C_PERTURB] = float(perturbed)
+    C[C_ERR:C_NINT + 1] = task
+    C[C_GAINS:C_GAINS + len(gains)] = gains
+    C[C_FZ:] = fuzzy_table(fz_in, fz_out).ravel()
+    return C, model_row
+
+
+# --------------------------------------------------------------------- compiled code
+_FM = {"contract", "nsz", "arcp"}  # FMA contraction, reciprocals; no assumptions about NaN/inf
+_jit = nb.njit(cache=True, fastmath=_FM, nogil=True, error_model="numpy")
+
+
+# --------------------------------------------------------------------- the block's scratch rows
+# A block of n robots lives in a scratch array W (NW, n): one row per quantity, one column
+# (lane) per robot, so that each loop below runs over contiguous rows and vectorises.
+W_D, W_V, W_T, W_U, W_F = 0, 3, 6, 7, 10  # state (m, m/s, s), residual (N), platform force (N)
+W_E, W_M, W_SF, W_Q, W_ALIVE, W_ST = 13, 16, 19, 22, 25, 26  # sums of e^2, max |e|, sums of Q^2, applied Q
+W_R, W_RV, W_RA = 27, 30, 33  # reference
+W_Y, W_YV = 36, 39  # measured state (perturbed loop)
+W_B, W_BOK, W_QC = 42, 45, 46  # baseline force and its validity, the command (saturated)
+W_SD, W_SV, W_KA, W_KS = 49, 52, 55, 58  # RK4 stage state, its acceleration, the sums of the k's (6)
+W_ND, W_NV, W_OK, W_EL, W_FR = 64, 67, 70, 71, 72  # new state, validity, elevation, Coulomb friction
+W_IV, W_IA = 75, 78  # inverse dynamics: velocity and acceleration
+W_P = 81  # plant parameters, then the controller's model parameters
+W_MP = W_P + N_PARAMS
+NW = W_MP + N_PARAMS
 
 
 @_jit
-def _pose(p, d0, d1, d2):
-    """FK and Jacobian columns. Returns (ok, Px, Py, Pz, col matrix as 9 floats, uz0..2)."""
-    rho = p[_RHO]
-    Lk = p[_L]
-    c0x, c0y = rho * _C0, rho * _S0
-    c1x, c1y = rho * _C1, rho * _S1
-    c2x, c2y = rho * _C2, rho * _S2
-    z0 = p[_LOFF] + d0
-    z1 = p[_LOFF] + d1
-    z2 = p[_LOFF] + d2
-    a2x, a2y, a2z = c1x - c0x, c1y - c0y, z1 - z0
-    a3x, a3y, a3z = c2x - c0x, c2y - c0y, z2 - z0
-    b2 = 0.5 * (z1 * z1 - z0 * z0)
-    b3 = 0.5 * (z2 * z2 - z0 * z0)
-    nx = a2y * a3z - a2z * a3y
-    ny = a2z * a3x - a2x * a3z
-    nz = a2x * a3y - a2y * a3x
-    nn = nx * nx + ny * ny + nz * nz
-    # a3 x n and n x a2
-    q1x = a3y * nz - a3z * ny
-    q1y = a3z * nx - a3x * nz
-    q1z = a3x * ny - a3y * nx
-    q2x = ny * a2z - nz * a2y
-    q2y = nz * a2x - nx * a2z
-    q2z = nx * a2y - ny * a2x
-    inv_nn = 1.0 / nn
-    P0x = (b2 * q1x + b3 * q2x) * inv_nn
-    P0y = (b2 * q1y + b3 * q2y) * inv_nn
-    P0z = (b2 * q1z + b3 * q2z) * inv_nn
-    ex, ey, ez = P0x - c0x, P0y - c0y, P0z - z0
-    ne = nx * ex + ny * ey + nz * ez
-    disc = ne * ne - nn * (ex * ex + ey * ey + ez * ez - Lk * Lk)
-    if not disc > 0.0:
-        return False, 0.0, 0.0, 0.0, (0.0,) * 9, 0.0, 0.0, 0.0
-    sg = 1.0 if nz > 0.0 else -1.0
-    t = (-ne - sg * math.sqrt(disc)) * inv_nn
-    Px, Py, Pz = P0x + t * nx, P0y + t * ny, P0z + t * nz
-    u0x, u0y, u0z = Px - c0x, Py - c0y, Pz - z0
-    u1x, u1y, u1z = Px - c1x, Py - c1y, Pz - z1
-    u2x, u2y, u2z = Px - c2x, Py - c2y, Pz - z2
-    # columns of Jp^{-1}: u1 x u2, u2 x u0, u0 x u1 (over det)
-    k0x = u1y * u2z - u1z * u2y
-    k0y = u1z * u2x - u1x * u2z
-    k0z = u1x * u2y - u1y * u2x
-    k1x = u2y * u0z - u2z * u0y
-    k1y = u2z * u0x - u2x * u0z
-    k1z = u2x * u0y - u2y * u0x
-    k2x = u0y * u1z - u0z * u1y
-    k2y = u0z * u1x - u0x * u1z
-    k2z = u0x * u1y - u0y * u1x
-    det = u0x * k0x + u0y * k0y + u0z * k0z
-    inv = 1.0 / det
-    cols = (k0x * inv, k0y * inv, k0z * inv, k1x * inv, k1y * inv, k1z * inv, k2x * inv, k2y * inv, k2z * inv)
-    return True, Px, Py, Pz, cols, u0z, u1z, u2z
+def _accel_blk(W, n, coulomb):
+    """Plant acceleration (m/s^2) of every lane at the stage state (W_SD, W_SV) for the command W_QC into W_KA.
+
+    ANDs the lanes' validity into W_OK. All rows are compile-time constants, so
+    LLVM proves the lanes independent and vectorises the loop.
+
+    The reduced joint-space form of the Lagrange equations (multipliers
+    eliminated; :func:`pdr_gym.dynamics.forward_dynamics`):
+    ``(m I + M J^T J) a = Q + f - m g - M J^T (g e_z - Jp^{-1} w) + J^T F`` with
+    ``J = Jp^{-1} diag(uz)`` (eq 21 corrected) and ``w_i = |P_dot - d_dot_i e_z|^2``.
+    The forward kinematics (eqs 8-14) intersect the line of the two radical planes
+    with the first sphere; a lane whose legs cannot close gets ``W_OK = 0``.
+    """
+    P = W_P
+    sd, sv, dst = W_SD, W_SV, W_KA
+    if coulomb:
+        for j in range(n):
+            fc, veps = W[(P + _FC) * BLOCK + j], W[(P + _VEPS) * BLOCK + j]
+            W[(W_FR) * BLOCK + j] = -fc * math.tanh(W[(sv) * BLOCK + j] / veps)
+            W[(W_FR + 1) * BLOCK + j] = -fc * math.tanh(W[(sv + 1) * BLOCK + j] / veps)
+            W[(W_FR + 2) * BLOCK + j] = -fc * math.tanh(W[(sv + 2) * BLOCK + j] / veps)
+    for j in range(n):
+        rho, Lk, loff = W[(P + _RHO) * BLOCK + j], W[(P + _L) * BLOCK + j], W[(P + _LOFF) * BLOCK + j]
+        m, M, g, b = W[(P + _MC) * BLOCK + j], W[(P + _MP) * BLOCK + j], W[(P + _G) * BLOCK + j], W[(P + _B) * BLOCK + j]
+        d0, d1, d2 = W[(sd) * BLOCK + j], W[(sd + 1) * BLOCK + j], W[(sd + 2) * BLOCK + j]
+        v0, v1, v2 = W[(sv) * BLOCK + j], W[(sv + 1) * BLOCK + j], W[(sv + 2) * BLOCK + j]
+        # ---- pose: forward kinematics and Jp^{-1}
+        c0x, c0y = rho * _C0, rho * _S0
+        c1x, c1y = rho * _C1, rho * _S1
+        c2x, c2y = rho * _C2, rho * _S2
+        z0 = loff + d0
+        z1 = loff + d1
+        z2 = loff + d2
+        a2x, a2y, a2z = c1x - c0x, c1y - c0y, z1 - z0
+        a3x, a3y, a3z = c2x - c0x, c2y - c0y, z2 - z0
+        b2 = 0.5 * (z1 * z1 - z0 * z0)
+        b3 = 0.5 * (z2 * z2 - z0 * z0)
+        nx = a2y * a3z - a2z * a3y
+        ny = a2z * a3x - a2x * a3z
+        nz = a2x * a3y - a2y * a3x
+        nn = nx * nx + ny * ny + nz * nz
+        q1x = a3y * nz - a3z * ny
+        q1y = a3z * nx - a3x * nz
+        q1z = a3x * ny - a3y * nx
+        q2x = ny * a2z - nz * a2y
+        q2y = nz * a2x - nx * a2z
+        q2z = nx * a2y - ny * a2x
+        inv_nn = 1.0 / nn
+        P0x = (b2 * q1x + b3 * q2x) * inv_nn
+        P0y = (b2 * q1y + b3 * q2y) * inv_nn
+        P0z = (b2 * q1z + b3 * q2z) * inv_nn
+        ex, ey, ez = P0x - c0x, P0y - c0y, P0z - z0
+        ne = nx * ex + ny * ey + nz * ez
+        disc = ne * ne - nn * (ex * ex + ey * ey + ez * ez - Lk * Lk)
+        ok = disc > 0.0
+        disc = disc if ok else 0.0
+        sg = 1.0 if nz > 0.0 else -1.0
+        t = (-ne - sg * math.sqrt(disc)) * inv_nn
+        Px, Py, Pz = P0x + t * nx, P0y + t * ny, P0z + t * nz
+        u0x, u0y, u0z = Px - c0x, Py - c0y, Pz - z0
+        u1x, u1y, u1z = Px - c1x, Py - c1y, Pz - z1
+        u2x, u2y, u2z = Px - c2x, Py - c2y, Pz - z2
+        k0x = u1y * u2z - u1z * u2y
+        k0y = u1z * u2x - u1x * u2z
+        k0z = u1x * u2y - u1y * u2x
+        k1x = u2y * u0z - u2z * u0y
+        k1y = u2z * u0x - u2x * u0z
+        k1z = u2x * u0y - u2y * u0x
+        k2x = u0y * u1z - u0z * u1y
+        k2y = u0z * u1x - u0x * u1z
+        k2z = u0x * u1y - u0y * u1x
+        inv = 1.0 / (u0x * k0x + u0y * k0y + u0z * k0z)
+        k0x, k0y, k0z = k0x * inv, k0y * inv, k0z * inv
+        k1x, k1y, k1z = k1x * inv, k1y * inv, k1z * inv
+        k2x, k2y, k2z = k2x * inv, k2y * inv, k2z * inv
+        # ---- Jacobian and velocity terms
+        J0, J1, J2 = k0x * u0z, k0y * u0z, k0z * u0z
+        J3, J4, J5 = k1x * u1z, k1y * u1z, k1z * u1z
+        J6, J7, J8 = k2x * u2z, k2y * u2z, k2z * u2z
+        Pdx = J0 * v0 + J3 * v1 + J6 * v2
+        Pdy = J1 * v0 + J4 * v1 + J7 * v2
+        Pdz = J2 * v0 + J5 * v1 + J8 * v2
+        s = Pdx * Pdx + Pdy * Pdy + Pdz * Pdz
+        w0 = s - 2.0 * Pdz * v0 + v0 * v0
+        w1 = s - 2.0 * Pdz * v1 + v1 * v1
+        w2 = s - 2.0 * Pdz * v2 + v2 * v2
+        xx = -(k0x * w0 + k1x * w1 + k2x * w2)
+        xy = -(k0y * w0 + k1y * w1 + k2y * w2)
+        xz = g - (k0z * w0 + k1z * w1 + k2z * w2)
+        # ---- right-hand side and the 3x3 solve
+        Fx, Fy, Fz = W[(W_F) * BLOCK + j], W[(W_F + 1) * BLOCK + j], W[(W_F + 2) * BLOCK + j]
+        r0 = W[(W_QC) * BLOCK + j] - b * v0 + W[(W_FR) * BLOCK + j] - m * g - M * (J0 * xx + J1 * xy + J2 * xz) + (J0 * Fx + J1 * Fy + J2 * Fz)
+        r1 = W[(W_QC + 1) * BLOCK + j] - b * v1 + W[(W_FR + 1) * BLOCK + j] - m * g - M * (J3 * xx + J4 * xy + J5 * xz) + (J3 * Fx + J4 * Fy + J5 * Fz)
+        r2 = W[(W_QC + 2) * BLOCK + j] - b * v2 + W[(W_FR + 2) * BLOCK + j] - m * g - M * (J6 * xx + J7 * xy + J8 * xz) + (J6 * Fx + J7 * Fy + J8 * Fz)
+        A00 = m + M * (J0 * J0 + J1 * J1 + J2 * J2)
+        A11 = m + M * (J3 * J3 + J4 * J4 + J5 * J5)
+        A22 = m + M * (J6 * J6 + J7 * J7 + J8 * J8)
+        A01 = M * (J0 * J3 + J1 * J4 + J2 * J5)
+        A02 = M * (J0 * J6 + J1 * J7 + J2 * J8)
+        A12 = M * (J3 * J6 + J4 * J7 + J5 * J8)
+        c00 = A11 * A22 - A12 * A12
+        c01 = A02 * A12 - A01 * A22
+        c02 = A01 * A12 - A02 * A11
+        c11 = A00 * A22 - A02 * A02
+        c12 = A01 * A02 - A00 * A12
+        c22 = A00 * A11 - A01 * A01
+        inv = 1.0 / (A00 * c00 + A01 * c01 + A02 * c02)
+        W[(dst) * BLOCK + j] = (c00 * r0 + c01 * r1 + c02 * r2) * inv
+        W[(dst + 1) * BLOCK + j] = (c01 * r0 + c11 * r1 + c12 * r2) * inv
+        W[(dst + 2) * BLOCK + j] = (c02 * r0 + c12 * r1 + c22 * r2) * inv
+        W[(W_OK) * BLOCK + j] = W[(W_OK) * BLOCK + j] if ok else 0.0
 
 
 @_jit
-def _dyn_terms(p, d0, d1, d2, v0, v1, v2):
-    """Returns ok, (J columns 9), (Jp^{-1} w)(3), Pdot(3), P(3)."""
-    ok, Px, Py, Pz, k, uz0, uz1, uz2 = _pose(p, d0, d1, d2)
-    if not ok:
-        return False, (0.0,) * 9, (0.0,) * 3, (0.0,) * 3, (0.0,) * 3
-    # J = Jp^{-1} diag(uz): column i = k_i * uz_i
-    J = (k[0] * uz0, k[1] * uz0, k[2] * uz0, k[3] * uz1, k[4] * uz1, k[5] * uz1, k[6] * uz2, k[7] * uz2, k[8] * uz2)
-    Pdx = J[0] * v0 + J[3] * v1 + J[6] * v2
-    Pdy = J[1] * v0 + J[4] * v1 + J[7] * v2
-    Pdz = J[2] * v0 + J[5] * v1 + J[8] * v2
-    s = Pdx * Pdx + Pdy * Pdy + Pdz * Pdz
-    w0 = s - 2.0 * Pdz * v0 + v0 * v0
-    w1 = s - 2.0 * Pdz * v1 + v1 * v1
-    w2 = s - 2.0 * Pdz * v2 + v2 * v2
-    jw = (k[0] * w0 + k[3] * w1 + k[6] * w2, k[1] * w0 + k[4] * w1 + k[7] * w2, k[2] * w0 + k[5] * w1 + k[8] * w2)
-    return True, J, jw, (Pdx, Pdy, Pdz), (Px, Py, Pz)
+def _invdyn_blk(W, n):
+    """Rigid-body joint forces Q (N) of the controller's model (W_MP) at (W_Y, W_IV) for accelerations W_IA.
+
+    ``Q_i = m (a_i + g) + M J_i^T (J a - Jp^{-1} w + g e_z)`` (no friction).
+    Writes W_B and W_BOK.
+    """
+    pr, sd, sv, sa, dst = W_MP, W_Y, W_IV, W_IA, W_B
+    for j in range(n):
+        rho, Lk, loff = W[(pr + _RHO) * BLOCK + j], W[(pr + _L) * BLOCK + j], W[(pr + _LOFF) * BLOCK + j]
+        m, M, g = W[(pr + _MC) * BLOCK + j], W[(pr + _MP) * BLOCK + j], W[(pr + _G) * BLOCK + j]
+        d0, d1, d2 = W[(sd) * BLOCK + j], W[(sd + 1) * BLOCK + j], W[(sd + 2) * BLOCK + j]
+        v0, v1, v2 = W[(sv) * BLOCK + j], W[(sv + 1) * BLOCK + j], W[(sv + 2) * BLOCK + j]
+        a0, a1, a2 = W[(sa) * BLOCK + j], W[(sa + 1) * BLOCK + j], W[(sa + 2) * BLOCK + j]
+        c0x, c0y = rho * _C0, rho * _S0
+        c1x, c1y = rho * _C1, rho * _S1
+        c2x, c2y = rho * _C2, rho * _S2
+        z0 = loff + d0
+        z1 = loff + d1
+        z2 = loff + d2
+        a2x, a2y, a2z = c1x - c0x, c1y - c0y, z1 - z0
+        a3x, a3y, a3z = c2x - c0x, c2y - c0y, z2 - z0
+        b2 = 0.5 * (z1 * z1 - z0 * z0)
+        b3 = 0.5 * (z2 * z2 - z0 * z0)
+        nx = a2y * a3z - a2z * a3y
+        ny = a2z * a3x - a2x * a3z
+        nz = a2x * a3y - a2y * a3x
+        nn = nx * nx + ny * ny + nz * nz
+        q1x = a3y * nz - a3z * ny
+        q1y = a3z * nx - a3x * nz
+        q1z = a3x * ny - a3y * nx
+        q2x = ny * a2z - nz * a2y
+        q2y = nz * a2x - nx * a2z
+        q2z = nx * a2y - ny * a2x
+        inv_nn = 1.0 / nn
+        P0x = (b2 * q1x + b3 * q2x) * inv_nn
+        P0y = (b2 * q1y + b3 * q2y) * inv_nn
+        P0z = (b2 * q1z + b3 * q2z) * inv_nn
+        ex, ey, ez = P0x - c0x, P0y - c0y, P0z - z0
+        ne = nx * ex + ny * ey + nz * ez
+        disc = ne * ne - nn * (ex * ex + ey * ey + ez * ez - Lk * Lk)
+        ok = disc > 0.0
+        disc = disc if ok else 0.0
+        sg = 1.0 if nz > 0.0 else -1.0
+        t = (-ne - sg * math.sqrt(disc)) * inv_nn
+        Px, Py, Pz = P0x + t * nx, P0y + t * ny, P0z + t * nz
+        u0x, u0y, u0z = Px - c0x, Py - c0y, Pz - z0
+        u1x, u1y, u1z = Px - c1x, Py - c1y, Pz - z1
+        u2x, u2y, u2z = Px - c2x, Py - c2y, Pz - z2
+        k0x = u1y * u2z - u1z * u2y
+        k0y = u1z * u2x - u1x * u2z
+        k0z = u1x * u2y - u1y * u2x
+        k1x = u2y * u0z - u2z * u0y
+        k1y = u2z * u0x - u2x * u0z
+        k1z = u2x * u0y - u2y * u0x
+        k2x = u0y * u1z - u0z * u1y
+        k2y = u0z * u1x - u0x * u1z
+        k2z = u0x * u1y - u0y * u1x
+        inv = 1.0 / (u0x * k0x + u0y * k0y + u0z * k0z)
+        k0x, k0y, k0z = k0x * inv, k0y * inv, k0z * inv
+        k1x, k1y, k1z = k1x * inv, k1y * inv, k1z * inv
+        k2x, k2y, k2z = k2x * inv, k2y * inv, k2z * inv
+        J0, J1, J2 = k0x * u0z, k0y * u0z, k0z * u0z
+        J3, J4, J5 = k1x * u1z, k1y * u1z, k1z * u1z
+        J6, J7, J8 = k2x * u2z, k2y * u2z, k2z * u2z
+        Pdx = J0 * v0 + J3 * v1 + J6 * v2
+        Pdy = J1 * v0 + J4 * v1 + J7 * v2
+        Pdz = J2 * v0 + J5 * v1 + J8 * v2
+        s = Pdx * Pdx + Pdy * Pdy + Pdz * Pdz
+        w0 = s - 2.0 * Pdz * v0 + v0 * v0
+        w1 = s - 2.0 * Pdz * v1 + v1 * v1
+        w2 = s - 2.0 * Pdz * v2 + v2 * v2
+        yx = J0 * a0 + J3 * a1 + J6 * a2 - (k0x * w0 + k1x * w1 + k2x * w2)
+        yy = J1 * a0 + J4 * a1 + J7 * a2 - (k0y * w0 + k1y * w1 + k2y * w2)
+        yz = J2 * a0 + J5 * a1 + J8 * a2 - (k0z * w0 + k1z * w1 + k2z * w2) + g
+        W[(dst) * BLOCK + j] = m * (a0 + g) + M * (J0 * yx + J1 * yy + J2 * yz)
+        W[(dst + 1) * BLOCK + j] = m * (a1 + g) + M * (J3 * yx + J4 * yy + J5 * yz)
+        W[(dst + 2) * BLOCK + j] = m * (a2 + g) + M * (J6 * yx + J7 * yy + J8 * yz)
+        W[(W_BOK) * BLOCK + j] = 1.0 if ok else 0.0
 
 
 @_jit
-def _friction(p, v):
-    f = -p[_B] * v
-    if p[_FC] > 0.0:
-        f -= p[_FC] * math.tanh(v / p[_VEPS])
-    return f
+def _elevation_blk(W, n):
+    """Smallest leg elevation ``-max(uz_i) / L`` (sine of the link angle) at the new state W_ND into W_EL; ANDs W_OK."""
+    P = W_P
+    sd = W_ND
+    for j in range(n):
+        rho, Lk, loff = W[(P + _RHO) * BLOCK + j], W[(P + _L) * BLOCK + j], W[(P + _LOFF) * BLOCK + j]
+        d0, d1, d2 = W[(sd) * BLOCK + j], W[(sd + 1) * BLOCK + j], W[(sd + 2) * BLOCK + j]
+        c0x, c0y = rho * _C0, rho * _S0
+        c1x, c1y = rho * _C1, rho * _S1
+        c2x, c2y = rho * _C2, rho * _S2
+        z0 = loff + d0
+        z1 = loff + d1
+        z2 = loff + d2
+        a2x, a2y, a2z = c1x - c0x, c1y - c0y, z1 - z0
+        a3x, a3y, a3z = c2x - c0x, c2y - c0y, z2 - z0
+        b2 = 0.5 * (z1 * z1 - z0 * z0)
+        b3 = 0.5 * (z2 * z2 - z0 * z0)
+        nx = a2y * a3z - a2z * a3y
+        ny = a2z * a3x - a2x * a3z
+        nz = a2x * a3y - a2y * a3x
+        nn = nx * nx + ny * ny + nz * nz
+        inv_nn = 1.0 / nn
+        P0z = (b2 * (a3x * ny - a3y * nx) + b3 * (nx * a2y - ny * a2x)) * inv_nn
+        P0x = (b2 * (a3y * nz - a3z * ny) + b3 * (ny * a2z - nz * a2y)) * inv_nn
+        P0y = (b2 * (a3z * nx - a3x * nz) + b3 * (nz * a2x - nx * a2z)) * inv_nn
+        ex, ey, ez = P0x - c0x, P0y - c0y, P0z - z0
+        ne = nx * ex + ny * ey + nz * ez
+        disc = ne * ne - nn * (ex * ex + ey * ey + ez * ez - Lk * Lk)
+        ok = disc > 0.0
+        disc = disc if ok else 0.0
+        sg = 1.0 if nz > 0.0 else -1.0
+        Pz = P0z + (-ne - sg * math.sqrt(disc)) * inv_nn * nz
+        W[(W_EL) * BLOCK + j] = -max(Pz - z0, max(Pz - z1, Pz - z2)) / Lk
+        W[(W_OK) * BLOCK + j] = W[(W_OK) * BLOCK + j] if ok else 0.0
 
 
 @_jit
-def _accel(p, d0, d1, d2, v0, v1, v2, Q0, Q1, Q2, Fx, Fy, Fz):
-    """Plant acceleration with friction (Q already saturated). Returns ok, a0, a1, a2."""
-    ok, J, jw, _pd, _P = _dyn_terms(p, d0, d1, d2, v0, v1, v2)
-    if not ok:
-        return False, 0.0, 0.0, 0.0
-    m, M, g = p[_MC], p[_MP], p[_G]
-    # x = g e_z - Jp^{-1} w ; rhs = Q + fric - m g - M J^T x + J^T F
-    xx, xy, xz = -jw[0], -jw[1], g - jw[2]
-    r0 = Q0 + _friction(p, v0) - m * g - M * (J[0] * xx + J[1] * xy + J[2] * xz) + (J[0] * Fx + J[1] * Fy + J[2] * Fz)
-    r1 = Q1 + _friction(p, v1) - m * g - M * (J[3] * xx + J[4] * xy + J[5] * xz) + (J[3] * Fx + J[4] * Fy + J[5] * Fz)
-    r2 = Q2 + _friction(p, v2) - m * g - M * (J[6] * xx + J[7] * xy + J[8] * xz) + (J[6] * Fx + J[7] * Fy + J[8] * Fz)
-    # A = m I + M J^T J (symmetric)
-    A00 = m + M * (J[0] * J[0] + J[1] * J[1] + J[2] * J[2])
-    A11 = m + M * (J[3] * J[3] + J[4] * J[4] + J[5] * J[5])
-    A22 = m + M * (J[6] * J[6] + J[7] * J[7] + J[8] * J[8])
-    A01 = M * (J[0] * J[3] + J[1] * J[4] + J[2] * J[5])
-    A02 = M * (J[0] * J[6] + J[1] * J[7] + J[2] * J[8])
-    A12 = M * (J[3] * J[6] + J[4] * J[7] + J[5] * J[8])
-    c00 = A11 * A22 - A12 * A12
-    c01 = A02 * A12 - A01 * A22
-    c02 = A01 * A12 - A02 * A11
-    c11 = A00 * A22 - A02 * A02
-    c12 = A01 * A02 - A00 * A12
-    c22 = A00 * A11 - A01 * A01
-    det = A00 * c00 + A01 * c01 + A02 * c02
-    inv = 1.0 / det
-    a0 = (c00 * r0 + c01 * r1 + c02 * r2) * inv
-    a1 = (c01 * r0 + c11 * r1 + c12 * r2) * inv
-    a2 = (c02 * r0 + c12 * r1 + c22 * r2) * inv
-    return True, a0, a1, a2
-
-
-@_jit
-def _inverse_dynamics(p, d0, d1, d2, v0, v1, v2, a0, a1, a2):
-    """Rigid-body Q for accelerations a; returns ok, Q0, Q1, Q2."""
-    ok, J, jw, _pd, _P = _dyn_terms(p, d0, d1, d2, v0, v1, v2)
-    if not ok:
-        return False, 0.0, 0.0, 0.0
-    m, M, g = p[_MC], p[_MP], p[_G]
-    # P_ddot + g e_z = J a - Jp^{-1} w + g e_z
-    yx = J[0] * a0 + J[3] * a1 + J[6] * a2 - jw[0]
-    yy = J[1] * a0 + J[4] * a1 + J[7] * a2 - jw[1]
-    yz = J[2] * a0 + J[5] * a1 + J[8] * a2 - jw[2] + g
-    Q0 = m * (a0 + g) + M * (J[0] * yx + J[1] * yy + J[2] * yz)
-    Q1 = m * (a1 + g) + M * (J[3] * yx + J[4] * yy + J[5] * yz)
-    Q2 = m * (a2 + g) + M * (J[6] * yx + J[7] * yy + J[8] * yz)
-    return True, Q0, Q1, Q2
-
-
-# --------------------------------------------------------------------- integrators (scalar)
-METHOD_RK4, METHOD_EULER = 0, 1
-#: Integrators of the plant by name (the env's ``integrator=`` option).
-METHODS = {"rk4": METHOD_RK4, "euler": METHOD_EULER}
-
-
-@_jit
-def _rk4(p, d0, d1, d2, v0, v1, v2, Q0, Q1, Q2, Fx, Fy, Fz, dt):
-    """Classical RK4 with the force held; returns ok and the new state."""
-    ok1, k1a0, k1a1, k1a2 = _accel(p, d0, d1, d2, v0, v1, v2, Q0, Q1, Q2, Fx, Fy, Fz)
+def _rk4_blk(W, n, dt, coulomb):
+    """Classical RK4 of rows (W_ND, W_NV) in place, command W_QC held (m, m/s)."""
     h = 0.5 * dt
-    w0, w1, w2 = v0 + h * k1a0, v1 + h * k1a1, v2 + h * k1a2
-    ok2, k2a0, k2a1, k2a2 = _accel(p, d0 + h * v0, d1 + h * v1, d2 + h * v2, w0, w1, w2, Q0, Q1, Q2, Fx, Fy, Fz)
-    x0, x1, x2 = v0 + h * k2a0, v1 + h * k2a1, v2 + h * k2a2
-    ok3, k3a0, k3a1, k3a2 = _accel(p, d0 + h * w0, d1 + h * w1, d2 + h * w2, x0, x1, x2, Q0, Q1, Q2, Fx, Fy, Fz)
-    y0, y1, y2 = v0 + dt * k3a0, v1 + dt * k3a1, v2 + dt * k3a2
-    ok4, k4a0, k4a1, k4a2 = _accel(p, d0 + dt * x0, d1 + dt * x1, d2 + dt * x2, y0, y1, y2, Q0, Q1, Q2, Fx, Fy, Fz)
     c = dt / 6.0
-    return (
-        ok1 and ok2 and ok3 and ok4,
-        d0 + c * (v0 + 2.0 * w0 + 2.0 * x0 + y0),
-        d1 + c * (v1 + 2.0 * w1 + 2.0 * x1 + y1),
-        d2 + c * (v2 + 2.0 * w2 + 2.0 * x2 + y2),
-        v0 + c * (k1a0 + 2.0 * k2a0 + 2.0 * k3a0 + k4a0),
-        v1 + c * (k1a1 + 2.0 * k2a1 + 2.0 * k3a1 + k4a1),
-        v2 + c * (k1a2 + 2.0 * k2a2 + 2.0 * k3a2 + k4a2),
-    )
+    for k in range(3):
+        for j in range(n):
+            W[(W_SD + k) * BLOCK + j] = W[(W_ND + k) * BLOCK + j]
+            W[(W_SV + k) * BLOCK + j] = W[(W_NV + k) * BLOCK + j]
+    _accel_blk(W, n, coulomb)
+    for k in range(3):
+        for j in range(n):
+            a = W[(W_KA + k) * BLOCK + j]
+            W[(W_KS + k) * BLOCK + j] = a
+            W[(W_SD + k) * BLOCK + j] = W[(W_ND + k) * BLOCK + j] + h * W[(W_NV + k) * BLOCK + j]
+            W[(W_SV + k) * BLOCK + j] = W[(W_NV + k) * BLOCK + j] + h * a
+    _accel_blk(W, n, coulomb)
+    for k in range(3):
+        for j in range(n):
+            a = W[(W_KA + k) * BLOCK + j]
+            W[(W_KS + 3 + k) * BLOCK + j] = W[(W_KS + k) * BLOCK + j] + a  # k1 + k2
+            W[(W_KS + k) * BLOCK + j] += 2.0 * a  # k1 + 2 k2
+            W[(W_SD + k) * BLOCK + j] = W[(W_ND + k) * BLOCK + j] + h * W[(W_SV + k) * BLOCK + j]
+            W[(W_SV + k) * BLOCK + j] = W[(W_NV + k) * BLOCK + j] + h * a
+    _accel_blk(W, n, coulomb)
+    for k in range(3):
+        for j in range(n):
+            a = W[(W_KA + k) * BLOCK + j]
+            W[(W_KS + 3 + k) * BLOCK + j] += a  # k1 + k2 + k3
+            W[(W_KS + k) * BLOCK + j] += 2.0 * a  # k1 + 2 k2 + 2 k3
+            W[(W_SD + k) * BLOCK + j] = W[(W_ND + k) * BLOCK + j] + dt * W[(W_SV + k) * BLOCK + j]
+            W[(W_SV + k) * BLOCK + j] = W[(W_NV + k) * BLOCK + j] + dt * a
+    _accel_blk(W, n, coulomb)
+    for k in range(3):
+        for j in range(n):
+            v = W[(W_NV + k) * BLOCK + j]
+            # d + dt/6 (v + 2 w + 2 x + y) with w = v + h k1, x = v + h k2, y = v + dt k3
+            W[(W_ND + k) * BLOCK + j] += c * (6.0 * v + dt * W[(W_KS + 3 + k) * BLOCK + j])
+            W[(W_NV + k) * BLOCK + j] = v + c * (W[(W_KS + k) * BLOCK + j] + W[(W_KA + k) * BLOCK + j])
 
 
 @_jit
-def _euler(p, d0, d1, d2, v0, v1, v2, Q0, Q1, Q2, Fx, Fy, Fz, dt):
-    """Semi-implicit (symplectic) Euler: v += dt a(d, v); d += dt v."""
-    ok, a0, a1, a2 = _accel(p, d0, d1, d2, v0, v1, v2, Q0, Q1, Q2, Fx, Fy, Fz)
-    nv0, nv1, nv2 = v0 + dt * a0, v1 + dt * a1, v2 + dt * a2
-    return ok, d0 + dt * nv0, d1 + dt * nv1, d2 + dt * nv2, nv0, nv1, nv2
+def _euler_blk(W, n, dt, coulomb):
+    """Semi-implicit (symplectic) Euler of rows (W_ND, W_NV) in place: v += dt a(d, v); d += dt v."""
+    for k in range(3):
+        for j in range(n):
+            W[(W_SD + k) * BLOCK + j] = W[(W_ND + k) * BLOCK + j]
+            W[(W_SV + k) * BLOCK + j] = W[(W_NV + k) * BLOCK + j]
+    _accel_blk(W, n, coulomb)
+    for k in range(3):
+        for j in range(n):
+            v = W[(W_NV + k) * BLOCK + j] + dt * W[(W_KA + k) * BLOCK + j]
+            W[(W_NV + k) * BLOCK + j] = v
+            W[(W_ND + k) * BLOCK + j] += dt * v
+
+
+# --------------------------------------------------------------------- controllers
+@_jit
+def _fuzzy_blk(W, n, C):
+    """The Mamdani baseline (eqs of section 5) on the measured positions W_Y: W_B (N).
+
+    Per joint, the error ``e = d_ref - d`` in cm is clipped to the universe and
+    fuzzified by the five input trapezoids (``min(L, 1, R)``, branch-free with the
+    coefficients of :func:`fuzzy_table`); the centroid of the clipped, disjoint
+    output triangles is ``sum A x / sum A``; no rule firing gives 0.
+    """
+    lo, hi, g0 = C[C_GAINS + 1], C[C_GAINS + 2], C[C_GAINS]
+    sy = W_Y
+    for jj in range(3):
+        base = C_FZ + jj * 5 * _FZW
+        for j in range(n):
+            x = min(max((W[(W_R + jj) * BLOCK + j] - W[(sy + jj) * BLOCK + j]) * _M_TO_CM, lo), hi)
+            num = 0.0
+            den = 0.0
+            for k in range(5):
+                o = base + k * _FZW
+                a, d = C[o], C[o + 1]
+                h = min(min((x - a) * C[o + 2] + C[o + 3], (d - x) * C[o + 4] + C[o + 5]), 1.0)
+                h = h if (x >= a and x <= d and h > 0.0) else 0.0
+                hh = h * (2.0 - h)
+                a0 = C[o + 6]
+                num += a0 * (C[o + 7] * hh + C[o + 8] * h * (3.0 - 3.0 * h + h * h))
+                den += a0 * hh
+            W[(W_B + jj) * BLOCK + j] = g0 * (num / den if den > 0.0 else 0.0)
+    for j in range(n):
+        W[(W_BOK) * BLOCK + j] = 1.0
 
 
 @_jit
-def _integrate(p, d0, d1, d2, v0, v1, v2, Q0, Q1, Q2, Fx, Fy, Fz, dt, method, n_int):
-    """Advance one plant step ``dt`` in ``n_int`` integrator steps; returns ok, state, leg elevation."""
-    h = dt / n_int
-    for _ in range(n_int):
-        if method == METHOD_EULER:
-            ok, d0, d1, d2, v0, v1, v2 = _euler(p, d0, d1, d2, v0, v1, v2, Q0, Q1, Q2, Fx, Fy, Fz, h)
-        else:
-            ok, d0, d1, d2, v0, v1, v2 = _rk4(p, d0, d1, d2, v0, v1, v2, Q0, Q1, Q2, Fx, Fy, Fz, h)
-        if not ok or not math.isfinite(d0 + d1 + d2 + v0 + v1 + v2):
-            return False, d0, d1, d2, v0, v1, v2, 0.0
-    okp, _Px, _Py, _Pz, _k, uz0, uz1, uz2 = _pose(p, d0, d1, d2)
-    if not okp:
-        return False, d0, d1, d2, v0, v1, v2, 0.0
-    return True, d0, d1, d2, v0, v1, v2, -max(uz0, max(uz1, uz2)) / p[_L]
+def _baseline_blk(W, n, C, ctrl):
+    """Baseline force (N) of the built-in controller on the measured state (W_Y, W_YV): W_B, W_BOK.
 
-
-# --------------------------------------------------------------------- fuzzy (scalar)
-@_jit
-def _trap(x, a, b, c, d):
-    if x < a or x > d:
-        return 0.0
-    if x < b:
-        return (x - a) / (b - a)
-    if x <= c:
-        return 1.0
-    return (d - x) / (d - c)
-
-
-@_jit
-def _fuzzy_joint(e_cm, fz_in, fz_out, j, u_min, u_max):
-    """Mamdani output (output units) of joint j for error e (cm), exact centroid."""
-    if e_cm < u_min:
-        e_cm = u_min
-    elif e_cm > u_max:
-        e_cm = u_max
-    num = 0.0
-    den = 0.0
-    for k in range(5):
-        h = _trap(e_cm, fz_in[j, k, 0], fz_in[j, k, 1], fz_in[j, k, 2], fz_in[j, k, 3])
-        if h > 0.0:
-            a = fz_out[j, k, 0]
-            b = fz_out[j, k, 1]
-            c = fz_out[j, k, 2]
-            lw = b - a
-            rw = c - b
-            a0 = 0.5 * (lw + rw)
-            hh = h * (2.0 - h)
-            num += a0 * (b * hh + (rw - lw) / 3.0 * h * (3.0 - 3.0 * h + h * h))
-            den += a0 * hh
-    if den > 0.0:
-        return num / den
-    return 0.0
-
-
-@_jit
-def _baseline(ctrl, gains, fz_in, fz_out, mp, d0, d1, d2, v0, v1, v2, r0, r1, r2, rv0, rv1, rv2, ra0, ra1, ra2):
-    """Baseline force (N) for the built-in controller ``ctrl``; returns (ok, Q0, Q1, Q2)."""
+    PD: ``kp e + kd e_dot`` (+ the model's gravity force); computed torque: the
+    model's inverse dynamics at ``a_ref + kp e + kd e_dot`` (+ its friction).
+    """
+    G = C_GAINS
     if ctrl == CTRL_FUZZY:
-        g0 = gains[0]
-        return (
-            True,
-            g0 * _fuzzy_joint((r0 - d0) * _M_TO_CM, fz_in, fz_out, 0, gains[1], gains[2]),
-            g0 * _fuzzy_joint((r1 - d1) * _M_TO_CM, fz_in, fz_out, 1, gains[1], gains[2]),
-            g0 * _fuzzy_joint((r2 - d2) * _M_TO_CM, fz_in, fz_out, 2, gains[1], gains[2]),
-        )
+        _fuzzy_blk(W, n, C)
+        return
+    if ctrl == CTRL_NONE:
+        for j in range(n):
+            for k in range(3):
+                W[(W_B + k) * BLOCK + j] = 0.0
+            W[(W_BOK) * BLOCK + j] = 1.0
+        return
     if ctrl == CTRL_PD:
-        Q0 = gains[0] * (r0 - d0) + gains[3] * (rv0 - v0)
-        Q1 = gains[1] * (r1 - d1) + gains[4] * (rv1 - v1)
-        Q2 = gains[2] * (r2 - d2) + gains[5] * (rv2 - v2)
-        if gains[6] != 0.0:
-            ok, G0, G1, G2 = _inverse_dynamics(mp, d0, d1, d2, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-            if not ok:
-                return False, 0.0, 0.0, 0.0
-            Q0 += G0
-            Q1 += G1
-            Q2 += G2
-        return True, Q0, Q1, Q2
-    if ctrl == CTRL_CT:
-        a0 = ra0 + gains[0] * (r0 - d0) + gains[3] * (rv0 - v0)
-        a1 = ra1 + gains[1] * (r1 - d1) + gains[4] * (rv1 - v1)
-        a2 = ra2 + gains[2] * (r2 - d2) + gains[5] * (rv2 - v2)
-        ok, Q0, Q1, Q2 = _inverse_dynamics(mp, d0, d1, d2, v0, v1, v2, a0, a1, a2)
-        if not ok:
-            return False, 0.0, 0.0, 0.0
-        if gains[6] != 0.0:
-            Q0 -= _friction(mp, v0)
-            Q1 -= _friction(mp, v1)
-            Q2 -= _friction(mp, v2)
-        return True, Q0, Q1, Q2
-    return True, 0.0, 0.0, 0.0
+        if C[G + 6] != 0.0:  # gravity compensation: the model's force at rest
+            for k in range(3):
+                for j in range(n):
+                    W[(W_IV + k) * BLOCK + j] = 0.0
+                    W[(W_IA + k) * BLOCK + j] = 0.0
+            _invdyn_blk(W, n)
+        else:
+            for j in range(n):
+                for k in range(3):
+                    W[(W_B + k) * BLOCK + j] = 0.0
+                W[(W_BOK) * BLOCK + j] = 1.0
+        for k in range(3):
+            for j in range(n):
+                W[(W_B + k) * BLOCK + j] += C[G + k] * (W[(W_R + k) * BLOCK + j] - W[(W_Y + k) * BLOCK + j]) + C[G + 3 + k] * (W[(W_RV + k) * BLOCK + j] - W[(W_YV + k) * BLOCK + j])
+        return
+    # computed torque
+    for k in range(3):
+        for j in range(n):
+            W[(W_IV + k) * BLOCK + j] = W[(W_YV + k) * BLOCK + j]
+            W[(W_IA + k) * BLOCK + j] = (W[(W_RA + k) * BLOCK + j] + C[G + k] * (W[(W_R + k) * BLOCK + j] - W[(W_Y + k) * BLOCK + j])
+                              + C[G + 3 + k] * (W[(W_RV + k) * BLOCK + j] - W[(W_YV + k) * BLOCK + j]))
+    _invdyn_blk(W, n)
+    if C[G + 6] != 0.0:
+        for j in range(n):
+            b = W[(W_MP + _B) * BLOCK + j]
+            for k in range(3):
+                W[(W_B + k) * BLOCK + j] += b * W[(W_YV + k) * BLOCK + j]
+        for j in range(n):
+            fc, veps = W[(W_MP + _FC) * BLOCK + j], W[(W_MP + _VEPS) * BLOCK + j]
+            if fc > 0.0:
+                for k in range(3):
+                    W[(W_B + k) * BLOCK + j] += fc * math.tanh(W[(W_YV + k) * BLOCK + j] / veps)
 
 
-# --------------------------------------------------------------------- reference (scalar)
+# --------------------------------------------------------------------- reference
 @_jit
-def _clip(x, lim):
-    if x > lim:
-        return lim
-    if x < -lim:
-        return -lim
-    return x
-
-
-# --------------------------------------------------------------------- reference, 3 joints
-@_jit
-def _reference3(via, knots, nseg, t):
-    """Quintic reference of all three joints at time t: 9 floats (pos, vel, acc per joint)."""
-    if t <= knots[0]:
-        return via[0, 0], via[0, 1], via[0, 2], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-    if t >= knots[nseg]:
-        return via[nseg, 0], via[nseg, 1], via[nseg, 2], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-    k = 0
-    while k < nseg - 1 and t >= knots[k + 1]:
+def _segment(r, ko, nseg, t, k):
+    """Index of the quintic segment containing t, searching on from segment k."""
+    while k > 0 and t < r[ko + k]:
+        k -= 1
+    while k < nseg - 1 and t >= r[ko + k + 1]:
         k += 1
-    T = knots[k + 1] - knots[k]
-    s = (t - knots[k]) / T
-    s2 = s * s
-    s3 = s2 * s
-    bp = 10.0 * s3 - 15.0 * s3 * s + 6.0 * s3 * s2
-    bv = (30.0 * s2 - 60.0 * s3 + 30.0 * s3 * s) / T
-    ba = (60.0 * s - 180.0 * s2 + 120.0 * s3) / (T * T)
-    q0, q1, q2 = via[k, 0], via[k, 1], via[k, 2]
-    dq0, dq1, dq2 = via[k + 1, 0] - q0, via[k + 1, 1] - q1, via[k + 1, 2] - q2
-    return q0 + dq0 * bp, q1 + dq1 * bp, q2 + dq2 * bp, dq0 * bv, dq1 * bv, dq2 * bv, dq0 * ba, dq1 * ba, dq2 * ba
+    return k
 
 
-# --------------------------------------------------------------------- packed batch state
-#: Columns of the float64 batch state ``X`` (N, NX) and the int64 batch state ``Z`` (N, NZ).
-X_D, X_V, X_T, X_RES, X_PUSH, X_ACT, X_SQE, X_MAXE, X_SQF, X_BASE, X_APPL, X_REW, X_DUR, X_ERR = (
-    0, 3, 6, 7, 10, 13, 16, 19, 22, 25, 28, 31, 32, 33)
-# servo-loop perturbations (robustness): noise std of the measured position (m), velocity (m/s)
-# and of the actuator force (N); first-order actuator lag (s); measurement low-pass coefficient
-# (0 = off); the lag's and the filter's states
-X_SIGP, X_SIGV, X_SIGA, X_LAG, X_FALPHA, X_QACT, X_FILT = 36, 37, 38, 39, 40, 41, 44
-NX = 50
-Z_STATUS, Z_STEPS, Z_MAXSTEPS, Z_NSEG, Z_ACTIVE, Z_TERM, Z_TRUNC, Z_MDELAY, Z_ADELAY, Z_HEAD = range(10)
-NZ = 10
-
-
-# --------------------------------------------------------------------- one robot
 @_jit
-def _servo_one(i, X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, task, obs, dt, n_sub, min_elev,
-               noise, hist_meas, hist_cmd):
-    p = plant[i]
-    mp = model[i]
-    x = X[i]
-    z = Z[i]
-    d0, d1, d2 = x[X_D], x[X_D + 1], x[X_D + 2]
-    v0, v1, v2 = x[X_V], x[X_V + 1], x[X_V + 2]
-    ti = x[X_T]
-    Fx, Fy, Fz = x[X_PUSH], x[X_PUSH + 1], x[X_PUSH + 2]
-    u0, u1, u2 = x[X_RES], x[X_RES + 1], x[X_RES + 2]
-    fmax = p[_FMAX]
-    lo, hi = p[_DMIN], p[_DMAX]
-    e0s = e1s = e2s = 0.0
-    m0 = m1 = m2 = 0.0
-    f0s = f1s = f2s = 0.0
-    Q0 = Q1 = Q2 = 0.0
-    st = STATUS_OK
-    vi = via[i]
-    kn = knots[i]
-    ns = z[Z_NSEG]
-    method = int(task[_T_METHOD])
-    n_int = int(task[_T_NINT])
-    # perturbations of the servo loop (all off by default)
+def _reference_blk(W, n, idx, lo_, Z, R, vo, ko):
+    """Quintic reference (eq 48) of the live lanes at their time: W_R (m), W_RV (m/s), W_RA (m/s^2).
+
+    Before the first knot and after the last the reference rests at the end
+    point. Returns the number of live lanes.
+    """
+    alive = 0
+    for j in range(n):
+        if W[(W_ALIVE) * BLOCK + j] == 0.0:
+            continue
+        alive += 1
+        i = idx[lo_ + j]
+        r = R[i]
+        ns = Z[i, Z_NSEG]
+        t = W[(W_T) * BLOCK + j]
+        if t <= r[ko] or t >= r[ko + ns]:
+            e = vo if t <= r[ko] else vo + 3 * ns
+            for k in range(3):
+                W[(W_R + k) * BLOCK + j] = r[e + k]
+                W[(W_RV + k) * BLOCK + j] = 0.0
+                W[(W_RA + k) * BLOCK + j] = 0.0
+            continue
+        seg = _segment(r, ko, ns, t, Z[i, Z_SEG])
+        Z[i, Z_SEG] = seg
+        T = r[ko + seg + 1] - r[ko + seg]
+        s = (t - r[ko + seg]) / T
+        s2 = s * s
+        s3 = s2 * s
+        bp = 10.0 * s3 - 15.0 * s3 * s + 6.0 * s3 * s2
+        bv = (30.0 * s2 - 60.0 * s3 + 30.0 * s3 * s) / T
+        ba = (60.0 * s - 180.0 * s2 + 120.0 * s3) / (T * T)
+        q = vo + 3 * seg
+        for k in range(3):
+            dq = r[q + 3 + k] - r[q + k]
+            W[(W_R + k) * BLOCK + j] = r[q + k] + dq * bp
+            W[(W_RV + k) * BLOCK + j] = dq * bv
+            W[(W_RA + k) * BLOCK + j] = dq * ba
+    return alive
+
+
+# --------------------------------------------------------------------- servo-loop perturbations
+@_jit
+def _measure_blk(W, n, idx, lo_, X, Z, C, noise, kk):
+    """What the controller measures (rows W_Y, W_YV): noise, low-pass filter, delay."""
     has_noise = noise.shape[1] > 0
-    sp, sv, sa = x[X_SIGP], x[X_SIGV], x[X_SIGA]
-    alpha = x[X_FALPHA]
-    lag = x[X_LAG]
-    lag_c = 1.0 - math.exp(-dt / lag) if lag > 0.0 else 1.0
-    md, ad = z[Z_MDELAY], z[Z_ADELAY]
-    hm, hc = hist_meas.shape[1], hist_cmd.shape[1]
-    head = z[Z_HEAD]
-    for _k in range(n_sub):
-        r0, r1, r2, rv0, rv1, rv2, ra0, ra1, ra2 = _reference3(vi, kn, ns, ti)
-        er0, er1, er2 = r0 - d0, r1 - d1, r2 - d2
-        e0s += er0 * er0
-        e1s += er1 * er1
-        e2s += er2 * er2
-        m0 = max(m0, abs(er0))
-        m1 = max(m1, abs(er1))
-        m2 = max(m2, abs(er2))
-        # what the controller measures: noise, low-pass filter, delay
-        y0, y1, y2, w0, w1, w2 = d0, d1, d2, v0, v1, v2
+    hm = int(C[C_HM])
+    for j in range(n):
+        if W[(W_ALIVE) * BLOCK + j] == 0.0:
+            continue
+        i = idx[lo_ + j]
+        x = X[i]
+        y = np.empty(6)
+        for k in range(3):
+            y[k] = W[(W_D + k) * BLOCK + j]
+            y[3 + k] = W[(W_V + k) * BLOCK + j]
         if has_noise:
-            nz = noise[i, _k]
-            y0 += sp * nz[0]
-            y1 += sp * nz[1]
-            y2 += sp * nz[2]
-            w0 += sv * nz[3]
-            w1 += sv * nz[4]
-            w2 += sv * nz[5]
+            for k in range(3):
+                y[k] += x[X_SIGP] * noise[i, kk, k]
+                y[3 + k] += x[X_SIGV] * noise[i, kk, 3 + k]
+        alpha = x[X_FALPHA]
         if alpha > 0.0:
-            f = x[X_FILT:X_FILT + 6]
-            f[0] += alpha * (y0 - f[0])
-            f[1] += alpha * (y1 - f[1])
-            f[2] += alpha * (y2 - f[2])
-            f[3] += alpha * (w0 - f[3])
-            f[4] += alpha * (w1 - f[4])
-            f[5] += alpha * (w2 - f[5])
-            y0, y1, y2, w0, w1, w2 = f[0], f[1], f[2], f[3], f[4], f[5]
-        head += 1
+            for k in range(6):
+                x[X_FILT + k] += alpha * (y[k] - x[X_FILT + k])
+                y[k] = x[X_FILT + k]
+        head = Z[i, Z_HEAD] + 1
+        Z[i, Z_HEAD] = head
+        md = Z[i, Z_MDELAY]
         if md > 0:
-            hrow = hist_meas[i, head % hm]
-            hrow[0], hrow[1], hrow[2], hrow[3], hrow[4], hrow[5] = y0, y1, y2, w0, w1, w2
-            old = hist_meas[i, (head - md) % hm]
-            y0, y1, y2, w0, w1, w2 = old[0], old[1], old[2], old[3], old[4], old[5]
-        ok, B0, B1, B2 = _baseline(ctrl, gains, fz_in, fz_out, mp, y0, y1, y2, w0, w1, w2, r0, r1, r2, rv0, rv1, rv2, ra0, ra1, ra2)
-        if not ok:
-            st = STATUS_DIVERGED
-            break
-        c0, c1, c2 = B0 + u0, B1 + u1, B2 + u2
+            o = NX + 6 * (head % hm)
+            for k in range(6):
+                x[o + k] = y[k]
+            o = NX + 6 * ((head - md) % hm)
+            for k in range(6):
+                y[k] = x[o + k]
+        for k in range(3):
+            W[(W_Y + k) * BLOCK + j] = y[k]
+            W[(W_YV + k) * BLOCK + j] = y[3 + k]
+
+
+@_jit
+def _actuate_blk(W, n, idx, lo_, X, Z, C, noise, kk):
+    """The command on its way to the actuator (rows W_QC, before saturation): delay, noise, lag."""
+    has_noise = noise.shape[1] > 0
+    hm, hc = int(C[C_HM]), int(C[C_HC])
+    dt = C[C_DT]
+    for j in range(n):
+        if W[(W_ALIVE) * BLOCK + j] == 0.0:
+            continue
+        i = idx[lo_ + j]
+        x = X[i]
+        ad = Z[i, Z_ADELAY]
+        head = Z[i, Z_HEAD]
         if ad > 0:  # the command reaches the actuator ad plant steps later
-            crow = hist_cmd[i, head % hc]
-            crow[0], crow[1], crow[2] = c0, c1, c2
-            old = hist_cmd[i, (head - ad) % hc]
-            c0, c1, c2 = old[0], old[1], old[2]
+            o = NX + 6 * hm + 3 * (head % hc)
+            for k in range(3):
+                x[o + k] = W[(W_QC + k) * BLOCK + j]
+            o = NX + 6 * hm + 3 * ((head - ad) % hc)
+            for k in range(3):
+                W[(W_QC + k) * BLOCK + j] = x[o + k]
         if has_noise:
-            c0 += sa * nz[6]
-            c1 += sa * nz[7]
-            c2 += sa * nz[8]
+            for k in range(3):
+                W[(W_QC + k) * BLOCK + j] += x[X_SIGA] * noise[i, kk, 6 + k]
+        lag = x[X_LAG]
         if lag > 0.0:  # first-order actuator response, exact for a command held over the step
-            qa = x[X_QACT:X_QACT + 3]
-            qa[0] += lag_c * (c0 - qa[0])
-            qa[1] += lag_c * (c1 - qa[1])
-            qa[2] += lag_c * (c2 - qa[2])
-            c0, c1, c2 = qa[0], qa[1], qa[2]
-        Q0 = _clip(c0, fmax)
-        Q1 = _clip(c1, fmax)
-        Q2 = _clip(c2, fmax)
-        f0s += Q0 * Q0
-        f1s += Q1 * Q1
-        f2s += Q2 * Q2
-        ok, nd0, nd1, nd2, nv0, nv1, nv2, elev = _integrate(
-            p, d0, d1, d2, v0, v1, v2, Q0, Q1, Q2, Fx, Fy, Fz, dt, method, n_int)
-        if not ok:
-            st = STATUS_DIVERGED
+            c = 1.0 - math.exp(-dt / lag)
+            for k in range(3):
+                x[X_QACT + k] += c * (W[(W_QC + k) * BLOCK + j] - x[X_QACT + k])
+                W[(W_QC + k) * BLOCK + j] = x[X_QACT + k]
+
+
+# --------------------------------------------------------------------- one block
+@_jit
+def _gather(W, n, idx, lo_, X, R):
+    coulomb = False
+    for j in range(n):
+        i = idx[lo_ + j]
+        x = X[i]
+        r = R[i]
+        for k in range(3):
+            W[(W_D + k) * BLOCK + j] = x[X_D + k]
+            W[(W_V + k) * BLOCK + j] = x[X_V + k]
+            W[(W_U + k) * BLOCK + j] = x[X_RES + k]
+            W[(W_F + k) * BLOCK + j] = x[X_PUSH + k]
+            W[(W_Q + k) * BLOCK + j] = x[X_APPL + k]
+            W[(W_E + k) * BLOCK + j] = 0.0
+            W[(W_M + k) * BLOCK + j] = 0.0
+            W[(W_SF + k) * BLOCK + j] = 0.0
+            W[(W_FR + k) * BLOCK + j] = 0.0
+        W[(W_T) * BLOCK + j] = x[X_T]
+        W[(W_ALIVE) * BLOCK + j] = 1.0
+        W[(W_ST) * BLOCK + j] = STATUS_OK
+        for c in range(2 * N_PARAMS):
+            W[(W_P + c) * BLOCK + j] = r[c]
+        coulomb = coulomb or r[_FC] > 0.0
+    return coulomb
+
+
+@_jit
+def _measure_exact(W, n):
+    """The controller measures the state as it is: W_Y, W_YV = W_D, W_V."""
+    for k in range(3):
+        for j in range(n):
+            W[(W_Y + k) * BLOCK + j] = W[(W_D + k) * BLOCK + j]
+            W[(W_YV + k) * BLOCK + j] = W[(W_V + k) * BLOCK + j]
+
+
+@_jit
+def _plant_step(W, n, C, ctrl, perturbed):
+    """Error sums at t_k, the baseline on the measured state, command = baseline + residual."""
+    # the error at t_k counts for every live lane; unperturbed, the controller measures the state
+    for j in range(n):
+        mk = W[(W_ALIVE) * BLOCK + j]
+        for k in range(3):
+            e = W[(W_R + k) * BLOCK + j] - W[(W_D + k) * BLOCK + j]
+            W[(W_E + k) * BLOCK + j] += mk * (e * e)
+            W[(W_M + k) * BLOCK + j] = max(W[(W_M + k) * BLOCK + j], mk * abs(e))
+    if not perturbed:
+        _measure_exact(W, n)
+    _baseline_blk(W, n, C, ctrl)
+    for k in range(3):
+        for j in range(n):
+            W[(W_QC + k) * BLOCK + j] = W[(W_B + k) * BLOCK + j] + W[(W_U + k) * BLOCK + j]
+
+
+@_jit
+def _integrate_blk(W, n, C, coulomb):
+    """Saturate W_QC, integrate ``n_int`` steps, check the new state, masked update (vectorised)."""
+    dt = C[C_DT]
+    min_elev = C[C_MINEL]
+    n_int = int(C[C_NINT])
+    h = dt / n_int
+    for j in range(n):
+        fmax = W[(W_P + _FMAX) * BLOCK + j]
+        for k in range(3):
+            W[(W_QC + k) * BLOCK + j] = min(max(W[(W_QC + k) * BLOCK + j], -fmax), fmax)
+            W[(W_ND + k) * BLOCK + j] = W[(W_D + k) * BLOCK + j]
+            W[(W_NV + k) * BLOCK + j] = W[(W_V + k) * BLOCK + j]
+        W[(W_OK) * BLOCK + j] = 1.0
+    if int(C[C_METHOD]) == METHOD_EULER:
+        for _ in range(n_int):
+            _euler_blk(W, n, h, coulomb)
+    else:
+        for _ in range(n_int):
+            _rk4_blk(W, n, h, coulomb)
+    _elevation_blk(W, n)
+    for j in range(n):
+        al = W[(W_ALIVE) * BLOCK + j] != 0.0
+        nd0, nd1, nd2 = W[(W_ND) * BLOCK + j], W[(W_ND + 1) * BLOCK + j], W[(W_ND + 2) * BLOCK + j]
+        fin = math.isfinite(nd0 + nd1 + nd2 + W[(W_NV) * BLOCK + j] + W[(W_NV + 1) * BLOCK + j] + W[(W_NV + 2) * BLOCK + j])
+        iok = (W[(W_OK) * BLOCK + j] != 0.0) & fin
+        bok = W[(W_BOK) * BLOCK + j] != 0.0
+        lo, hi = W[(W_P + _DMIN) * BLOCK + j], W[(W_P + _DMAX) * BLOCK + j]
+        inlim = (nd0 >= lo) & (nd1 >= lo) & (nd2 >= lo) & (nd0 <= hi) & (nd1 <= hi) & (nd2 <= hi)
+        st = (STATUS_OK if W[(W_EL) * BLOCK + j] >= min_elev else STATUS_SINGULAR) if inlim else STATUS_JOINT_LIMIT
+        st = st if (bok & iok) else STATUS_DIVERGED
+        # the force counts once the baseline is valid, the new state once the integration is valid
+        fq = al & bok
+        up = fq & iok
+        mf = 1.0 if fq else 0.0
+        for k in range(3):
+            q = W[(W_QC + k) * BLOCK + j]
+            W[(W_SF + k) * BLOCK + j] += mf * (q * q)
+            W[(W_Q + k) * BLOCK + j] = q if fq else W[(W_Q + k) * BLOCK + j]
+            W[(W_D + k) * BLOCK + j] = W[(W_ND + k) * BLOCK + j] if up else W[(W_D + k) * BLOCK + j]
+            W[(W_V + k) * BLOCK + j] = W[(W_NV + k) * BLOCK + j] if up else W[(W_V + k) * BLOCK + j]
+        W[(W_T) * BLOCK + j] += dt if up else 0.0
+        W[(W_ST) * BLOCK + j] = st if al else W[(W_ST) * BLOCK + j]
+        W[(W_ALIVE) * BLOCK + j] = 1.0 if (al and st == STATUS_OK) else 0.0
+
+
+@_jit
+def _finish(W, n, idx, lo_, X, Z, R, C, obs, vo, ko, ctrl):
+    """Write back; baseline and error at the final state, reward, episode flags, observation."""
+    n_sub = int(C[C_NSUB])
+    for j in range(n):
+        W[(W_ALIVE) * BLOCK + j] = 1.0  # the reference of every lane at its final time
+    _reference_blk(W, n, idx, lo_, Z, R, vo, ko)
+    _measure_exact(W, n)
+    _baseline_blk(W, n, C, ctrl)
+    es, clip = C[C_ERR], C[C_CLIP]
+    ps, vs, acs, fs = C[C_POS], C[C_VEL], C[C_ACC], C[C_FORCE]
+    for j in range(n):
+        i = idx[lo_ + j]
+        x = X[i]
+        z = Z[i]
+        o = obs[i]
+        for k in range(3):
+            d, v = W[(W_D + k) * BLOCK + j], W[(W_V + k) * BLOCK + j]
+            r, rv, ra, bf = W[(W_R + k) * BLOCK + j], W[(W_RV + k) * BLOCK + j], W[(W_RA + k) * BLOCK + j], W[(W_B + k) * BLOCK + j]
+            x[X_D + k] = d
+            x[X_V + k] = v
+            x[X_SQE + k] = W[(W_E + k) * BLOCK + j]
+            x[X_MAXE + k] = W[(W_M + k) * BLOCK + j]
+            x[X_SQF + k] = W[(W_SF + k) * BLOCK + j]
+            x[X_APPL + k] = W[(W_Q + k) * BLOCK + j]
+            x[X_BASE + k] = bf
+            x[X_ERR + k] = r - d
+            o[k] = min(max(d / ps, -clip), clip)
+            o[3 + k] = min(max(v / vs, -clip), clip)
+            o[6 + k] = min(max(r / ps, -clip), clip)
+            o[9 + k] = min(max(rv / vs, -clip), clip)
+            o[12 + k] = min(max(ra / acs, -clip), clip)
+            o[15 + k] = min(max((r - d) / es, -clip), clip)
+            o[18 + k] = min(max(bf / fs, -clip), clip)
+        ti = W[(W_T) * BLOCK + j]
+        x[X_T] = ti
+        o[21] = min(max(ti / x[X_DUR], 0.0), 1.0)
+        st = int(W[(W_ST) * BLOCK + j])
+        z[Z_STATUS] = st
+        nst = z[Z_STEPS] + 1
+        z[Z_STEPS] = nst
+        cost = min((x[X_SQE] + x[X_SQE + 1] + x[X_SQE + 2]) / (3.0 * n_sub) / (es * es), C[C_MAXC])
+        a0, a1, a2 = x[X_ACT], x[X_ACT + 1], x[X_ACT + 2]
+        rew = -cost - C[C_ACTC] * (a0 * a0 + a1 * a1 + a2 * a2) / 3.0
+        te = st != STATUS_OK
+        x[X_REW] = rew - C[C_PEN] if te else rew
+        z[Z_TERM] = 1 if te else 0
+        z[Z_TRUNC] = 1 if (nst >= z[Z_MAXSTEPS] and not te) else 0
+
+
+@_jit
+def _servo_block(b, idx, X, Z, R, C, obs, noise, vo, ko):
+    """``n_sub`` plant steps and the agent's side of the step for block b of the stepping robots."""
+    lo_ = b * BLOCK
+    n = min(BLOCK, idx.shape[0] - lo_)
+    W = np.empty(NW * BLOCK)
+    coulomb = _gather(W, n, idx, lo_, X, R)
+    ctrl = int(C[C_CTRL])
+    perturbed = C[C_PERTURB] != 0.0
+    for kk in range(int(C[C_NSUB])):
+        if _reference_blk(W, n, idx, lo_, Z, R, vo, ko) == 0:
             break
-        d0, d1, d2, v0, v1, v2 = nd0, nd1, nd2, nv0, nv1, nv2
-        ti += dt
-        if d0 < lo or d1 < lo or d2 < lo or d0 > hi or d1 > hi or d2 > hi:
-            st = STATUS_JOINT_LIMIT
-            break
-        if elev < min_elev:
-            st = STATUS_SINGULAR
-            break
-    x[X_D], x[X_D + 1], x[X_D + 2] = d0, d1, d2
-    x[X_V], x[X_V + 1], x[X_V + 2] = v0, v1, v2
-    x[X_T] = ti
-    z[Z_STATUS] = st
-    z[Z_HEAD] = head
-    x[X_SQE], x[X_SQE + 1], x[X_SQE + 2] = e0s, e1s, e2s
-    x[X_MAXE], x[X_MAXE + 1], x[X_MAXE + 2] = m0, m1, m2
-    x[X_SQF], x[X_SQF + 1], x[X_SQF + 2] = f0s, f1s, f2s
-    x[X_APPL], x[X_APPL + 1], x[X_APPL + 2] = Q0, Q1, Q2
-    # the baseline's command at the new state and time (for the observation)
-    r0, r1, r2, rv0, rv1, rv2, ra0, ra1, ra2 = _reference3(vi, kn, ns, ti)
-    ok, B0, B1, B2 = _baseline(ctrl, gains, fz_in, fz_out, mp, d0, d1, d2, v0, v1, v2, r0, r1, r2, rv0, rv1, rv2, ra0, ra1, ra2)
-    x[X_BASE], x[X_BASE + 1], x[X_BASE + 2] = B0, B1, B2
-    x[X_ERR], x[X_ERR + 1], x[X_ERR + 2] = r0 - d0, r1 - d1, r2 - d2
-    # ---- the agent's side of the step: reward, episode end, observation (see envs/core.py)
-    es, act_cost, max_cost, clip = task[_T_ERR], task[_T_ACT], task[_T_MAXC], task[_T_CLIP]
-    n = z[Z_STEPS] + 1
-    z[Z_STEPS] = n
-    cost = (e0s + e1s + e2s) / (3.0 * n_sub) / (es * es)
-    if cost > max_cost:
-        cost = max_cost
-    a0, a1, a2 = x[X_ACT], x[X_ACT + 1], x[X_ACT + 2]
-    rew = -cost - act_cost * (a0 * a0 + a1 * a1 + a2 * a2) / 3.0
-    te = st != STATUS_OK
-    if te:
-        rew -= task[_T_PEN]
-    x[X_REW] = rew
-    z[Z_TERM] = 1 if te else 0
-    z[Z_TRUNC] = 1 if (n >= z[Z_MAXSTEPS] and not te) else 0
-    ps, vs, acs, fs = task[_T_POS], task[_T_VEL], task[_T_ACC], task[_T_FORCE]
-    o = obs[i]
-    o[0] = _clip(d0 / ps, clip)
-    o[1] = _clip(d1 / ps, clip)
-    o[2] = _clip(d2 / ps, clip)
-    o[3] = _clip(v0 / vs, clip)
-    o[4] = _clip(v1 / vs, clip)
-    o[5] = _clip(v2 / vs, clip)
-    o[6] = _clip(r0 / ps, clip)
-    o[7] = _clip(r1 / ps, clip)
-    o[8] = _clip(r2 / ps, clip)
-    o[9] = _clip(rv0 / vs, clip)
-    o[10] = _clip(rv1 / vs, clip)
-    o[11] = _clip(rv2 / vs, clip)
-    o[12] = _clip(ra0 / acs, clip)
-    o[13] = _clip(ra1 / acs, clip)
-    o[14] = _clip(ra2 / acs, clip)
-    o[15] = _clip((r0 - d0) / es, clip)
-    o[16] = _clip((r1 - d1) / es, clip)
-    o[17] = _clip((r2 - d2) / es, clip)
-    o[18] = _clip(B0 / fs, clip)
-    o[19] = _clip(B1 / fs, clip)
-    o[20] = _clip(B2 / fs, clip)
-    ph = ti / x[X_DUR]
-    o[21] = 0.0 if ph < 0.0 else (1.0 if ph > 1.0 else ph)
+        if perturbed:
+            _measure_blk(W, n, idx, lo_, X, Z, C, noise, kk)
+        _plant_step(W, n, C, ctrl, perturbed)
+        if perturbed:
+            _actuate_blk(W, n, idx, lo_, X, Z, C, noise, kk)
+        _integrate_blk(W, n, C, coulomb)
+    _finish(W, n, idx, lo_, X, Z, R, C, obs, vo, ko, ctrl)
+
+
+# --------------------------------------------------------------------- entry points
+@_jit
+def _take_actions(X, C, act, stepping):
+    """Validate (finite) and take the normalised actions; returns the first bad robot or -1."""
+    n = X.shape[0]
+    for i in range(n):
+        if stepping[i] and not (math.isfinite(act[i, 0]) and math.isfinite(act[i, 1]) and math.isfinite(act[i, 2])):
+            return i
+    own = C[C_OWNRES] != 0.0
+    sc = C[C_RSCALE]
+    for i in range(n):
+        if stepping[i]:
+            for k in range(3):
+                a = min(max(float(act[i, k]), -1.0), 1.0)
+                X[i, X_ACT + k] = a
+                if own:
+                    X[i, X_RES + k] = sc * a
+    return -1
+
+
+@_jit
+def _layout(R):
+    k_max = (R.shape[1] - 2 * N_PARAMS) // 4
+    vo = 2 * N_PARAMS
+    return vo, vo + 3 * k_max
+
+
+@_jit
+def _servo_serial(X, Z, R, C, obs, act, stepping, noise):
+    bad = _take_actions(X, C, act, stepping)
+    if bad >= 0:
+        return bad
+    idx = np.flatnonzero(stepping)
+    vo, ko = _layout(R)
+    for b in range((idx.shape[0] + BLOCK - 1) // BLOCK):
+        _servo_block(b, idx, X, Z, R, C, obs, noise, vo, ko)
+    return -1
 
 
 @nb.njit(cache=True, nogil=True, parallel=True, error_model="numpy")
-def _servo_parallel(X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, task, obs, dt, n_sub, min_elev,
-                    noise, hist_meas, hist_cmd):
-    for i in nb.prange(X.shape[0]):
-        if Z[i, Z_ACTIVE] != 0:
-            _servo_one(i, X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, task, obs, dt, n_sub, min_elev,
-                       noise, hist_meas, hist_cmd)
+def _servo_parallel(X, Z, R, C, obs, act, stepping, noise):
+    bad = _take_actions(X, C, act, stepping)
+    if bad >= 0:
+        return bad
+    idx = np.flatnonzero(stepping)
+    vo, ko = _layout(R)
+    for b in nb.prange((idx.shape[0] + BLOCK - 1) // BLOCK):
+        _servo_block(b, idx, X, Z, R, C, obs, noise, vo, ko)
+    return -1
 
 
-def servo_steps(X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, task, obs, dt, n_sub, min_elev,
-                noise, hist_meas, hist_cmd) -> None:
-    """Advance a batch of ``N`` robots by ``n_sub`` plant steps (and one agent step) in place.
-
-    The batch lives in two packed arrays so that a call costs few argument
-    conversions (this matters for small N):
-
-    * ``X`` float64 (N, NX), columns ``X_*``: carriage positions ``d`` (m) and
-      velocities (m/s), time (s), residual force (N, held over the call), external
-      platform force (N), the agent's normalised action (for its cost); written:
-      sums over the plant steps of the squared tracking error (m^2), max |error|
-      (m), sum of squared applied force (N^2), the baseline's force at the final
-      state (N), the last applied (saturated) force (N), the reward, the tracking
-      error at the final state (m); read: the trajectory duration (s, for the phase).
-    * ``Z`` int64 (N, NZ), columns ``Z_*``: status (written, ``STATUS_*``), agent
-      steps taken (incremented), episode length, number of segments, active flag
-      (read), terminated and truncated flags (written).
+def servo_steps(X, Z, R, C, obs, act, stepping, noise) -> int:
+    """Take the agents' actions and advance the stepping robots by one agent step, in place.
 
     Args:
-        plant, model: packed plant and controller-model parameters (N, N_PARAMS).
-        ctrl, gains, fz_in, fz_out: the built-in baseline (see :func:`pack_controller`).
-        via: joint via points (N, K, 3), m; knots: their times (N, K), s.
-        task: reward/observation scales and integrator (:func:`pack_task`).
+        X: float64 (N, NX + 6 H_m + 3 H_c), columns ``X_*``: carriage positions
+            ``d`` (m) and velocities (m/s), time (s), residual force (N; written
+            from the action unless ``C[C_OWNRES] == 0``), external platform force
+            (N), the action taken (clipped); written: tracking error at the final
+            state (m), the baseline's force there (N), the last applied (saturated)
+            force (N), sums over the plant steps of the squared tracking error
+            (m^2), max |error| (m), sum of squared applied force (N^2), the reward;
+            read: the trajectory duration (s, for the phase); then the servo-loop
+            perturbation settings and states and the delay ring buffers.
+        Z: int64 (N, NZ), columns ``Z_*``: status (written, ``STATUS_*``), agent
+            steps taken (incremented), episode length, number of segments,
+            terminated and truncated flags (written), delays (plant steps), ring
+            head, current segment.
+        R: float64 (N, :func:`r_layout` width): plant and controller-model
+            parameters (:func:`pack_params`), via points (m) and knot times (s).
+        C: float64 (NC,), :func:`pack_constants`.
         obs: out (N, 22) float32 observation (layout in ``envs/core.py``).
-        dt: plant step, s; n_sub: plant steps per call.
-        min_elev: singularity threshold on the smallest leg elevation.
+        act: (N, 3) float32 or float64 normalised actions; robots not stepping are ignored.
+        stepping: bool (N,), the robots to advance.
         noise: standard normal draws (N, n_sub, 9) for the measured position,
             velocity and the actuator force, scaled by ``X_SIG*``; shape (N, 0, 9)
             when the loop is noise-free.
-        hist_meas: (N, H, 6) ring buffer of measurements for a measurement delay of
-            ``Z_MDELAY < H`` plant steps; hist_cmd: (N, H', 3) the same for commands.
+
+    Returns:
+        -1, or the index of the first stepping robot whose action is not finite
+        (then nothing was changed).
 
     The servo loop at each plant step: the controller measures the state (plus
     noise, through the optional first-order low-pass filter
@@ -657,6 +1008,70 @@ def servo_steps(X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, task
     residual reaches the actuator ``Z_ADELAY`` steps late, plus actuator noise,
     through the optional first-order lag ``tau`` (``X_LAG``), saturated.
     """
-    # the prange build serves every batch size: it is faster than a serial build even on one thread
-    _servo_parallel(X, Z, plant, model, ctrl, gains, fz_in, fz_out, via, knots, task, obs, dt, n_sub, min_elev,
-       noise, hist_meas, hist_cmd)
+    if X.shape[0] <= SERIAL_MAX:
+        return _servo_serial(X, Z, R, C, obs, act, stepping, noise)
+    return _servo_parallel(X, Z, R, C, obs, act, stepping, noise)
+
+
+# --------------------------------------------------------------------- single-robot entry points (tests, benchmarks)
+@_jit
+def _one_robot_w(p, d, v, Q, F):
+    W = np.zeros(NW * BLOCK)
+    for c in range(N_PARAMS):
+        W[(W_P + c) * BLOCK] = p[c]
+        W[(W_MP + c) * BLOCK] = p[c]
+    for k in range(3):
+        W[(W_SD + k) * BLOCK] = W[(W_ND + k) * BLOCK] = W[(W_Y + k) * BLOCK] = d[k]
+        W[(W_SV + k) * BLOCK] = W[(W_NV + k) * BLOCK] = W[(W_IV + k) * BLOCK] = v[k]
+        W[(W_QC + k) * BLOCK] = Q[k]
+        W[(W_F + k) * BLOCK] = F[k]
+    W[W_OK * BLOCK] = 1.0
+    return W
+
+
+def _column(W: NDArray[np.float64], row: int) -> NDArray[np.float64]:
+    return np.array([W[(row + k) * BLOCK] for k in range(3)])
+
+
+def accel_row(p, d, v, Q, F):
+    """Plant acceleration (m/s^2) of one robot from a packed parameter row (tests)."""
+    W = _one_robot_w(p, np.asarray(d, float), np.asarray(v, float), np.asarray(Q, float), np.asarray(F, float))
+    _accel_blk(W, 1, p[_FC] > 0.0)
+    return W[W_OK * BLOCK] != 0.0, _column(W, W_KA)
+
+
+def inverse_dynamics_row(p, d, v, a):
+    """Rigid-body joint forces (N) of one robot from a packed parameter row (tests)."""
+    z = np.zeros(3)
+    W = _one_robot_w(p, np.asarray(d, float), np.asarray(v, float), z, z)
+    for k in range(3):
+        W[(W_IA + k) * BLOCK] = a[k]
+    _invdyn_blk(W, 1)
+    return W[W_BOK * BLOCK] != 0.0, _column(W, W_B)
+
+
+def rk4_row(p, d, v, Q, F, dt):
+    """One RK4 plant step (m, m/s) of one robot from a packed parameter row (benchmarks)."""
+    W = _one_robot_w(p, np.asarray(d, float), np.asarray(v, float), np.asarray(Q, float), np.asarray(F, float))
+    _rk4_blk(W, 1, dt, p[_FC] > 0.0)
+    return W[W_OK * BLOCK] != 0.0, _column(W, W_ND), _column(W, W_NV)
+
+
+@_jit
+def fuzzy_errors(C, e_cm):
+    """The kernel's fuzzy output (output units) for errors e (M, 3) in cm (tests)."""
+    m = e_cm.shape[0]
+    out = np.empty_like(e_cm)
+    W = np.zeros(NW * BLOCK)
+    g0 = C[C_GAINS]
+    for lo_ in range(0, m, BLOCK):
+        n = min(BLOCK, m - lo_)
+        for j in range(n):
+            for k in range(3):
+                W[(W_R + k) * BLOCK + j] = e_cm[lo_ + j, k] / _M_TO_CM
+                W[(W_Y + k) * BLOCK + j] = 0.0
+        _fuzzy_blk(W, n, C)
+        for j in range(n):
+            for k in range(3):
+                out[lo_ + j, k] = W[(W_B + k) * BLOCK + j] / g0
+    return out

@@ -81,7 +81,10 @@ def test_user_controller_generic_path_matches_compiled_path():
     ta, ra, _, _ = run_episode(a, lambda n: acts[n], seed=3)
     tb, rb, _, _ = run_episode(b, lambda n: acts[n], seed=3)
     np.testing.assert_allclose(ta, tb, atol=1e-6)  # float32 observations
-    np.testing.assert_allclose(ra, rb, rtol=1e-9)
+    # the same equations in a different order of operations (numpy vs the vectorised kernel):
+    # rounding, amplified over 1,000 closed-loop plant steps, stays ~1e-10 m
+    np.testing.assert_allclose(a.unwrapped.core.d, b.unwrapped.core.d, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(ra, rb, rtol=1e-7)
 
 
 def test_make_vec_equals_n_single_envs():

@@ -25,21 +25,35 @@ def test_accel_and_inverse_dynamics_match_numpy_model():
     ref_a = plant_acceleration(d, v, Q, P, platform_force=F)
     ref_q = inverse_dynamics(d, v, a, P)
     for i in range(len(d)):
-        ok, *acc = S._accel(pk, *d[i], *v[i], *np.clip(Q[i], -100, 100), *F[i])
+        ok, acc = S.accel_row(pk, d[i], v[i], np.clip(Q[i], -100, 100), F[i])
         assert ok
         np.testing.assert_allclose(acc, ref_a[i], rtol=1e-9, atol=1e-9)
-        ok, *q = S._inverse_dynamics(pk, *d[i], *v[i], *a[i])
+        ok, q = S.inverse_dynamics_row(pk, d[i], v[i], a[i])
+        assert ok
         np.testing.assert_allclose(q, ref_q[i], rtol=1e-9, atol=1e-9)
 
 
 def test_fuzzy_kernel_matches_numpy_evaluator():
     c = FuzzyController()
-    _, gains, fi, fo, _ = S.pack_controller(c)
+    C, _ = S.pack_constants(c, np.zeros(11), 1e-3, 10, 0.1, 10.0)
     rng = np.random.default_rng(1)
+    # breakpoints of every set, and around them
+    bp = np.unique(np.concatenate([c.input_params.ravel(), c.output_params.ravel()]))
+    near = np.concatenate([bp, bp + 1e-9, bp - 1e-9, bp + 1e-6, bp - 1e-6])
     e = np.concatenate([rng.uniform(-60, 60, (2000, 3)), rng.uniform(-2.5, 2.5, (2000, 3)),
+                        np.repeat(near[:, None], 3, axis=1),
                         np.array([[0, 0.2, 0.3], [-1, 1, 2], [-2, 47, -47], [1e6, -1e6, 0.1]])])
-    k = np.array([[S._fuzzy_joint(e[i, j], fi, fo, j, gains[1], gains[2]) for j in range(3)] for i in range(len(e))])
-    np.testing.assert_allclose(k, c.evaluate(e), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(S.fuzzy_errors(C, e), c.evaluate(e), rtol=0, atol=1e-9)
+
+
+def test_fuzzy_kernel_with_gaps_gives_zero():
+    """User sets that leave a gap: no rule fires there, the output is 0 (as the numpy evaluator)."""
+    c = FuzzyController(input_sets={"NSI": [-2.0, -1.0, -0.5], "IZ": [-0.1, 0.0, 0.1]})
+    C, _ = S.pack_constants(c, np.zeros(11), 1e-3, 10, 0.1, 10.0)
+    e = np.array([[-0.3, -0.2, 0.5], [0.0, 0.05, -0.7]])
+    out = S.fuzzy_errors(C, e)
+    np.testing.assert_allclose(out, c.evaluate(e), rtol=0, atol=1e-9)
+    assert out[0, 0] == 0.0 and out[0, 1] == 0.0 and out[1, 2] != 0.0
 
 
 @pytest.mark.parametrize("integrator, substeps", [("rk4", 1), ("euler", 1), ("rk4", 3)])

@@ -98,26 +98,40 @@ class TrackingCore:
         self.cfg = config
         p = config.params
         self.baseline = make_baseline(config.baseline, config.baseline_kwargs, config.controller_model)
+        self.residual_scale = config.effective_residual_scale
+        S = servo
+        perturbed = bool(config.loop_noise or config.meas_filter_cutoff > 0 or config.meas_delay_steps > 0
+                         or config.command_delay_steps > 0 or config.actuator_lag > 0)
+        hm, hc = config.meas_delay_steps + 1, config.command_delay_steps + 1
+        task = S.pack_task(config.error_scale, config.action_cost, config.max_step_cost, config.termination_penalty,
+                           OBS_CLIP, POS_SCALE, VEL_SCALE, ACC_SCALE, FORCE_SCALE, config.integrator,
+                           config.integrator_substeps)
         try:
-            cid, gains, fz_in, fz_out, model_row = servo.pack_controller(self.baseline)
+            self.C, model_row = S.pack_constants(self.baseline, task, config.dt, config.n_sub, config.min_elevation,
+                                                 self.residual_scale, hm, hc, perturbed)
             self.compiled = True
         except TypeError:
-            cid, gains, fz_in, fz_out, model_row = servo.CTRL_NONE, np.zeros(7), np.zeros((3, 5, 4)), np.zeros((3, 5, 3)), None
+            self.C, model_row = S.pack_constants(None, task, config.dt, config.n_sub, config.min_elevation,
+                                                 self.residual_scale, hm, hc, perturbed)
             self.compiled = False
-        self._ctrl = (cid, np.ascontiguousarray(gains, float), np.ascontiguousarray(fz_in), np.ascontiguousarray(fz_out))
-        self.nominal_row = servo.pack_params(p)
+        if config.action_delay:
+            self.C[S.C_OWNRES] = 0.0  # the residual is the delayed action, written here
+        self.nominal_row = S.pack_params(p)
         n = self.n
-        self.plant = np.tile(self.nominal_row, (n, 1))
-        self.model = np.tile(model_row if model_row is not None else self.nominal_row, (n, 1))
-        self.plant_params: list[RobotParams] = [p] * n
-        self.residual_scale = config.effective_residual_scale
-        # trajectories
+        # per-robot constants R: plant and controller-model parameters, via points, knot times
         self.k_max = max(11, config.n_via_points + 1)
-        self.via = np.zeros((n, self.k_max, 3))
-        self.knots = np.zeros((n, self.k_max))
+        o_plant, o_model, o_via, o_knots, width = S.r_layout(self.k_max)
+        self.R = np.zeros((n, width))
+        self.plant = self.R[:, o_plant:o_plant + S.N_PARAMS]
+        self.model = self.R[:, o_model:o_model + S.N_PARAMS]
+        self.via = self.R[:, o_via:o_knots].reshape(n, self.k_max, 3)
+        self.knots = self.R[:, o_knots:width]
+        assert np.shares_memory(self.via, self.R)
+        self.plant[:] = self.nominal_row
+        self.model[:] = model_row if model_row is not None else self.nominal_row
+        self.plant_params: list[RobotParams] = [p] * n
         # the batch state lives in two packed arrays handed to the kernel; the names below are views
-        S = servo
-        self.X = np.zeros((n, S.NX))
+        self.X = np.zeros((n, S.NX + 6 * hm + 3 * hc))
         self.Z = np.zeros((n, S.NZ), dtype=np.int64)
         X, Z = self.X, self.Z
         self.d = X[:, S.X_D:S.X_D + 3]
@@ -141,7 +155,6 @@ class TrackingCore:
         self.max_steps[:] = 1
         self.nseg = Z[:, S.Z_NSEG]
         self.nseg[:] = 1
-        self.active = Z[:, S.Z_ACTIVE]
         self.term = Z[:, S.Z_TERM]
         self.trunc = Z[:, S.Z_TRUNC]
         self.delay_buf = np.zeros((config.action_delay, n, 3))
@@ -154,8 +167,8 @@ class TrackingCore:
         X[:, S.X_FALPHA] = 1.0 - np.exp(-2.0 * np.pi * fc * config.dt) if fc > 0 else 0.0
         Z[:, S.Z_MDELAY] = config.meas_delay_steps
         Z[:, S.Z_ADELAY] = config.command_delay_steps
-        self.hist_meas = np.zeros((n, config.meas_delay_steps + 1, 6))
-        self.hist_cmd = np.zeros((n, config.command_delay_steps + 1, 3))
+        self.hist_meas = X[:, S.NX:S.NX + 6 * hm].reshape(n, hm, 6)
+        self.hist_cmd = X[:, S.NX + 6 * hm:].reshape(n, hc, 3)
         self._no_noise = np.zeros((n, 0, 9))
         pu = dict(config.pushes or {})
         self.n_pushes = int(pu.get("count", 3)) if config.pushes is not None else 0
@@ -163,16 +176,10 @@ class TrackingCore:
         self.push_duration = float(pu.get("duration", 0.1))
         self.push_sched = np.zeros((n, max(self.n_pushes, 1), 5))  # start (s), end (s), Fx, Fy, Fz (N)
         self.obs = np.zeros((n, OBS_DIM), dtype=np.float32)
-        self._task = servo.pack_task(config.error_scale, config.action_cost, config.max_step_cost,
-                                     config.termination_penalty, OBS_CLIP,
-                                     POS_SCALE, VEL_SCALE, ACC_SCALE, FORCE_SCALE,
-                                     config.integrator, config.integrator_substeps)
         self._paper: ViaPointTrajectory | None = None
         self._seed_cursor = 0
         self._fallback_rng = np.random.default_rng(0)
-        needs_kernel = (config.loop_noise or config.meas_filter_cutoff > 0 or config.meas_delay_steps > 0
-                        or config.command_delay_steps > 0 or config.actuator_lag > 0)
-        if needs_kernel and not self.compiled:
+        if perturbed and not self.compiled:
             raise ConfigError(
                 "servo-loop perturbations (meas_noise_*, meas_filter_cutoff, meas_delay, command_delay, actuator_noise, "
                 "actuator_lag) need a built-in baseline (fuzzy, pd, computed_torque or None); a custom Controller "
@@ -248,6 +255,7 @@ class TrackingCore:
             self.X[i, servo.X_QACT:servo.X_QACT + 3] = 0.0
             self.X[i, servo.X_FILT:servo.X_FILT + 6] = np.concatenate([self.d[i], self.v[i]])
             self.Z[i, servo.Z_HEAD] = 0
+            self.Z[i, servo.Z_SEG] = 0
             if self.n_pushes:
                 starts = np.sort(rng.uniform(0.0, max(traj.duration - self.push_duration, 0.0), self.n_pushes))
                 direction = rng.standard_normal((self.n_pushes, 3))
@@ -288,47 +296,71 @@ class TrackingCore:
         r, rv, ra = self._ref_arrays(idx)
         return np.asarray(self.baseline(self.d[idx], self.v[idx], r, rv, ra), dtype=np.float64).reshape(len(idx), 3)
 
-    def step(
+    def coerce_actions(self, action: Any) -> NDArray[np.floating]:
+        """``action`` as a float32/float64 array (N, 3), or a ``ValueError`` naming what is wrong."""
+        if type(action) is np.ndarray and action.dtype.char in "fd" and action.shape == (self.n, 3):
+            return action
+        try:
+            a = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"actions must be a float array of shape ({self.n}, 3), got {action!r}") from None
+        if a.shape != (self.n, 3):
+            raise ValueError(f"actions must have shape ({self.n}, 3), got shape {a.shape}")
+        return a
+
+    def _check_finite(self, a: NDArray[np.floating], stepping: NDArray[np.bool_]) -> None:
+        bad = np.flatnonzero(stepping & ~np.all(np.isfinite(a), axis=1))
+        if len(bad):
+            self._raise_non_finite(a, int(bad[0]))
+
+    def _raise_non_finite(self, a: NDArray[np.floating], i: int) -> None:
+        where = "" if self.n == 1 else f"env {i}: "
+        raise ValueError(f"action must be finite (no NaN or inf), {where}got {np.asarray(a[i]).tolist()}")
+
+    def advance(
         self,
-        action: NDArray[np.floating],
+        action: Any,
         stepping: NDArray[np.bool_],
         rngs: Sequence[np.random.Generator] | None = None,
         noise_rng: np.random.Generator | None = None,
-    ) -> tuple[Array, NDArray[np.bool_], NDArray[np.bool_]]:
+    ) -> None:
         """Advance robots where ``stepping`` by one agent step and write their observations.
 
-        ``action`` is the agent's normalised action (N, 3) in [-1, 1]. Observation
-        noise, if configured, is drawn from ``rngs[i]`` per robot or from ``noise_rng``.
-        Returns ``(reward, terminated, truncated)``, each (N,), False/0 where not stepping.
+        ``action`` is the agents' normalised action (N, 3); it must be finite
+        (``ValueError`` otherwise, before anything changes) and is clipped to
+        [-1, 1]. Observation noise, if configured, is drawn from ``rngs[i]`` per
+        robot or from ``noise_rng``. Reward and episode flags land in
+        ``reward``, ``term``, ``trunc`` (valid where ``stepping``).
         """
         cfg = self.cfg
-        a = np.asarray(action, dtype=np.float64)
-        res = a * self.residual_scale
+        a = self.coerce_actions(action)
         if self.delay_buf.shape[0]:
+            self._check_finite(a, stepping)
+            res = np.clip(a, -1.0, 1.0) * self.residual_scale
             applied_res = self.delay_buf[0].copy()
             self.delay_buf[:-1] = self.delay_buf[1:]
             self.delay_buf[-1] = np.where(stepping[:, None], res, self.delay_buf[-1])
-            res = applied_res
-        self.residual[:] = res
-        self.action[:] = a
-        all_stepping = bool(stepping.all())
+            self.residual[stepping] = applied_res[stepping]
         if self.n_pushes:
             ps = self.push_sched
             on = (self.t[:, None] >= ps[:, :, 0]) & (self.t[:, None] < ps[:, :, 1])
             self.push[:] = np.einsum("np,npk->nk", on.astype(np.float64), ps[:, :, 2:])
         if self.compiled:
-            self.active[:] = stepping
-            cid, gains, fz_in, fz_out = self._ctrl
             noise = self._draw_loop_noise(rngs, noise_rng) if cfg.loop_noise else self._no_noise
-            servo.servo_steps(self.X, self.Z, self.plant, self.model, cid, gains, fz_in, fz_out,
-                              self.via, self.knots, self._task, self.obs, cfg.dt, cfg.n_sub, cfg.min_elevation,
-                              noise, self.hist_meas, self.hist_cmd)
+            bad = servo.servo_steps(self.X, self.Z, self.R, self.C, self.obs, a, stepping, noise)
+            if bad >= 0:
+                self._raise_non_finite(a, bad)
         else:
+            self._check_finite(a, stepping)
             idx = np.flatnonzero(stepping)
+            ac = np.clip(a[idx], -1.0, 1.0)
+            self.action[idx] = ac
+            if not self.delay_buf.shape[0]:
+                self.residual[idx] = ac * self.residual_scale
             self._step_generic(idx)
             self.steps[idx] += 1
             cost = np.minimum(np.mean(self.sq_err[idx], axis=1) / cfg.n_sub / cfg.error_scale**2, cfg.max_step_cost)
-            rew = -cost - cfg.action_cost * np.mean(a[idx] ** 2, axis=1)
+            rew = -cost - cfg.action_cost * np.mean(ac**2, axis=1)
             te = self.status[idx] != servo.STATUS_OK
             self.reward[idx] = np.where(te, rew - cfg.termination_penalty, rew)
             self.term[idx] = te
@@ -336,9 +368,19 @@ class TrackingCore:
             self._write_obs(idx)
         if cfg.obs_noise_position > 0 or cfg.obs_noise_velocity > 0:
             self._write_obs(np.flatnonzero(stepping), rngs, noise_rng)
+
+    def step(
+        self,
+        action: Any,
+        stepping: NDArray[np.bool_],
+        rngs: Sequence[np.random.Generator] | None = None,
+        noise_rng: np.random.Generator | None = None,
+    ) -> tuple[Array, NDArray[np.bool_], NDArray[np.bool_]]:
+        """:meth:`advance`, returning ``(reward, terminated, truncated)``, each (N,), False/0 where not stepping."""
+        self.advance(action, stepping, rngs, noise_rng)
         term = self.term.astype(bool)
         trunc = self.trunc.astype(bool)
-        if all_stepping:
+        if stepping.all():
             return self.reward.copy(), term, trunc
         return np.where(stepping, self.reward, 0.0), term & stepping, trunc & stepping
 

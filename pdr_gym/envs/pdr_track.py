@@ -154,13 +154,15 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self._window: Any = None
         self._trail: list[NDArray[np.float64]] = []
         self._needs_reset = True
+        self._rngs: list[np.random.Generator] = []
 
     # ------------------------------------------------------------------ API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):  # type: ignore[override]
         super().reset(seed=seed)
         if seed is not None:
             self.core.rewind_trajectory_seeds()
-        self.core.reset_envs([0], [self.np_random], options)
+        self._rngs = [self.np_random]
+        self.core.reset_envs([0], self._rngs, options)
         self._needs_reset = False
         self._trail = []
         if self.render_mode == "human":
@@ -170,30 +172,35 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     def step(self, action: Any):  # type: ignore[override]
         if self._needs_reset:
             raise RuntimeError("PDRTrackEnv: call reset() before step() (and after an episode ends)")
-        a = check_action(action, (3,))[None]
-        reward, term, trunc = self.core.step(a, self._stepping, [self.np_random])
-        terminated, truncated = bool(term[0]), bool(trunc[0])
-        reason = STATUS_NAMES[int(self.core.status[0])] if terminated else ""
+        if type(action) is np.ndarray and action.shape == (3,) and action.dtype.char in "fd":
+            a = action[None]  # a view; the kernel checks it is finite and clips it
+        else:
+            a = check_action(action, (3,))[None]
+        core = self.core
+        core.advance(a, self._stepping, self._rngs)
+        z = core.Z[0].tolist()
+        terminated, truncated = z[servo.Z_TERM] == 1, z[servo.Z_TRUNC] == 1
+        reason = STATUS_NAMES[z[servo.Z_STATUS]] if terminated else ""
         if terminated or truncated:
             self._needs_reset = True
         if self.render_mode == "human":
             self.render()
-        return self.core.obs[0].copy(), float(reward[0]), terminated, truncated, self._info(reason)
+        return core.obs[0].copy(), float(core.X[0, servo.X_REW]), terminated, truncated, self._info(reason)
 
     def _info(self, reason: str) -> dict[str, Any]:
-        # one copy of the robot's packed state row; the entries are views into it
-        x = self.core.X[0].copy()
+        # one copy of the robot's info columns (contiguous in the packed state); the entries are views into it
         S = servo
+        err, base, applied, res, sq_err, max_err, sq_force = self.core.X[0, S.X_ERR:S.X_SQF + 3].copy().reshape(7, 3)
         return {
-            "tracking_error": x[S.X_ERR:S.X_ERR + 3],
-            "baseline_force": x[S.X_BASE:S.X_BASE + 3],
-            "applied_force": x[S.X_APPL:S.X_APPL + 3],
-            "residual_force": x[S.X_RES:S.X_RES + 3],
-            "sq_error_sum": x[S.X_SQE:S.X_SQE + 3],
-            "max_error": x[S.X_MAXE:S.X_MAXE + 3],
-            "sq_force_sum": x[S.X_SQF:S.X_SQF + 3],
-            "status": int(self.core.status[0]),
-            "time": float(x[S.X_T]),
+            "tracking_error": err,
+            "baseline_force": base,
+            "applied_force": applied,
+            "residual_force": res,
+            "sq_error_sum": sq_err,
+            "max_error": max_err,
+            "sq_force_sum": sq_force,
+            "status": int(self.core.Z[0, S.Z_STATUS]),
+            "time": float(self.core.X[0, S.X_T]),
             "termination_reason": reason,
         }
 

@@ -93,7 +93,7 @@ class PDRTrackVectorEnv(VectorEnv):
     def step(self, actions: Any):  # type: ignore[override]
         if not self._reset_called:
             raise RuntimeError("PDRTrackVectorEnv: call reset() before step()")
-        a = self._check_actions(actions)
+        a = self.core.coerce_actions(actions)  # the kernel checks they are finite, and clips
         stepping = ~self._prev_done
         reward, term, trunc = self.core.step(a, stepping, None, self._noise_rng)
         done_now = term | trunc
@@ -104,18 +104,6 @@ class PDRTrackVectorEnv(VectorEnv):
         self._prev_done = done_now
         info = self._info(term)
         return self.core.obs.copy(), reward.astype(np.float64), term, trunc, info
-
-    def _check_actions(self, actions: Any) -> NDArray[np.float64]:
-        try:
-            a = np.asarray(actions, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ValueError(f"actions must be a float array of shape ({self.num_envs}, 3)") from None
-        if a.shape != (self.num_envs, 3):
-            raise ValueError(f"actions must have shape ({self.num_envs}, 3), got {a.shape}")
-        if not np.all(np.isfinite(a)):
-            bad = np.flatnonzero(~np.all(np.isfinite(a), axis=1))
-            raise ValueError(f"actions must be finite (no NaN or inf); env(s) {bad[:10].tolist()} got non-finite actions")
-        return np.clip(a, -1.0, 1.0)
 
     def _info(self, terminated: NDArray[np.bool_]) -> dict[str, Any]:
         info = self.core.info_arrays()

@@ -62,10 +62,10 @@ class PDRTrackSB3VecEnv(VecEnv):
         return self.core.obs.copy()
 
     def step_async(self, actions: np.ndarray) -> None:
-        a = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, 3)
-        if not np.all(np.isfinite(a)):
-            raise ValueError("actions must be finite (no NaN or inf)")
-        self._actions = np.clip(a, -1.0, 1.0)
+        a = np.asarray(actions)
+        if a.ndim == 1 and a.size == 3 * self.num_envs:
+            a = a.reshape(self.num_envs, 3)
+        self._actions = self.core.coerce_actions(a)  # the kernel checks they are finite, and clips
 
     def step_wait(self) -> VecEnvStepReturn:
         reward, term, trunc = self.core.step(self._actions, self._stepping, self._rngs)
