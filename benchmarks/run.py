@@ -12,7 +12,8 @@ Rows:
 * ``vector N``: ``gym.make_vec("PDR-Track-v0", num_envs=N)`` agent steps per second,
   ns per env step, and peak memory of a fresh process at that N.
 * ``fuzzy``: the exact batched evaluator against scikit-fuzzy (``bench_fuzzy.py``).
-* ``dynamics``: one RK4 plant step, the compiled kernel against the numpy reference.
+* ``dynamics``: one RK4 plant step per robot, the compiled block (one robot, and a
+  full block of ``servo.BLOCK`` robots) against the numpy reference.
 
 Timings are the best of a few repeats (``time.perf_counter``). Report the machine.
 """
@@ -52,30 +53,35 @@ def _best(fn: Any, repeats: int = 3) -> float:
     return best
 
 
-def bench_single(steps: int) -> dict[str, Any]:
-    """Steps per second of PDR-Track-v0 and Pendulum-v1, random actions, env.step only."""
+def bench_single(steps: int, repeats: int = 5) -> dict[str, Any]:
+    """Steps per second of PDR-Track-v0 and Pendulum-v1, random actions, env.step only.
 
-    def rate(env_id: str, **kw: Any) -> float:
-        env = gym.make(env_id, **kw)
+    The two loops alternate ``repeats`` times and each keeps its best, so that a
+    noisy machine slows both alike.
+    """
+    rng = np.random.default_rng(0)
+    envs = {"PDR-Track-v0": gym.make("PDR-Track-v0"), "Pendulum-v1": gym.make("Pendulum-v1")}
+    acts = {"PDR-Track-v0": rng.uniform(-1, 1, (steps, 3)).astype(np.float32),
+            "Pendulum-v1": rng.uniform(-2, 2, (steps, 1)).astype(np.float32)}
+    for k, env in envs.items():
         env.reset(seed=0)
-        rng = np.random.default_rng(0)
-        acts = rng.uniform(-1, 1, (steps,) + env.action_space.shape).astype(np.float32)
-        if env_id == "Pendulum-v1":
-            acts *= 2.0
-        env.step(acts[0])  # warm-up / JIT
+        env.step(acts[k][0])  # warm-up / JIT
 
-        def loop() -> None:
-            for a in acts:
-                _, _, term, trunc, _ = env.step(a)
-                if term or trunc:
-                    env.reset()
+    def loop(env: Any, actions: np.ndarray) -> float:
+        t0 = time.perf_counter()
+        for a in actions:
+            _, _, term, trunc, _ = env.step(a)
+            if term or trunc:
+                env.reset()
+        return time.perf_counter() - t0
 
-        t = _best(loop)
+    best = {k: float("inf") for k in envs}
+    for _ in range(repeats):
+        for k, env in envs.items():
+            best[k] = min(best[k], loop(env, acts[k]))
+    for env in envs.values():
         env.close()
-        return steps / t
-
-    pdr = rate("PDR-Track-v0")
-    pend = rate("Pendulum-v1")
+    pdr, pend = steps / best["PDR-Track-v0"], steps / best["Pendulum-v1"]
     return {"name": "single env", "steps_per_s": pdr, "ns_per_env_step": 1e9 / pdr,
             "reference": "Pendulum-v1", "reference_steps_per_s": pend, "ratio": pdr / pend}
 
@@ -121,9 +127,11 @@ def bench_vector(ns: list[int], min_env_steps: int, memory: bool) -> list[dict[s
     return rows
 
 
-def bench_dynamics(steps: int) -> dict[str, Any]:
-    """One RK4 plant step: numpy reference (rk4_step) vs the compiled kernel, per robot."""
-    from pdr_gym import RobotParams
+def bench_dynamics(steps: int) -> list[dict[str, Any]]:
+    """One RK4 plant step per robot: numpy reference (rk4_step) vs the compiled block, N = 1 and a full block."""
+    import numba
+
+    from pdr_gym import RobotParams, servo
     from pdr_gym.dynamics import rk4_step
 
     p = RobotParams()
@@ -135,19 +143,27 @@ def bench_dynamics(steps: int) -> dict[str, Any]:
             x, y = rk4_step(x, y, q, 1e-3, p)
 
     t_ref = _best(ref) / (steps // 10)
-    env = gym.make_vec("PDR-Track-v0", num_envs=1, baseline=None)
-    env.reset(seed=0)
-    a = np.zeros((1, 3))
-    env.step(a)
-    k = steps // 10
 
-    def fast() -> None:
+    @numba.njit
+    def drive(W: np.ndarray, n: int, k: int) -> None:
         for _ in range(k):
-            env.step(a)
+            servo._rk4_blk(W, n, 1e-3, False)
 
-    t_fast = _best(fast) / (k * env.unwrapped.config.n_sub)
-    return {"name": "dynamics (1 RK4 step, N=1)", "ns_per_env_step": t_fast * 1e9,
-            "reference": "numpy rk4_step", "reference_ns": t_ref * 1e9, "ratio": t_ref / t_fast}
+    rows = []
+    for n in (1, servo.BLOCK):
+        W = np.zeros(servo.NW * servo.BLOCK)
+        for c, val in enumerate(servo.pack_params(p)):
+            W[(servo.W_P + c) * servo.BLOCK:(servo.W_P + c) * servo.BLOCK + n] = val
+        for k in range(3):
+            W[(servo.W_ND + k) * servo.BLOCK:(servo.W_ND + k) * servo.BLOCK + n] = d[k]
+            W[(servo.W_NV + k) * servo.BLOCK:(servo.W_NV + k) * servo.BLOCK + n] = v[k]
+            W[(servo.W_QC + k) * servo.BLOCK:(servo.W_QC + k) * servo.BLOCK + n] = q[k]
+        k = max(10, steps * 10 // n)
+        drive(W, n, 1)
+        t_fast = _best(lambda: drive(W, n, k)) / (k * n)  # noqa: B023
+        rows.append({"name": f"dynamics (1 RK4 step, N={n})", "ns_per_env_step": t_fast * 1e9,
+                     "reference": "numpy rk4_step", "reference_ns": t_ref * 1e9, "ratio": t_ref / t_fast})
+    return rows
 
 
 def bench_fuzzy(quick: bool) -> list[dict[str, Any]]:
@@ -161,7 +177,7 @@ def machine() -> str:
     return f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}"
 
 
-def format_table(single: dict[str, Any], vec: list[dict[str, Any]], dyn: dict[str, Any], fz: list[dict[str, Any]]) -> str:
+def format_table(single: dict[str, Any], vec: list[dict[str, Any]], dyn: list[dict[str, Any]], fz: list[dict[str, Any]]) -> str:
     lines = ["| benchmark | steps/s | ns per env step | reference | ratio | peak memory |", "|---|---|---|---|---|---|"]
     lines.append(f"| {single['name']} | {single['steps_per_s']:,.0f} | {single['ns_per_env_step']:,.0f} | "
                  f"Pendulum-v1 {single['reference_steps_per_s']:,.0f}/s | {single['ratio']:.2f} | |")
@@ -169,7 +185,8 @@ def format_table(single: dict[str, Any], vec: list[dict[str, Any]], dyn: dict[st
         mem = r["peak_memory_bytes"]
         ms = "" if not np.isfinite(mem) else f"{mem / 2**20:,.0f} MiB"
         lines.append(f"| {r['name']} | {r['steps_per_s']:,.0f} | {r['ns_per_env_step']:,.0f} | | | {ms} |")
-    lines.append(f"| {dyn['name']} | | {dyn['ns_per_env_step']:,.0f} | numpy {dyn['reference_ns']:,.0f} ns | {dyn['ratio']:,.0f} | |")
+    for r in dyn:
+        lines.append(f"| {r['name']} | | {r['ns_per_env_step']:,.0f} | numpy {r['reference_ns']:,.0f} ns | {r['ratio']:,.0f} | |")
     for r in fz:
         lines.append(f"| fuzzy evaluator N={r['n_batch']}x3 | | {r['fast_ns_per_error']:,.1f} per error | "
                      f"scikit-fuzzy {r['skfuzzy_us_per_error']:,.0f} us | {r['ratio']:,.0f} | |")

@@ -63,6 +63,7 @@ __all__ = [
     "pack_constants",
     "r_layout",
     "servo_steps",
+    "kernel_for",
     "CTRL_NONE",
     "CTRL_FUZZY",
     "CTRL_PD",
@@ -107,8 +108,8 @@ X_PUSH, X_ACT, X_REW, X_DUR = 28, 31, 34, 35
 # (0 = off); the lag's and the filter's states
 X_SIGP, X_SIGV, X_SIGA, X_LAG, X_FALPHA, X_QACT, X_FILT = 36, 37, 38, 39, 40, 41, 44
 NX = 50  # the ring buffers of measurement (H_m x 6) and command (H_c x 3) delays follow
-Z_STATUS, Z_STEPS, Z_MAXSTEPS, Z_NSEG, Z_TERM, Z_TRUNC, Z_MDELAY, Z_ADELAY, Z_HEAD, Z_SEG = range(10)
-NZ = 10
+Z_STATUS, Z_STEPS, Z_MAXSTEPS, Z_NSEG, Z_TERM, Z_TRUNC, Z_MDELAY, Z_ADELAY, Z_HEAD, Z_SEG, Z_IDX = range(11)
+NZ = 11  # Z_IDX: scratch, the stepping robots' indices in order
 
 # shared constants C
 (C_CTRL, C_DT, C_NSUB, C_MINEL, C_RSCALE, C_OWNRES, C_HM, C_HC, C_PERTURB,
@@ -639,7 +640,7 @@ def _segment(r, ko, nseg, t, k):
 
 
 @_jit
-def _reference_blk(W, n, idx, lo_, Z, R, vo, ko):
+def _reference_blk(W, n, lo_, Z, R, vo, ko):
     """Quintic reference (eq 48) of the live lanes at their time: W_R (m), W_RV (m/s), W_RA (m/s^2).
 
     Before the first knot and after the last the reference rests at the end
@@ -650,7 +651,7 @@ def _reference_blk(W, n, idx, lo_, Z, R, vo, ko):
         if W[(W_ALIVE) * BLOCK + j] == 0.0:
             continue
         alive += 1
-        i = idx[lo_ + j]
+        i = Z[lo_ + j, Z_IDX]
         r = R[i]
         ns = Z[i, Z_NSEG]
         t = W[(W_T) * BLOCK + j]
@@ -681,14 +682,14 @@ def _reference_blk(W, n, idx, lo_, Z, R, vo, ko):
 
 # --------------------------------------------------------------------- servo-loop perturbations
 @_jit
-def _measure_blk(W, n, idx, lo_, X, Z, C, noise, kk):
+def _measure_blk(W, n, lo_, X, Z, C, noise, kk):
     """What the controller measures (rows W_Y, W_YV): noise, low-pass filter, delay."""
     has_noise = noise.shape[1] > 0
     hm = int(C[C_HM])
     for j in range(n):
         if W[(W_ALIVE) * BLOCK + j] == 0.0:
             continue
-        i = idx[lo_ + j]
+        i = Z[lo_ + j, Z_IDX]
         x = X[i]
         y = np.empty(6)
         for k in range(3):
@@ -719,7 +720,7 @@ def _measure_blk(W, n, idx, lo_, X, Z, C, noise, kk):
 
 
 @_jit
-def _actuate_blk(W, n, idx, lo_, X, Z, C, noise, kk):
+def _actuate_blk(W, n, lo_, X, Z, C, noise, kk):
     """The command on its way to the actuator (rows W_QC, before saturation): delay, noise, lag."""
     has_noise = noise.shape[1] > 0
     hm, hc = int(C[C_HM]), int(C[C_HC])
@@ -727,7 +728,7 @@ def _actuate_blk(W, n, idx, lo_, X, Z, C, noise, kk):
     for j in range(n):
         if W[(W_ALIVE) * BLOCK + j] == 0.0:
             continue
-        i = idx[lo_ + j]
+        i = Z[lo_ + j, Z_IDX]
         x = X[i]
         ad = Z[i, Z_ADELAY]
         head = Z[i, Z_HEAD]
@@ -751,10 +752,10 @@ def _actuate_blk(W, n, idx, lo_, X, Z, C, noise, kk):
 
 # --------------------------------------------------------------------- one block
 @_jit
-def _gather(W, n, idx, lo_, X, R):
+def _gather(W, n, lo_, X, Z, R):
     coulomb = False
     for j in range(n):
-        i = idx[lo_ + j]
+        i = Z[lo_ + j, Z_IDX]
         x = X[i]
         r = R[i]
         for k in range(3):
@@ -850,18 +851,18 @@ def _integrate_blk(W, n, C, coulomb):
 
 
 @_jit
-def _finish(W, n, idx, lo_, X, Z, R, C, obs, vo, ko, ctrl):
+def _finish(W, n, lo_, X, Z, R, C, obs, vo, ko, ctrl):
     """Write back; baseline and error at the final state, reward, episode flags, observation."""
     n_sub = int(C[C_NSUB])
     for j in range(n):
         W[(W_ALIVE) * BLOCK + j] = 1.0  # the reference of every lane at its final time
-    _reference_blk(W, n, idx, lo_, Z, R, vo, ko)
+    _reference_blk(W, n, lo_, Z, R, vo, ko)
     _measure_exact(W, n)
     _baseline_blk(W, n, C, ctrl)
     es, clip = C[C_ERR], C[C_CLIP]
     ps, vs, acs, fs = C[C_POS], C[C_VEL], C[C_ACC], C[C_FORCE]
     for j in range(n):
-        i = idx[lo_ + j]
+        i = Z[lo_ + j, Z_IDX]
         x = X[i]
         z = Z[i]
         o = obs[i]
@@ -900,24 +901,26 @@ def _finish(W, n, idx, lo_, X, Z, R, C, obs, vo, ko, ctrl):
 
 
 @_jit
-def _servo_block(b, idx, X, Z, R, C, obs, noise, vo, ko):
-    """``n_sub`` plant steps and the agent's side of the step for block b of the stepping robots."""
+def _servo_block(b, m, W, X, Z, R, C, obs, noise, vo, ko):
+    """``n_sub`` plant steps and the agent's side of the step for block b of the m stepping robots.
+
+    ``W`` is the block's scratch (NW * BLOCK); the robots are ``Z[b * BLOCK:, Z_IDX]``.
+    """
     lo_ = b * BLOCK
-    n = min(BLOCK, idx.shape[0] - lo_)
-    W = np.empty(NW * BLOCK)
-    coulomb = _gather(W, n, idx, lo_, X, R)
+    n = min(BLOCK, m - lo_)
+    coulomb = _gather(W, n, lo_, X, Z, R)
     ctrl = int(C[C_CTRL])
     perturbed = C[C_PERTURB] != 0.0
     for kk in range(int(C[C_NSUB])):
-        if _reference_blk(W, n, idx, lo_, Z, R, vo, ko) == 0:
+        if _reference_blk(W, n, lo_, Z, R, vo, ko) == 0:
             break
         if perturbed:
-            _measure_blk(W, n, idx, lo_, X, Z, C, noise, kk)
+            _measure_blk(W, n, lo_, X, Z, C, noise, kk)
         _plant_step(W, n, C, ctrl, perturbed)
         if perturbed:
-            _actuate_blk(W, n, idx, lo_, X, Z, C, noise, kk)
+            _actuate_blk(W, n, lo_, X, Z, C, noise, kk)
         _integrate_blk(W, n, C, coulomb)
-    _finish(W, n, idx, lo_, X, Z, R, C, obs, vo, ko, ctrl)
+    _finish(W, n, lo_, X, Z, R, C, obs, vo, ko, ctrl)
 
 
 # --------------------------------------------------------------------- entry points
@@ -948,30 +951,46 @@ def _layout(R):
 
 
 @_jit
-def _servo_serial(X, Z, R, C, obs, act, stepping, noise):
+def _index_stepping(Z, stepping):
+    """Write the stepping robots' indices into Z[:, Z_IDX]; return how many."""
+    m = 0
+    for i in range(stepping.shape[0]):
+        if stepping[i]:
+            Z[m, Z_IDX] = i
+            m += 1
+    return m
+
+
+@_jit
+def _servo_serial(X, Z, R, C, obs, act, stepping, noise, work):
     bad = _take_actions(X, C, act, stepping)
     if bad >= 0:
         return bad
-    idx = np.flatnonzero(stepping)
+    m = _index_stepping(Z, stepping)
     vo, ko = _layout(R)
-    for b in range((idx.shape[0] + BLOCK - 1) // BLOCK):
-        _servo_block(b, idx, X, Z, R, C, obs, noise, vo, ko)
+    for b in range((m + BLOCK - 1) // BLOCK):
+        _servo_block(b, m, work, X, Z, R, C, obs, noise, vo, ko)
     return -1
 
 
 @nb.njit(cache=True, nogil=True, parallel=True, error_model="numpy")
-def _servo_parallel(X, Z, R, C, obs, act, stepping, noise):
+def _servo_parallel(X, Z, R, C, obs, act, stepping, noise, work):
     bad = _take_actions(X, C, act, stepping)
     if bad >= 0:
         return bad
-    idx = np.flatnonzero(stepping)
+    m = _index_stepping(Z, stepping)
     vo, ko = _layout(R)
-    for b in nb.prange((idx.shape[0] + BLOCK - 1) // BLOCK):
-        _servo_block(b, idx, X, Z, R, C, obs, noise, vo, ko)
+    for b in nb.prange((m + BLOCK - 1) // BLOCK):
+        _servo_block(b, m, np.empty(NW * BLOCK), X, Z, R, C, obs, noise, vo, ko)
     return -1
 
 
-def servo_steps(X, Z, R, C, obs, act, stepping, noise) -> int:
+def kernel_for(n: int):
+    """The compiled :func:`servo_steps` for a batch of n robots (serial up to :data:`SERIAL_MAX`)."""
+    return _servo_serial if n <= SERIAL_MAX else _servo_parallel
+
+
+def servo_steps(X, Z, R, C, obs, act, stepping, noise, work=None) -> int:
     """Take the agents' actions and advance the stepping robots by one agent step, in place.
 
     Args:
@@ -997,6 +1016,7 @@ def servo_steps(X, Z, R, C, obs, act, stepping, noise) -> int:
         noise: standard normal draws (N, n_sub, 9) for the measured position,
             velocity and the actuator force, scaled by ``X_SIG*``; shape (N, 0, 9)
             when the loop is noise-free.
+        work: float64 scratch (NW * BLOCK,) for the serial build (allocated if None).
 
     Returns:
         -1, or the index of the first stepping robot whose action is not finite
@@ -1008,9 +1028,9 @@ def servo_steps(X, Z, R, C, obs, act, stepping, noise) -> int:
     residual reaches the actuator ``Z_ADELAY`` steps late, plus actuator noise,
     through the optional first-order lag ``tau`` (``X_LAG``), saturated.
     """
-    if X.shape[0] <= SERIAL_MAX:
-        return _servo_serial(X, Z, R, C, obs, act, stepping, noise)
-    return _servo_parallel(X, Z, R, C, obs, act, stepping, noise)
+    if work is None:
+        work = np.empty(NW * BLOCK)
+    return kernel_for(X.shape[0])(X, Z, R, C, obs, act, stepping, noise, work)
 
 
 # --------------------------------------------------------------------- single-robot entry points (tests, benchmarks)

@@ -17,11 +17,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import functools
+import math
+
+import numba as nb
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pdr_gym.errors import ConfigError
-from pdr_gym.kinematics import _fk_core, forward_kinematics, inverse_kinematics, is_reachable, min_leg_elevation
+from pdr_gym.kinematics import (_fk_core, column_xy, forward_kinematics, inverse_kinematics, is_reachable,
+                                min_leg_elevation)
 from pdr_gym.paper_data import table1_task_points
 from pdr_gym.params import RobotParams
 
@@ -165,13 +170,82 @@ class RandomWorkspace:
     joint_margin: float = 0.03
 
 
+_SEGMENT_SAMPLES = 17  # points on the joint-space line checked for singularity
+
+
 def _segment_ok(d0: Array, d1: Array, params: RobotParams, ws: RandomWorkspace) -> bool:
-    s = np.linspace(0.0, 1.0, 17)[:, None]
+    """Reference (numpy) check that the joint-space line d0 -> d1 stays assembled and non-singular."""
+    s = np.linspace(0.0, 1.0, _SEGMENT_SAMPLES)[:, None]
     d = d0 + s * (d1 - d0)
     P, disc = _fk_core(d, params)
     if not np.all(disc > 0.0):
         return False
     return bool(np.all(min_leg_elevation(P, d, params) >= 0.8 * ws.min_elevation))
+
+
+def _admissible_reference(P: Array, prev_d: Array, params: RobotParams, ws: RandomWorkspace) -> Array | None:
+    """Reference (numpy) acceptance test of a candidate via point: its joint coordinates, or None."""
+    if not is_reachable(P, params, ws.min_elevation):
+        return None
+    d = inverse_kinematics(P, params)
+    if np.any(d < params.d_min + ws.joint_margin) or np.any(d > params.d_max - ws.joint_margin):
+        return None
+    if not _segment_ok(prev_d, d, params, ws):
+        return None
+    return d
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def _admissible_compiled(P, prev_d, c, L, loff, d_lo, d_hi, min_elev, seg_elev, d_out):
+    """The acceptance test of :func:`_admissible_reference` as scalar code (same formulas, same order).
+
+    Writes the candidate's joint coordinates into ``d_out``; returns whether it is accepted.
+    """
+    for i in range(3):
+        dx = P[0] - c[i, 0]
+        dy = P[1] - c[i, 1]
+        s = L * L - (dx * dx + dy * dy)
+        if not (s > 0.0 and math.sqrt(s) / L > min_elev):
+            return False
+        d_out[i] = P[2] - loff + math.sqrt(s)
+        if d_out[i] < d_lo or d_out[i] > d_hi:
+            return False
+    w0 = c[0, 0] * c[0, 0] + c[0, 1] * c[0, 1]
+    w1 = c[1, 0] * c[1, 0] + c[1, 1] * c[1, 1]
+    w2 = c[2, 0] * c[2, 0] + c[2, 1] * c[2, 1]
+    for k in range(_SEGMENT_SAMPLES):
+        f = k / (_SEGMENT_SAMPLES - 1)
+        z0 = prev_d[0] + f * (d_out[0] - prev_d[0]) + loff
+        z1 = prev_d[1] + f * (d_out[1] - prev_d[1]) + loff
+        z2 = prev_d[2] + f * (d_out[2] - prev_d[2]) + loff
+        a2x, a2y, a2z = c[1, 0] - c[0, 0], c[1, 1] - c[0, 1], z1 - z0
+        a3x, a3y, a3z = c[2, 0] - c[0, 0], c[2, 1] - c[0, 1], z2 - z0
+        b2 = 0.5 * ((w1 + z1 * z1) - (w0 + z0 * z0))
+        b3 = 0.5 * ((w2 + z2 * z2) - (w0 + z0 * z0))
+        nx = a2y * a3z - a2z * a3y
+        ny = a2z * a3x - a2x * a3z
+        nz = a2x * a3y - a2y * a3x
+        nn = nx * nx + ny * ny + nz * nz
+        P0x = (b2 * (a3y * nz - a3z * ny) + b3 * (ny * a2z - nz * a2y)) / nn
+        P0y = (b2 * (a3z * nx - a3x * nz) + b3 * (nz * a2x - nx * a2z)) / nn
+        P0z = (b2 * (a3x * ny - a3y * nx) + b3 * (nx * a2y - ny * a2x)) / nn
+        ex, ey, ez = P0x - c[0, 0], P0y - c[0, 1], P0z - z0
+        ne = nx * ex + ny * ey + nz * ez
+        disc = ne * ne - nn * ((ex * ex + ey * ey + ez * ez) - L * L)
+        if not disc > 0.0:
+            return False
+        sg = 1.0 if nz > 0.0 else (-1.0 if nz < 0.0 else 0.0)
+        Pz = P0z + ((-ne - sg * math.sqrt(disc)) / nn) * nz
+        if min(z0 - Pz, min(z1 - Pz, z2 - Pz)) / L < seg_elev:
+            return False
+    return True
+
+
+@functools.lru_cache(maxsize=64)
+def _home(params: RobotParams) -> tuple[Array, Array]:
+    """The home pose (d = 0): platform position (m) and joint coordinates (m)."""
+    P = forward_kinematics(np.zeros(3), params)
+    return P, inverse_kinematics(P, params)
 
 
 def random_via_points(
@@ -185,36 +259,50 @@ def random_via_points(
 
     ``start`` (default the home pose, ``d = 0``) is the platform position the chain
     begins from; each point is drawn uniformly from the :class:`RandomWorkspace`
-    cylinder and accepted as described there. Deterministic given ``rng``.
+    cylinder and accepted as described there. Deterministic given ``rng`` (three
+    draws per candidate). The acceptance test is compiled
+    (:func:`_admissible_compiled`; tests hold it to the numpy reference
+    :func:`_admissible_reference`).
     """
     params = params or RobotParams()
     ws = workspace or RandomWorkspace()
     if n_points < 1:
         raise ConfigError(f"n_points must be >= 1, got {n_points}")
-    prev_P = forward_kinematics(np.zeros(3), params) if start is None else np.asarray(start, float)
-    prev_d = inverse_kinematics(prev_P, params)
-    out = []
-    for _ in range(n_points):
+    if start is None:
+        prev_P, prev_d = _home(params)
+    else:
+        prev_P = np.asarray(start, float)
+        prev_d = inverse_kinematics(prev_P, params)
+    return _draw_via_points(rng, n_points, params, ws, prev_d)[0]
+
+
+def _draw_via_points(rng: np.random.Generator, n_points: int, params: RobotParams, ws: RandomWorkspace,
+                     prev_d: Array) -> tuple[Array, Array]:
+    """The via points (n_points, 3) of :func:`random_via_points` and their joint coordinates (m)."""
+    c = column_xy(params)
+    d_lo, d_hi = params.d_min + ws.joint_margin, params.d_max - ws.joint_margin
+    out = np.empty((n_points, 3))
+    joints = np.empty((n_points, 3))
+    d = np.empty(3)
+    P = np.empty(3)
+    two_pi = 2.0 * np.pi
+    for k in range(n_points):
         for _attempt in range(10_000):
             rr = ws.radius * np.sqrt(rng.uniform())
-            th = rng.uniform(0.0, 2.0 * np.pi)
-            P = np.array([rr * np.cos(th), rr * np.sin(th), rng.uniform(ws.z_min, ws.z_max)])
-            if not is_reachable(P, params, ws.min_elevation):
-                continue
-            d = inverse_kinematics(P, params)
-            if np.any(d < params.d_min + ws.joint_margin) or np.any(d > params.d_max - ws.joint_margin):
-                continue
-            if not _segment_ok(prev_d, d, params, ws):
-                continue
-            break
+            th = rng.uniform(0.0, two_pi)
+            P[0], P[1], P[2] = rr * np.cos(th), rr * np.sin(th), rng.uniform(ws.z_min, ws.z_max)
+            if _admissible_compiled(P, prev_d, c, params.L, params.l, d_lo, d_hi, ws.min_elevation,
+                                    0.8 * ws.min_elevation, d):
+                break
         else:
             raise ConfigError(
                 f"random_via_points: no admissible via point found in 10000 draws for workspace {ws}; "
                 "the region does not intersect the robot's reachable, non-singular workspace"
             )
-        out.append(P)
-        prev_P, prev_d = P, d
-    return np.array(out)
+        out[k] = P
+        joints[k] = d
+        prev_d = joints[k]
+    return out, joints
 
 
 def random_trajectory(
@@ -226,6 +314,7 @@ def random_trajectory(
 ) -> ViaPointTrajectory:
     """A random quintic chain from the home pose through ``n_points`` random via points."""
     params = params or RobotParams()
-    P = random_via_points(rng, n_points, params, workspace)
-    d = np.concatenate([np.zeros((1, 3)), inverse_kinematics(P, params)], axis=0)
-    return ViaPointTrajectory(d, segment_time)
+    if n_points < 1:
+        raise ConfigError(f"n_points must be >= 1, got {n_points}")
+    _, d = _draw_via_points(rng, n_points, params, workspace or RandomWorkspace(), _home(params)[1])
+    return ViaPointTrajectory(np.concatenate([np.zeros((1, 3)), d], axis=0), segment_time)

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from pdr_gym import ConfigError, RobotParams, forward_kinematics
+from pdr_gym import ConfigError, RobotParams, forward_kinematics, inverse_kinematics
 from pdr_gym.kinematics import _fk_core, min_leg_elevation
 from pdr_gym.paper_data import table1_task_points
 from pdr_gym.trajectory import (
@@ -11,6 +11,7 @@ from pdr_gym.trajectory import (
     paper_trajectory,
     quintic_coefficients,
     random_trajectory,
+    random_via_points,
 )
 
 
@@ -80,3 +81,60 @@ def test_bad_segment_time_and_via_points():
         paper_trajectory(segment_time=[1.0, 2.0])
     with pytest.raises(ConfigError, match="via_points"):
         ViaPointTrajectory(np.zeros((1, 3)), 1.0)
+
+
+def _reference_via_points(rng, n_points, params, ws):
+    """random_via_points written with the numpy acceptance test (the readable reference)."""
+    from pdr_gym.trajectory import _admissible_reference, _home
+
+    _, prev_d = _home(params)
+    out = []
+    for _ in range(n_points):
+        while True:
+            rr = ws.radius * np.sqrt(rng.uniform())
+            th = rng.uniform(0.0, 2.0 * np.pi)
+            P = np.array([rr * np.cos(th), rr * np.sin(th), rng.uniform(ws.z_min, ws.z_max)])
+            d = _admissible_reference(P, prev_d, params, ws)
+            if d is not None:
+                break
+        out.append(P)
+        prev_d = d
+    return np.array(out)
+
+
+def test_compiled_acceptance_equals_the_numpy_reference():
+    """Candidates inside and well outside the workspace: same verdict, same joint coordinates."""
+    from pdr_gym.kinematics import column_xy
+    from pdr_gym.trajectory import RandomWorkspace, _admissible_compiled, _admissible_reference
+
+    p = RobotParams()
+    ws = RandomWorkspace()
+    rng = np.random.default_rng(5)
+    starts = inverse_kinematics(random_via_points(rng, 20, p), p)
+    c = column_xy(p)
+    d = np.empty(3)
+    verdicts = []
+    for k in range(4000):
+        P = rng.uniform([-0.3, -0.3, -0.8], [0.3, 0.3, -0.2]) if k % 2 else rng.uniform([-0.14, -0.14, -0.67], [0.14, 0.14, -0.36])
+        prev = starts[k % len(starts)]
+        ref = _admissible_reference(P, prev, p, ws)
+        ok = _admissible_compiled(P, prev, c, p.L, p.l, p.d_min + ws.joint_margin, p.d_max - ws.joint_margin,
+                                  ws.min_elevation, 0.8 * ws.min_elevation, d)
+        assert ok == (ref is not None), (P, prev)
+        if ok:
+            np.testing.assert_array_equal(d, ref)
+        verdicts.append(ok)
+    assert 0.2 < np.mean(verdicts) < 0.8  # both branches exercised
+
+
+def test_random_via_points_reproduce_the_reference_draws():
+    """The compiled generator draws the same via points as the numpy reference: held-out seeds included."""
+    from pdr_gym.envs.core import heldout_seeds
+    from pdr_gym.trajectory import RandomWorkspace
+
+    p = RobotParams()
+    ws = RandomWorkspace()
+    for seed in [*range(100), *heldout_seeds(50)]:
+        fast = random_via_points(np.random.default_rng(seed), 5, p)
+        ref = _reference_via_points(np.random.default_rng(seed), 5, p, ws)
+        np.testing.assert_array_equal(fast, ref)

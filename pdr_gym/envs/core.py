@@ -176,6 +176,15 @@ class TrackingCore:
         self.push_duration = float(pu.get("duration", 0.1))
         self.push_sched = np.zeros((n, max(self.n_pushes, 1), 5))  # start (s), end (s), Fx, Fy, Fz (N)
         self.obs = np.zeros((n, OBS_DIM), dtype=np.float32)
+        # per-step decisions made once (the single env's step costs a few microseconds)
+        self._kernel = servo.kernel_for(n)
+        self._work = np.empty(servo.NW * servo.BLOCK)  # the serial kernel's scratch
+        self._loop_noise = config.loop_noise
+        self._obs_noise = config.obs_noise_position > 0 or config.obs_noise_velocity > 0
+        self._delay = config.action_delay > 0
+        #: the step is one kernel call (no Python-side options: delays, pushes, noise, custom controller)
+        self.plain = (self.compiled and not self._delay and not self.n_pushes and not self._loop_noise
+                      and not self._obs_noise)
         self._paper: ViaPointTrajectory | None = None
         self._seed_cursor = 0
         self._fallback_rng = np.random.default_rng(0)
@@ -333,8 +342,10 @@ class TrackingCore:
         ``reward``, ``term``, ``trunc`` (valid where ``stepping``).
         """
         cfg = self.cfg
-        a = self.coerce_actions(action)
-        if self.delay_buf.shape[0]:
+        a = action
+        if not (type(a) is np.ndarray and a.dtype.char in "fd" and a.shape == (self.n, 3)):
+            a = self.coerce_actions(a)
+        if self._delay:
             self._check_finite(a, stepping)
             res = np.clip(a, -1.0, 1.0) * self.residual_scale
             applied_res = self.delay_buf[0].copy()
@@ -346,8 +357,8 @@ class TrackingCore:
             on = (self.t[:, None] >= ps[:, :, 0]) & (self.t[:, None] < ps[:, :, 1])
             self.push[:] = np.einsum("np,npk->nk", on.astype(np.float64), ps[:, :, 2:])
         if self.compiled:
-            noise = self._draw_loop_noise(rngs, noise_rng) if cfg.loop_noise else self._no_noise
-            bad = servo.servo_steps(self.X, self.Z, self.R, self.C, self.obs, a, stepping, noise)
+            noise = self._draw_loop_noise(rngs, noise_rng) if self._loop_noise else self._no_noise
+            bad = self._kernel(self.X, self.Z, self.R, self.C, self.obs, a, stepping, noise, self._work)
             if bad >= 0:
                 self._raise_non_finite(a, bad)
         else:
@@ -355,7 +366,7 @@ class TrackingCore:
             idx = np.flatnonzero(stepping)
             ac = np.clip(a[idx], -1.0, 1.0)
             self.action[idx] = ac
-            if not self.delay_buf.shape[0]:
+            if not self._delay:
                 self.residual[idx] = ac * self.residual_scale
             self._step_generic(idx)
             self.steps[idx] += 1
@@ -366,7 +377,7 @@ class TrackingCore:
             self.term[idx] = te
             self.trunc[idx] = (self.steps[idx] >= self.max_steps[idx]) & ~te
             self._write_obs(idx)
-        if cfg.obs_noise_position > 0 or cfg.obs_noise_velocity > 0:
+        if self._obs_noise:
             self._write_obs(np.flatnonzero(stepping), rngs, noise_rng)
 
     def step(

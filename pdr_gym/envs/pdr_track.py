@@ -155,6 +155,10 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self._trail: list[NDArray[np.float64]] = []
         self._needs_reset = True
         self._rngs: list[np.random.Generator] = []
+        # views of robot 0's packed state, read at every step
+        S = servo
+        self._x0, self._z0, self._obs0 = self.core.X[0], self.core.Z[0], self.core.obs[0]
+        self._info_rows = self.core.X[0, S.X_ERR:S.X_SQF + 3].reshape(7, 3)
 
     # ------------------------------------------------------------------ API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):  # type: ignore[override]
@@ -177,20 +181,23 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         else:
             a = check_action(action, (3,))[None]
         core = self.core
-        core.advance(a, self._stepping, self._rngs)
-        z = core.Z[0].tolist()
-        terminated, truncated = z[servo.Z_TERM] == 1, z[servo.Z_TRUNC] == 1
-        reason = STATUS_NAMES[z[servo.Z_STATUS]] if terminated else ""
+        if core.plain:  # the whole step is one kernel call
+            if core._kernel(core.X, core.Z, core.R, core.C, core.obs, a, self._stepping, core._no_noise, core._work) >= 0:
+                core._raise_non_finite(a, 0)
+        else:
+            core.advance(a, self._stepping, self._rngs)
+        z = self._z0
+        terminated, truncated = z.item(servo.Z_TERM) == 1, z.item(servo.Z_TRUNC) == 1
+        reason = STATUS_NAMES[z.item(servo.Z_STATUS)] if terminated else ""
         if terminated or truncated:
             self._needs_reset = True
         if self.render_mode == "human":
             self.render()
-        return core.obs[0].copy(), float(core.X[0, servo.X_REW]), terminated, truncated, self._info(reason)
+        return self._obs0.copy(), self._x0.item(servo.X_REW), terminated, truncated, self._info(reason)
 
     def _info(self, reason: str) -> dict[str, Any]:
         # one copy of the robot's info columns (contiguous in the packed state); the entries are views into it
-        S = servo
-        err, base, applied, res, sq_err, max_err, sq_force = self.core.X[0, S.X_ERR:S.X_SQF + 3].copy().reshape(7, 3)
+        err, base, applied, res, sq_err, max_err, sq_force = self._info_rows.copy()
         return {
             "tracking_error": err,
             "baseline_force": base,
@@ -199,8 +206,8 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             "sq_error_sum": sq_err,
             "max_error": max_err,
             "sq_force_sum": sq_force,
-            "status": int(self.core.Z[0, S.Z_STATUS]),
-            "time": float(self.core.X[0, S.X_T]),
+            "status": self._z0.item(servo.Z_STATUS),
+            "time": self._x0.item(servo.X_T),
             "termination_reason": reason,
         }
 
