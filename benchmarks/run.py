@@ -10,7 +10,9 @@ Rows:
   step, RK4) stepped with random actions, ``env.step`` only, against
   ``gym.make("Pendulum-v1")`` timed the same way in the same run.
 * ``vector N``: ``gym.make_vec("PDR-Track-v0", num_envs=N)`` agent steps per second,
-  ns per env step, and peak memory of a fresh process at that N.
+  ns per env step, and peak memory of a fresh process at that N. "Steady state"
+  adds the autoreset of each robot (a new random trajectory, timed) amortised
+  over its episode (500 agent steps), as in training.
 * ``fuzzy``: the exact batched evaluator against scikit-fuzzy (``bench_fuzzy.py``).
 * ``dynamics``: one RK4 plant step per robot, the compiled block (one robot, and a
   full block of ``servo.BLOCK`` robots) against the numpy reference.
@@ -40,6 +42,7 @@ except ImportError:  # a source checkout without installing
 import gymnasium as gym
 
 import pdr_gym  # noqa: F401,E402
+from pdr_gym.envs.core import _seeded_trajectory  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 
@@ -120,7 +123,19 @@ def bench_vector(ns: list[int], min_env_steps: int, memory: bool) -> list[dict[s
 
         t = _best(loop)
         rate = n * k / t
+        # an episode's autoreset (new random trajectory), amortised over the episode's agent steps
+        core = v.unwrapped.core if hasattr(v, "unwrapped") else v.core
+        m = min(n, 256)
+        rngs = [np.random.default_rng(i) for i in range(n)]
+        def reset() -> None:
+            _seeded_trajectory.cache_clear()  # every reset draws a new trajectory, as in training
+            core.reset_envs(np.arange(m), rngs, None)  # noqa: B023
+
+        t_reset = _best(reset) / m
+        ep = float(core.max_steps[0])
+        steady = 1.0 / (1.0 / rate + t_reset / ep)
         rows.append({"name": f"vector N={n}", "n": n, "steps_per_s": rate, "ns_per_env_step": 1e9 / rate,
+                     "reset_us": t_reset * 1e6, "episode_steps": ep, "steady_steps_per_s": steady,
                      "peak_memory_bytes": peak_memory(n) if memory else float("nan"),
                      "baseline_memory_bytes": base_mem})
         v.close()
@@ -178,17 +193,20 @@ def machine() -> str:
 
 
 def format_table(single: dict[str, Any], vec: list[dict[str, Any]], dyn: list[dict[str, Any]], fz: list[dict[str, Any]]) -> str:
-    lines = ["| benchmark | steps/s | ns per env step | reference | ratio | peak memory |", "|---|---|---|---|---|---|"]
-    lines.append(f"| {single['name']} | {single['steps_per_s']:,.0f} | {single['ns_per_env_step']:,.0f} | "
+    lines = ["| benchmark | steps/s | ns per env step | steady state with resets | reference | ratio | peak memory |",
+             "|---|---|---|---|---|---|---|"]
+    lines.append(f"| {single['name']} | {single['steps_per_s']:,.0f} | {single['ns_per_env_step']:,.0f} | | "
                  f"Pendulum-v1 {single['reference_steps_per_s']:,.0f}/s | {single['ratio']:.2f} | |")
     for r in vec:
         mem = r["peak_memory_bytes"]
         ms = "" if not np.isfinite(mem) else f"{mem / 2**20:,.0f} MiB"
-        lines.append(f"| {r['name']} | {r['steps_per_s']:,.0f} | {r['ns_per_env_step']:,.0f} | | | {ms} |")
+        steady = f"{r['steady_steps_per_s']:,.0f}/s (reset {r['reset_us']:,.0f} us per {r['episode_steps']:.0f} steps)"
+        lines.append(f"| {r['name']} | {r['steps_per_s']:,.0f} | {r['ns_per_env_step']:,.0f} | {steady} | | | {ms} |")
     for r in dyn:
-        lines.append(f"| {r['name']} | | {r['ns_per_env_step']:,.0f} | numpy {r['reference_ns']:,.0f} ns | {r['ratio']:,.0f} | |")
+        lines.append(f"| {r['name']} | | {r['ns_per_env_step']:,.0f} | | numpy {r['reference_ns']:,.0f} ns | "
+                     f"{r['ratio']:,.0f} | |")
     for r in fz:
-        lines.append(f"| fuzzy evaluator N={r['n_batch']}x3 | | {r['fast_ns_per_error']:,.1f} per error | "
+        lines.append(f"| fuzzy evaluator N={r['n_batch']}x3 | | {r['fast_ns_per_error']:,.1f} per error | | "
                      f"scikit-fuzzy {r['skfuzzy_us_per_error']:,.0f} us | {r['ratio']:,.0f} | |")
     return "\n".join(lines)
 
@@ -217,7 +235,9 @@ def main(argv: list[str] | None = None) -> int:
         import matplotlib.pyplot as plt
 
         fig, ax = plt.subplots(figsize=(6, 4))
-        ax.loglog([r["n"] for r in vec], [r["ns_per_env_step"] for r in vec], "o-")
+        ax.loglog([r["n"] for r in vec], [r["ns_per_env_step"] for r in vec], "o-", label="stepping")
+        ax.loglog([r["n"] for r in vec], [1e9 / r["steady_steps_per_s"] for r in vec], "s--",
+                  label="steady state (with autoresets)")
         ax.axhline(1e9 / 1e6, color="gray", ls="--", label="1M agent steps/s")
         ax.set_xlabel("number of robots N")
         ax.set_ylabel("ns per agent step per robot")

@@ -691,32 +691,29 @@ def _measure_blk(W, n, lo_, X, Z, C, noise, kk):
             continue
         i = Z[lo_ + j, Z_IDX]
         x = X[i]
-        y = np.empty(6)
+        # rows W_Y, W_YV are adjacent: y_k = W[W_Y + k] for k < 6 (positions, then velocities)
         for k in range(3):
-            y[k] = W[(W_D + k) * BLOCK + j]
-            y[3 + k] = W[(W_V + k) * BLOCK + j]
+            W[(W_Y + k) * BLOCK + j] = W[(W_D + k) * BLOCK + j]
+            W[(W_Y + 3 + k) * BLOCK + j] = W[(W_V + k) * BLOCK + j]
         if has_noise:
             for k in range(3):
-                y[k] += x[X_SIGP] * noise[i, kk, k]
-                y[3 + k] += x[X_SIGV] * noise[i, kk, 3 + k]
+                W[(W_Y + k) * BLOCK + j] += x[X_SIGP] * noise[i, kk, k]
+                W[(W_Y + 3 + k) * BLOCK + j] += x[X_SIGV] * noise[i, kk, 3 + k]
         alpha = x[X_FALPHA]
         if alpha > 0.0:
             for k in range(6):
-                x[X_FILT + k] += alpha * (y[k] - x[X_FILT + k])
-                y[k] = x[X_FILT + k]
+                x[X_FILT + k] += alpha * (W[(W_Y + k) * BLOCK + j] - x[X_FILT + k])
+                W[(W_Y + k) * BLOCK + j] = x[X_FILT + k]
         head = Z[i, Z_HEAD] + 1
         Z[i, Z_HEAD] = head
         md = Z[i, Z_MDELAY]
         if md > 0:
             o = NX + 6 * (head % hm)
             for k in range(6):
-                x[o + k] = y[k]
+                x[o + k] = W[(W_Y + k) * BLOCK + j]
             o = NX + 6 * ((head - md) % hm)
             for k in range(6):
-                y[k] = x[o + k]
-        for k in range(3):
-            W[(W_Y + k) * BLOCK + j] = y[k]
-            W[(W_YV + k) * BLOCK + j] = y[3 + k]
+                W[(W_Y + k) * BLOCK + j] = x[o + k]
 
 
 @_jit

@@ -488,14 +488,17 @@ class TrackingCore:
         o[idx] = np.clip(o[idx], -OBS_CLIP, OBS_CLIP)
 
     def info_arrays(self, idx: NDArray[np.integer] | slice = slice(None)) -> dict[str, Any]:
+        """The per-robot info entries (copies: later steps do not change them)."""
+        S = servo
+        block = self.X[idx, S.X_ERR:S.X_SQF + 3].copy()  # the seven 3-vectors are contiguous columns
         return {
-            "tracking_error": self.err_now[idx].copy(),
-            "baseline_force": self.base_force[idx].copy(),
-            "applied_force": self.applied[idx].copy(),
-            "residual_force": self.residual[idx].copy(),
-            "sq_error_sum": self.sq_err[idx].copy(),
-            "max_error": self.max_err[idx].copy(),
-            "sq_force_sum": self.sq_force[idx].copy(),
+            "tracking_error": block[:, 0:3],
+            "baseline_force": block[:, 3:6],
+            "applied_force": block[:, 6:9],
+            "residual_force": block[:, 9:12],
+            "sq_error_sum": block[:, 12:15],
+            "max_error": block[:, 15:18],
+            "sq_force_sum": block[:, 18:21],
             "status": self.status[idx].copy(),
             "time": self.t[idx].copy(),
         }
