@@ -111,6 +111,20 @@ class ViaPointTrajectory:
         knots.flags.writeable = False
         object.__setattr__(self, "_t_knots", knots)
 
+    @classmethod
+    def _trusted(cls, via_points: Array, segment_time: float) -> ViaPointTrajectory:
+        """A trajectory from via points (K, 3) and one segment time built here, so already valid (no checks)."""
+        self = object.__new__(cls)
+        vp = np.array(via_points, dtype=np.float64)
+        st = np.full(vp.shape[0] - 1, float(segment_time))
+        knots = np.concatenate([[0.0], np.cumsum(st)])  # as __post_init__
+        for a in (vp, st, knots):
+            a.flags.writeable = False
+        object.__setattr__(self, "via_points", vp)
+        object.__setattr__(self, "segment_times", st)
+        object.__setattr__(self, "_t_knots", knots)
+        return self
+
     @property
     def duration(self) -> float:
         """Total duration (s)."""
@@ -196,18 +210,18 @@ def _admissible_reference(P: Array, prev_d: Array, params: RobotParams, ws: Rand
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
-def _admissible_compiled(P, prev_d, c, L, loff, d_lo, d_hi, min_elev, seg_elev, d_out):
+def _admissible_compiled(px, py, pz, prev_d, c, L, loff, d_lo, d_hi, min_elev, seg_elev, d_out):
     """The acceptance test of :func:`_admissible_reference` as scalar code (same formulas, same order).
 
     Writes the candidate's joint coordinates into ``d_out``; returns whether it is accepted.
     """
     for i in range(3):
-        dx = P[0] - c[i, 0]
-        dy = P[1] - c[i, 1]
+        dx = px - c[i, 0]
+        dy = py - c[i, 1]
         s = L * L - (dx * dx + dy * dy)
         if not (s > 0.0 and math.sqrt(s) / L > min_elev):
             return False
-        d_out[i] = P[2] - loff + math.sqrt(s)
+        d_out[i] = pz - loff + math.sqrt(s)
         if d_out[i] < d_lo or d_out[i] > d_hi:
             return False
     w0 = c[0, 0] * c[0, 0] + c[0, 1] * c[0, 1]
@@ -284,14 +298,16 @@ def _draw_via_points(rng: np.random.Generator, n_points: int, params: RobotParam
     out = np.empty((n_points, 3))
     joints = np.empty((n_points, 3))
     d = np.empty(3)
-    P = np.empty(3)
     two_pi = 2.0 * np.pi
+    z_span = ws.z_max - ws.z_min
     for k in range(n_points):
         for _attempt in range(10_000):
-            rr = ws.radius * np.sqrt(rng.uniform())
-            th = rng.uniform(0.0, two_pi)
-            P[0], P[1], P[2] = rr * np.cos(th), rr * np.sin(th), rng.uniform(ws.z_min, ws.z_max)
-            if _admissible_compiled(P, prev_d, c, params.L, params.l, d_lo, d_hi, ws.min_elevation,
+            # the draws of uniform(), uniform(0, 2 pi), uniform(z_min, z_max), in this order
+            u = rng.random(3)
+            rr = ws.radius * math.sqrt(u[0])
+            th = two_pi * u[1]
+            px, py, pz = rr * np.cos(th), rr * np.sin(th), ws.z_min + z_span * u[2]
+            if _admissible_compiled(px, py, pz, prev_d, c, params.L, params.l, d_lo, d_hi, ws.min_elevation,
                                     0.8 * ws.min_elevation, d):
                 break
         else:
@@ -299,7 +315,7 @@ def _draw_via_points(rng: np.random.Generator, n_points: int, params: RobotParam
                 f"random_via_points: no admissible via point found in 10000 draws for workspace {ws}; "
                 "the region does not intersect the robot's reachable, non-singular workspace"
             )
-        out[k] = P
+        out[k] = px, py, pz
         joints[k] = d
         prev_d = joints[k]
     return out, joints
@@ -317,4 +333,7 @@ def random_trajectory(
     if n_points < 1:
         raise ConfigError(f"n_points must be >= 1, got {n_points}")
     _, d = _draw_via_points(rng, n_points, params, workspace or RandomWorkspace(), _home(params)[1])
-    return ViaPointTrajectory(np.concatenate([np.zeros((1, 3)), d], axis=0), segment_time)
+    via = np.concatenate([np.zeros((1, 3)), d], axis=0)
+    if np.ndim(segment_time) == 0 and np.isfinite(segment_time) and segment_time > 0:
+        return ViaPointTrajectory._trusted(via, float(segment_time))
+    return ViaPointTrajectory(via, segment_time)

@@ -118,7 +118,7 @@ def test_compiled_acceptance_equals_the_numpy_reference():
         P = rng.uniform([-0.3, -0.3, -0.8], [0.3, 0.3, -0.2]) if k % 2 else rng.uniform([-0.14, -0.14, -0.67], [0.14, 0.14, -0.36])
         prev = starts[k % len(starts)]
         ref = _admissible_reference(P, prev, p, ws)
-        ok = _admissible_compiled(P, prev, c, p.L, p.l, p.d_min + ws.joint_margin, p.d_max - ws.joint_margin,
+        ok = _admissible_compiled(*P, prev, c, p.L, p.l, p.d_min + ws.joint_margin, p.d_max - ws.joint_margin,
                                   ws.min_elevation, 0.8 * ws.min_elevation, d)
         assert ok == (ref is not None), (P, prev)
         if ok:
@@ -138,3 +138,16 @@ def test_random_via_points_reproduce_the_reference_draws():
         fast = random_via_points(np.random.default_rng(seed), 5, p)
         ref = _reference_via_points(np.random.default_rng(seed), 5, p, ws)
         np.testing.assert_array_equal(fast, ref)
+
+
+def test_trusted_constructor_equals_the_validated_one():
+    rng = np.random.default_rng(3)
+    d = np.cumsum(rng.uniform(-0.01, 0.01, (6, 3)), axis=0)
+    a = ViaPointTrajectory(d, 0.7)
+    b = ViaPointTrajectory._trusted(d, 0.7)
+    for name in ("via_points", "segment_times", "knot_times"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+        assert not getattr(b, name).flags.writeable
+    t = np.linspace(-0.5, 4.0, 77)
+    for x, y in zip(a.evaluate(t), b.evaluate(t)):
+        np.testing.assert_array_equal(x, y)

@@ -235,36 +235,24 @@ class TrackingCore:
         """Reset robots ``idx`` (each with its own generator) and write their observations."""
         options = dict(options or {})
         check_keys(options.keys(), _RESET_OPTIONS, "reset options")
+        cfg = self.cfg
         for i in idx:
             rng = rngs[i]
             params = self._sample_params(rng)
             # planned on the configured robot, before randomisation (only geometry and travel matter)
-            traj = self._trajectory(rng, self.cfg.params, options)
-            k = traj.via_points.shape[0]
-            self.via[i] = traj.via_points[-1]
-            self.via[i, :k] = traj.via_points
-            self.knots[i] = traj.knot_times[-1]
-            self.knots[i, :k] = traj.knot_times
+            traj = self._trajectory(rng, cfg.params, options)
+            vp, kt = traj.via_points, traj.knot_times
+            k = vp.shape[0]
+            self.via[i, k:] = vp[-1]
+            self.via[i, :k] = vp
+            self.knots[i, k:] = kt[-1]
+            self.knots[i, :k] = kt
             self.nseg[i] = k - 1
-            self.duration[i] = traj.duration
-            self.max_steps[i] = int(round(traj.duration * self.cfg.control_freq))
-            self.plant[i] = servo.pack_params(params)
+            self.duration[i] = kt[-1]
+            self.max_steps[i] = int(round(float(kt[-1]) * cfg.control_freq))
+            self.plant[i] = self.nominal_row if params is cfg.params else servo.pack_params(params)
             self.plant_params[i] = params
-            self.d[i] = traj.via_points[0]
-            self.v[i] = 0.0
-            self.t[i] = 0.0
-            self.steps[i] = 0
-            self.push[i] = 0.0
-            self.residual[i] = 0.0
-            if self.delay_buf.shape[0]:
-                self.delay_buf[:, i] = 0.0
-            self.status[i] = servo.STATUS_OK
-            self.hist_meas[i] = np.concatenate([self.d[i], self.v[i]])
-            self.hist_cmd[i] = 0.0
-            self.X[i, servo.X_QACT:servo.X_QACT + 3] = 0.0
-            self.X[i, servo.X_FILT:servo.X_FILT + 6] = np.concatenate([self.d[i], self.v[i]])
-            self.Z[i, servo.Z_HEAD] = 0
-            self.Z[i, servo.Z_SEG] = 0
+            self.d[i] = vp[0]
             if self.n_pushes:
                 starts = np.sort(rng.uniform(0.0, max(traj.duration - self.push_duration, 0.0), self.n_pushes))
                 direction = rng.standard_normal((self.n_pushes, 3))
@@ -272,11 +260,25 @@ class TrackingCore:
                 self.push_sched[i, :, 0] = starts
                 self.push_sched[i, :, 1] = starts + self.push_duration
                 self.push_sched[i, :, 2:] = self.push_force * direction
-            self.sq_err[i] = 0.0
-            self.max_err[i] = 0.0
-            self.sq_force[i] = 0.0
-            self.applied[i] = 0.0
+        # what every reset robot starts from, for all of them at once
+        S = servo
         idx = np.asarray(idx, dtype=np.int64)
+        X, Z = self.X, self.Z
+        X[idx, S.X_V:S.X_V + 3] = 0.0
+        X[idx, S.X_T] = 0.0
+        X[idx, S.X_ERR:S.X_PUSH + 3] = 0.0  # error, forces, sums, residual, push
+        X[idx, S.X_QACT:S.X_QACT + 3] = 0.0
+        X[idx, S.X_FILT:S.X_FILT + 3] = self.d[idx]
+        X[idx, S.X_FILT + 3:S.X_FILT + 6] = 0.0
+        self.hist_meas[idx, :, :3] = self.d[idx][:, None, :]
+        self.hist_meas[idx, :, 3:] = 0.0
+        self.hist_cmd[idx] = 0.0
+        Z[idx, S.Z_STATUS] = S.STATUS_OK
+        Z[idx, S.Z_STEPS] = 0
+        Z[idx, S.Z_HEAD] = 0
+        Z[idx, S.Z_SEG] = 0
+        if self.delay_buf.shape[0]:
+            self.delay_buf[:, idx] = 0.0
         self.base_force[idx] = self._baseline_now(idx)
         self._write_obs(idx, rngs)
 
