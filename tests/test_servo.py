@@ -85,3 +85,73 @@ def test_unknown_controller_has_no_kernel():
 
     with pytest.raises(TypeError):
         S.pack_controller(Mine())
+
+
+def _core(n, **kw):
+    core = TrackingCore(n, EnvConfig(trajectory="random", n_via_points=2, **kw))
+    core.reset_envs(np.arange(n), [np.random.default_rng(100 + i) for i in range(n)], None)
+    return core
+
+
+def test_kernel_checks_actions_before_changing_anything():
+    core = _core(3)
+    X0, Z0 = core.X.copy(), core.Z.copy()
+    a = np.zeros((3, 3))
+    a[1, 2] = np.nan
+    with pytest.raises(ValueError, match=r"finite.*env 1"):
+        core.step(a, np.ones(3, bool))
+    np.testing.assert_array_equal(core.X, X0)
+    np.testing.assert_array_equal(core.Z, Z0)
+    # a robot that does not step may hold anything
+    core.step(a, np.array([True, False, True]))
+    assert core.steps.tolist() == [1, 0, 1]
+
+
+def test_actions_are_clipped_and_dtype_does_not_matter():
+    a = np.array([[5.0, -7.0, 0.25]])
+    runs = []
+    for act in (a, np.clip(a, -1, 1), a.astype(np.float32)):
+        core = _core(1)
+        for _ in range(20):
+            core.step(act, np.ones(1, bool))
+        runs.append(core.X.copy())
+    np.testing.assert_array_equal(runs[0], runs[1])
+    np.testing.assert_allclose(runs[0], runs[2], rtol=0, atol=1e-12)  # 0.25 is exact in float32
+
+
+def test_blocks_and_parallel_build_equal_one_robot_at_a_time():
+    """150 robots (3 blocks, parallel build, randomised plants, some idle) against 150 single cores."""
+    n = 150
+    kw = dict(randomize={"m_MP": 0.4, "viscous_friction": 0.4, "m_c": 0.3})
+    big = _core(n, **kw)
+    assert S.kernel_for(n) is S._servo_parallel and S.kernel_for(1) is S._servo_serial
+    singles = []
+    for i in range(n):
+        c = TrackingCore(1, EnvConfig(trajectory="random", n_via_points=2, **kw))
+        c.reset_envs([0], [np.random.default_rng(100 + i)], None)
+        singles.append(c)
+    rng = np.random.default_rng(0)
+    for k in range(30):
+        a = rng.uniform(-1.5, 1.5, (n, 3))
+        stepping = rng.uniform(size=n) > 0.2
+        big.step(a, stepping)
+        for i in np.flatnonzero(stepping):
+            singles[i].step(a[i:i + 1], np.ones(1, bool))
+    for i in range(n):
+        np.testing.assert_array_equal(big.X[i, :S.NX], singles[i].X[0, :S.NX])
+        np.testing.assert_array_equal(big.obs[i], singles[i].obs[0])
+        assert big.steps[i] == singles[i].steps[0]
+
+
+def test_perturbation_stages_at_zero_are_transparent():
+    """The measurement and actuation stages with every perturbation off reproduce the plain loop."""
+    plain = _core(5)
+    staged = _core(5)
+    staged.C[S.C_PERTURB] = 1.0
+    rng = np.random.default_rng(1)
+    for _ in range(50):
+        a = rng.uniform(-1, 1, (5, 3))
+        plain.step(a, np.ones(5, bool))
+        staged.step(a, np.ones(5, bool))
+    np.testing.assert_array_equal(plain.X[:, :S.NX], staged.X[:, :S.NX])
+    np.testing.assert_array_equal(plain.obs, staged.obs)

@@ -130,7 +130,7 @@ class TrackingCore:
         self.plant[:] = self.nominal_row
         self.model[:] = model_row if model_row is not None else self.nominal_row
         self.plant_params: list[RobotParams] = [p] * n
-        # the batch state lives in two packed arrays handed to the kernel; the names below are views
+        # the batch state lives in packed arrays handed to the kernel (X, Z; R above); the names below are views
         self.X = np.zeros((n, S.NX + 6 * hm + 3 * hc))
         self.Z = np.zeros((n, S.NZ), dtype=np.int64)
         X, Z = self.X, self.Z
