@@ -4,8 +4,8 @@ The readable numpy model (:mod:`pdr_gym.kinematics`, :mod:`pdr_gym.dynamics`,
 :mod:`pdr_gym.controllers`) is the reference. Stepping it costs a few hundred
 numpy calls per plant step, which dominates at any batch size the environment
 uses, so the environment's hot path runs this module instead: the same
-equations written once more as scalar code compiled with numba
-(``cache=True``), with no allocation per plant step. Tests compare it against
+equations written once more as loops over blocks of robots, compiled with
+numba (``cache=True``), with no allocation per plant step. Tests compare it against
 the numpy model to 1e-9.
 
 One call of :func:`servo_steps` validates and takes the agents' actions, then

@@ -155,3 +155,11 @@ def test_perturbation_stages_at_zero_are_transparent():
         staged.step(a, np.ones(5, bool))
     np.testing.assert_array_equal(plain.X[:, :S.NX], staged.X[:, :S.NX])
     np.testing.assert_array_equal(plain.obs, staged.obs)
+
+
+def test_strided_actions_are_taken_as_contiguous_ones():
+    wide = np.random.default_rng(2).uniform(-1, 1, (4, 6))
+    a, b = _core(4), _core(4)
+    a.step(wide[:, ::2], np.ones(4, bool))  # a strided view
+    b.step(np.ascontiguousarray(wide[:, ::2]), np.ones(4, bool))
+    np.testing.assert_array_equal(a.X, b.X)

@@ -308,8 +308,9 @@ class TrackingCore:
         return np.asarray(self.baseline(self.d[idx], self.v[idx], r, rv, ra), dtype=np.float64).reshape(len(idx), 3)
 
     def coerce_actions(self, action: Any) -> NDArray[np.floating]:
-        """``action`` as a float32/float64 array (N, 3), or a ``ValueError`` naming what is wrong."""
-        if type(action) is np.ndarray and action.dtype.char in "fd" and action.shape == (self.n, 3):
+        """``action`` as a C-contiguous float32/float64 array (N, 3), or a ``ValueError`` naming what is wrong."""
+        if (type(action) is np.ndarray and action.dtype.char in "fd" and action.shape == (self.n, 3)
+                and action.flags.c_contiguous):
             return action
         try:
             a = np.asarray(action, dtype=np.float64)
@@ -317,7 +318,7 @@ class TrackingCore:
             raise ValueError(f"actions must be a float array of shape ({self.n}, 3), got {action!r}") from None
         if a.shape != (self.n, 3):
             raise ValueError(f"actions must have shape ({self.n}, 3), got shape {a.shape}")
-        return a
+        return np.ascontiguousarray(a)
 
     def _check_finite(self, a: NDArray[np.floating], stepping: NDArray[np.bool_]) -> None:
         bad = np.flatnonzero(stepping & ~np.all(np.isfinite(a), axis=1))
@@ -344,9 +345,7 @@ class TrackingCore:
         ``reward``, ``term``, ``trunc`` (valid where ``stepping``).
         """
         cfg = self.cfg
-        a = action
-        if not (type(a) is np.ndarray and a.dtype.char in "fd" and a.shape == (self.n, 3)):
-            a = self.coerce_actions(a)
+        a = self.coerce_actions(action)
         if self._delay:
             self._check_finite(a, stepping)
             res = np.clip(a, -1.0, 1.0) * self.residual_scale

@@ -176,7 +176,7 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     def step(self, action: Any):  # type: ignore[override]
         if self._needs_reset:
             raise RuntimeError("PDRTrackEnv: call reset() before step() (and after an episode ends)")
-        if type(action) is np.ndarray and action.shape == (3,) and action.dtype.char in "fd":
+        if type(action) is np.ndarray and action.shape == (3,) and action.dtype.char in "fd" and action.flags.c_contiguous:
             a = action[None]  # a view; the kernel checks it is finite and clips it
         else:
             a = check_action(action, (3,))[None]
