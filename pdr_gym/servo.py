@@ -238,6 +238,7 @@ def pack_constants(controller: object | None, task: NDArray[np.float64], dt: flo
 # --------------------------------------------------------------------- compiled code
 _FM = {"contract", "nsz", "arcp"}  # FMA contraction, reciprocals; no assumptions about NaN/inf
 _jit = nb.njit(cache=True, fastmath=_FM, nogil=True, error_model="numpy")
+_inline = nb.njit(cache=True, fastmath=_FM, nogil=True, error_model="numpy", inline="always")
 
 
 # --------------------------------------------------------------------- the block's scratch rows
@@ -254,6 +255,82 @@ W_IV, W_IA = 75, 78  # inverse dynamics: velocity and acceleration
 W_P = 81  # plant parameters, then the controller's model parameters
 W_MP = W_P + N_PARAMS
 NW = W_MP + N_PARAMS
+
+
+@_inline
+def _pose_s(rho, Lk, loff, d0, d1, d2):
+    """Forward kinematics of one robot (eqs 8-14): ``ok``, ``Jp^{-1}`` (9, column-wise), leg z-components.
+
+    The line of the two radical planes, ``P = P0 + t n`` with ``n = (S_2 - S_1) x
+    (S_3 - S_1)``, meets the first sphere at the lower root (platform below the
+    carriages); ``ok`` is False when the legs cannot close. The columns of
+    ``Jp^{-1}`` (rows of ``Jp`` are the leg vectors ``u_i = P - S_i``) are the
+    cross products ``u_1 x u_2``, ``u_2 x u_0``, ``u_0 x u_1`` over ``det Jp``.
+    Branch-free, inlined into the lane loops.
+    """
+    c0x, c0y = rho * _C0, rho * _S0
+    c1x, c1y = rho * _C1, rho * _S1
+    c2x, c2y = rho * _C2, rho * _S2
+    z0 = loff + d0
+    z1 = loff + d1
+    z2 = loff + d2
+    a2x, a2y, a2z = c1x - c0x, c1y - c0y, z1 - z0
+    a3x, a3y, a3z = c2x - c0x, c2y - c0y, z2 - z0
+    b2 = 0.5 * (z1 * z1 - z0 * z0)
+    b3 = 0.5 * (z2 * z2 - z0 * z0)
+    nx = a2y * a3z - a2z * a3y
+    ny = a2z * a3x - a2x * a3z
+    nz = a2x * a3y - a2y * a3x
+    nn = nx * nx + ny * ny + nz * nz
+    inv_nn = 1.0 / nn
+    P0x = (b2 * (a3y * nz - a3z * ny) + b3 * (ny * a2z - nz * a2y)) * inv_nn
+    P0y = (b2 * (a3z * nx - a3x * nz) + b3 * (nz * a2x - nx * a2z)) * inv_nn
+    P0z = (b2 * (a3x * ny - a3y * nx) + b3 * (nx * a2y - ny * a2x)) * inv_nn
+    ex, ey, ez = P0x - c0x, P0y - c0y, P0z - z0
+    ne = nx * ex + ny * ey + nz * ez
+    disc = ne * ne - nn * (ex * ex + ey * ey + ez * ez - Lk * Lk)
+    ok = disc > 0.0
+    disc = disc if ok else 0.0
+    sg = 1.0 if nz > 0.0 else -1.0
+    t = (-ne - sg * math.sqrt(disc)) * inv_nn
+    Px, Py, Pz = P0x + t * nx, P0y + t * ny, P0z + t * nz
+    u0x, u0y, u0z = Px - c0x, Py - c0y, Pz - z0
+    u1x, u1y, u1z = Px - c1x, Py - c1y, Pz - z1
+    u2x, u2y, u2z = Px - c2x, Py - c2y, Pz - z2
+    k0x = u1y * u2z - u1z * u2y
+    k0y = u1z * u2x - u1x * u2z
+    k0z = u1x * u2y - u1y * u2x
+    k1x = u2y * u0z - u2z * u0y
+    k1y = u2z * u0x - u2x * u0z
+    k1z = u2x * u0y - u2y * u0x
+    k2x = u0y * u1z - u0z * u1y
+    k2y = u0z * u1x - u0x * u1z
+    k2z = u0x * u1y - u0y * u1x
+    inv = 1.0 / (u0x * k0x + u0y * k0y + u0z * k0z)
+    return (ok, k0x * inv, k0y * inv, k0z * inv, k1x * inv, k1y * inv, k1z * inv, k2x * inv, k2y * inv, k2z * inv,
+            u0z, u1z, u2z)
+
+
+@_inline
+def _jacobian_s(rho, Lk, loff, d0, d1, d2, v0, v1, v2):
+    """``ok``, the Jacobian ``J = Jp^{-1} diag(uz)`` (9, column-wise: P_dot = J d_dot, eq 21 corrected), ``Jp^{-1} w``.
+
+    ``w_i = |P_dot - d_dot_i e_z|^2`` are the velocity terms of the differentiated
+    constraints, so ``P_ddot = J d_ddot - Jp^{-1} w``.
+    """
+    ok, k0x, k0y, k0z, k1x, k1y, k1z, k2x, k2y, k2z, u0z, u1z, u2z = _pose_s(rho, Lk, loff, d0, d1, d2)
+    J0, J1, J2 = k0x * u0z, k0y * u0z, k0z * u0z
+    J3, J4, J5 = k1x * u1z, k1y * u1z, k1z * u1z
+    J6, J7, J8 = k2x * u2z, k2y * u2z, k2z * u2z
+    Pdx = J0 * v0 + J3 * v1 + J6 * v2
+    Pdy = J1 * v0 + J4 * v1 + J7 * v2
+    Pdz = J2 * v0 + J5 * v1 + J8 * v2
+    s = Pdx * Pdx + Pdy * Pdy + Pdz * Pdz
+    w0 = s - 2.0 * Pdz * v0 + v0 * v0
+    w1 = s - 2.0 * Pdz * v1 + v1 * v1
+    w2 = s - 2.0 * Pdz * v2 + v2 * v2
+    return (ok, J0, J1, J2, J3, J4, J5, J6, J7, J8, k0x * w0 + k1x * w1 + k2x * w2, k0y * w0 + k1y * w1 + k2y * w2,
+            k0z * w0 + k1z * w1 + k2z * w2)
 
 
 @_jit
@@ -283,69 +360,8 @@ def _accel_blk(W, n, coulomb):
         m, M, g, b = W[(P + _MC) * BLOCK + j], W[(P + _MP) * BLOCK + j], W[(P + _G) * BLOCK + j], W[(P + _B) * BLOCK + j]
         d0, d1, d2 = W[(sd) * BLOCK + j], W[(sd + 1) * BLOCK + j], W[(sd + 2) * BLOCK + j]
         v0, v1, v2 = W[(sv) * BLOCK + j], W[(sv + 1) * BLOCK + j], W[(sv + 2) * BLOCK + j]
-        # ---- pose: forward kinematics and Jp^{-1}
-        c0x, c0y = rho * _C0, rho * _S0
-        c1x, c1y = rho * _C1, rho * _S1
-        c2x, c2y = rho * _C2, rho * _S2
-        z0 = loff + d0
-        z1 = loff + d1
-        z2 = loff + d2
-        a2x, a2y, a2z = c1x - c0x, c1y - c0y, z1 - z0
-        a3x, a3y, a3z = c2x - c0x, c2y - c0y, z2 - z0
-        b2 = 0.5 * (z1 * z1 - z0 * z0)
-        b3 = 0.5 * (z2 * z2 - z0 * z0)
-        nx = a2y * a3z - a2z * a3y
-        ny = a2z * a3x - a2x * a3z
-        nz = a2x * a3y - a2y * a3x
-        nn = nx * nx + ny * ny + nz * nz
-        q1x = a3y * nz - a3z * ny
-        q1y = a3z * nx - a3x * nz
-        q1z = a3x * ny - a3y * nx
-        q2x = ny * a2z - nz * a2y
-        q2y = nz * a2x - nx * a2z
-        q2z = nx * a2y - ny * a2x
-        inv_nn = 1.0 / nn
-        P0x = (b2 * q1x + b3 * q2x) * inv_nn
-        P0y = (b2 * q1y + b3 * q2y) * inv_nn
-        P0z = (b2 * q1z + b3 * q2z) * inv_nn
-        ex, ey, ez = P0x - c0x, P0y - c0y, P0z - z0
-        ne = nx * ex + ny * ey + nz * ez
-        disc = ne * ne - nn * (ex * ex + ey * ey + ez * ez - Lk * Lk)
-        ok = disc > 0.0
-        disc = disc if ok else 0.0
-        sg = 1.0 if nz > 0.0 else -1.0
-        t = (-ne - sg * math.sqrt(disc)) * inv_nn
-        Px, Py, Pz = P0x + t * nx, P0y + t * ny, P0z + t * nz
-        u0x, u0y, u0z = Px - c0x, Py - c0y, Pz - z0
-        u1x, u1y, u1z = Px - c1x, Py - c1y, Pz - z1
-        u2x, u2y, u2z = Px - c2x, Py - c2y, Pz - z2
-        k0x = u1y * u2z - u1z * u2y
-        k0y = u1z * u2x - u1x * u2z
-        k0z = u1x * u2y - u1y * u2x
-        k1x = u2y * u0z - u2z * u0y
-        k1y = u2z * u0x - u2x * u0z
-        k1z = u2x * u0y - u2y * u0x
-        k2x = u0y * u1z - u0z * u1y
-        k2y = u0z * u1x - u0x * u1z
-        k2z = u0x * u1y - u0y * u1x
-        inv = 1.0 / (u0x * k0x + u0y * k0y + u0z * k0z)
-        k0x, k0y, k0z = k0x * inv, k0y * inv, k0z * inv
-        k1x, k1y, k1z = k1x * inv, k1y * inv, k1z * inv
-        k2x, k2y, k2z = k2x * inv, k2y * inv, k2z * inv
-        # ---- Jacobian and velocity terms
-        J0, J1, J2 = k0x * u0z, k0y * u0z, k0z * u0z
-        J3, J4, J5 = k1x * u1z, k1y * u1z, k1z * u1z
-        J6, J7, J8 = k2x * u2z, k2y * u2z, k2z * u2z
-        Pdx = J0 * v0 + J3 * v1 + J6 * v2
-        Pdy = J1 * v0 + J4 * v1 + J7 * v2
-        Pdz = J2 * v0 + J5 * v1 + J8 * v2
-        s = Pdx * Pdx + Pdy * Pdy + Pdz * Pdz
-        w0 = s - 2.0 * Pdz * v0 + v0 * v0
-        w1 = s - 2.0 * Pdz * v1 + v1 * v1
-        w2 = s - 2.0 * Pdz * v2 + v2 * v2
-        xx = -(k0x * w0 + k1x * w1 + k2x * w2)
-        xy = -(k0y * w0 + k1y * w1 + k2y * w2)
-        xz = g - (k0z * w0 + k1z * w1 + k2z * w2)
+        ok, J0, J1, J2, J3, J4, J5, J6, J7, J8, jw0, jw1, jw2 = _jacobian_s(rho, Lk, loff, d0, d1, d2, v0, v1, v2)
+        xx, xy, xz = -jw0, -jw1, g - jw2
         # ---- right-hand side and the 3x3 solve
         Fx, Fy, Fz = W[(W_F) * BLOCK + j], W[(W_F + 1) * BLOCK + j], W[(W_F + 2) * BLOCK + j]
         r0 = W[(W_QC) * BLOCK + j] - b * v0 + W[(W_FR) * BLOCK + j] - m * g - M * (J0 * xx + J1 * xy + J2 * xz) + (J0 * Fx + J1 * Fy + J2 * Fz)
@@ -384,67 +400,10 @@ def _invdyn_blk(W, n):
         d0, d1, d2 = W[(sd) * BLOCK + j], W[(sd + 1) * BLOCK + j], W[(sd + 2) * BLOCK + j]
         v0, v1, v2 = W[(sv) * BLOCK + j], W[(sv + 1) * BLOCK + j], W[(sv + 2) * BLOCK + j]
         a0, a1, a2 = W[(sa) * BLOCK + j], W[(sa + 1) * BLOCK + j], W[(sa + 2) * BLOCK + j]
-        c0x, c0y = rho * _C0, rho * _S0
-        c1x, c1y = rho * _C1, rho * _S1
-        c2x, c2y = rho * _C2, rho * _S2
-        z0 = loff + d0
-        z1 = loff + d1
-        z2 = loff + d2
-        a2x, a2y, a2z = c1x - c0x, c1y - c0y, z1 - z0
-        a3x, a3y, a3z = c2x - c0x, c2y - c0y, z2 - z0
-        b2 = 0.5 * (z1 * z1 - z0 * z0)
-        b3 = 0.5 * (z2 * z2 - z0 * z0)
-        nx = a2y * a3z - a2z * a3y
-        ny = a2z * a3x - a2x * a3z
-        nz = a2x * a3y - a2y * a3x
-        nn = nx * nx + ny * ny + nz * nz
-        q1x = a3y * nz - a3z * ny
-        q1y = a3z * nx - a3x * nz
-        q1z = a3x * ny - a3y * nx
-        q2x = ny * a2z - nz * a2y
-        q2y = nz * a2x - nx * a2z
-        q2z = nx * a2y - ny * a2x
-        inv_nn = 1.0 / nn
-        P0x = (b2 * q1x + b3 * q2x) * inv_nn
-        P0y = (b2 * q1y + b3 * q2y) * inv_nn
-        P0z = (b2 * q1z + b3 * q2z) * inv_nn
-        ex, ey, ez = P0x - c0x, P0y - c0y, P0z - z0
-        ne = nx * ex + ny * ey + nz * ez
-        disc = ne * ne - nn * (ex * ex + ey * ey + ez * ez - Lk * Lk)
-        ok = disc > 0.0
-        disc = disc if ok else 0.0
-        sg = 1.0 if nz > 0.0 else -1.0
-        t = (-ne - sg * math.sqrt(disc)) * inv_nn
-        Px, Py, Pz = P0x + t * nx, P0y + t * ny, P0z + t * nz
-        u0x, u0y, u0z = Px - c0x, Py - c0y, Pz - z0
-        u1x, u1y, u1z = Px - c1x, Py - c1y, Pz - z1
-        u2x, u2y, u2z = Px - c2x, Py - c2y, Pz - z2
-        k0x = u1y * u2z - u1z * u2y
-        k0y = u1z * u2x - u1x * u2z
-        k0z = u1x * u2y - u1y * u2x
-        k1x = u2y * u0z - u2z * u0y
-        k1y = u2z * u0x - u2x * u0z
-        k1z = u2x * u0y - u2y * u0x
-        k2x = u0y * u1z - u0z * u1y
-        k2y = u0z * u1x - u0x * u1z
-        k2z = u0x * u1y - u0y * u1x
-        inv = 1.0 / (u0x * k0x + u0y * k0y + u0z * k0z)
-        k0x, k0y, k0z = k0x * inv, k0y * inv, k0z * inv
-        k1x, k1y, k1z = k1x * inv, k1y * inv, k1z * inv
-        k2x, k2y, k2z = k2x * inv, k2y * inv, k2z * inv
-        J0, J1, J2 = k0x * u0z, k0y * u0z, k0z * u0z
-        J3, J4, J5 = k1x * u1z, k1y * u1z, k1z * u1z
-        J6, J7, J8 = k2x * u2z, k2y * u2z, k2z * u2z
-        Pdx = J0 * v0 + J3 * v1 + J6 * v2
-        Pdy = J1 * v0 + J4 * v1 + J7 * v2
-        Pdz = J2 * v0 + J5 * v1 + J8 * v2
-        s = Pdx * Pdx + Pdy * Pdy + Pdz * Pdz
-        w0 = s - 2.0 * Pdz * v0 + v0 * v0
-        w1 = s - 2.0 * Pdz * v1 + v1 * v1
-        w2 = s - 2.0 * Pdz * v2 + v2 * v2
-        yx = J0 * a0 + J3 * a1 + J6 * a2 - (k0x * w0 + k1x * w1 + k2x * w2)
-        yy = J1 * a0 + J4 * a1 + J7 * a2 - (k0y * w0 + k1y * w1 + k2y * w2)
-        yz = J2 * a0 + J5 * a1 + J8 * a2 - (k0z * w0 + k1z * w1 + k2z * w2) + g
+        ok, J0, J1, J2, J3, J4, J5, J6, J7, J8, jw0, jw1, jw2 = _jacobian_s(rho, Lk, loff, d0, d1, d2, v0, v1, v2)
+        yx = J0 * a0 + J3 * a1 + J6 * a2 - jw0
+        yy = J1 * a0 + J4 * a1 + J7 * a2 - jw1
+        yz = J2 * a0 + J5 * a1 + J8 * a2 - jw2 + g
         W[(dst) * BLOCK + j] = m * (a0 + g) + M * (J0 * yx + J1 * yy + J2 * yz)
         W[(dst + 1) * BLOCK + j] = m * (a1 + g) + M * (J3 * yx + J4 * yy + J5 * yz)
         W[(dst + 2) * BLOCK + j] = m * (a2 + g) + M * (J6 * yx + J7 * yy + J8 * yz)
@@ -459,32 +418,8 @@ def _elevation_blk(W, n):
     for j in range(n):
         rho, Lk, loff = W[(P + _RHO) * BLOCK + j], W[(P + _L) * BLOCK + j], W[(P + _LOFF) * BLOCK + j]
         d0, d1, d2 = W[(sd) * BLOCK + j], W[(sd + 1) * BLOCK + j], W[(sd + 2) * BLOCK + j]
-        c0x, c0y = rho * _C0, rho * _S0
-        c1x, c1y = rho * _C1, rho * _S1
-        c2x, c2y = rho * _C2, rho * _S2
-        z0 = loff + d0
-        z1 = loff + d1
-        z2 = loff + d2
-        a2x, a2y, a2z = c1x - c0x, c1y - c0y, z1 - z0
-        a3x, a3y, a3z = c2x - c0x, c2y - c0y, z2 - z0
-        b2 = 0.5 * (z1 * z1 - z0 * z0)
-        b3 = 0.5 * (z2 * z2 - z0 * z0)
-        nx = a2y * a3z - a2z * a3y
-        ny = a2z * a3x - a2x * a3z
-        nz = a2x * a3y - a2y * a3x
-        nn = nx * nx + ny * ny + nz * nz
-        inv_nn = 1.0 / nn
-        P0z = (b2 * (a3x * ny - a3y * nx) + b3 * (nx * a2y - ny * a2x)) * inv_nn
-        P0x = (b2 * (a3y * nz - a3z * ny) + b3 * (ny * a2z - nz * a2y)) * inv_nn
-        P0y = (b2 * (a3z * nx - a3x * nz) + b3 * (nz * a2x - nx * a2z)) * inv_nn
-        ex, ey, ez = P0x - c0x, P0y - c0y, P0z - z0
-        ne = nx * ex + ny * ey + nz * ez
-        disc = ne * ne - nn * (ex * ex + ey * ey + ez * ez - Lk * Lk)
-        ok = disc > 0.0
-        disc = disc if ok else 0.0
-        sg = 1.0 if nz > 0.0 else -1.0
-        Pz = P0z + (-ne - sg * math.sqrt(disc)) * inv_nn * nz
-        W[(W_EL) * BLOCK + j] = -max(Pz - z0, max(Pz - z1, Pz - z2)) / Lk
+        ok, _k0x, _k0y, _k0z, _k1x, _k1y, _k1z, _k2x, _k2y, _k2z, u0z, u1z, u2z = _pose_s(rho, Lk, loff, d0, d1, d2)
+        W[(W_EL) * BLOCK + j] = -max(u0z, max(u1z, u2z)) / Lk
         W[(W_OK) * BLOCK + j] = W[(W_OK) * BLOCK + j] if ok else 0.0
 
 
