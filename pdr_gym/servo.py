@@ -1002,13 +1002,6 @@ def inverse_dynamics_row(p, d, v, a):
     return W[W_BOK * BLOCK] != 0.0, _column(W, W_B)
 
 
-def rk4_row(p, d, v, Q, F, dt):
-    """One RK4 plant step (m, m/s) of one robot from a packed parameter row (benchmarks)."""
-    W = _one_robot_w(p, np.asarray(d, float), np.asarray(v, float), np.asarray(Q, float), np.asarray(F, float))
-    _rk4_blk(W, 1, dt, p[_FC] > 0.0)
-    return W[W_OK * BLOCK] != 0.0, _column(W, W_ND), _column(W, W_NV)
-
-
 @_jit
 def fuzzy_errors(C, e_cm):
     """The kernel's fuzzy output (output units) for errors e (M, 3) in cm (tests)."""

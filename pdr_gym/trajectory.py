@@ -280,8 +280,6 @@ def random_via_points(
     """
     params = params or RobotParams()
     ws = workspace or RandomWorkspace()
-    if n_points < 1:
-        raise ConfigError(f"n_points must be >= 1, got {n_points}")
     if start is None:
         prev_P, prev_d = _home(params)
     else:
@@ -293,6 +291,8 @@ def random_via_points(
 def _draw_via_points(rng: np.random.Generator, n_points: int, params: RobotParams, ws: RandomWorkspace,
                      prev_d: Array) -> tuple[Array, Array]:
     """The via points (n_points, 3) of :func:`random_via_points` and their joint coordinates (m)."""
+    if n_points < 1:
+        raise ConfigError(f"n_points must be >= 1, got {n_points}")
     c = column_xy(params)
     d_lo, d_hi = params.d_min + ws.joint_margin, params.d_max - ws.joint_margin
     out = np.empty((n_points, 3))
@@ -330,8 +330,6 @@ def random_trajectory(
 ) -> ViaPointTrajectory:
     """A random quintic chain from the home pose through ``n_points`` random via points."""
     params = params or RobotParams()
-    if n_points < 1:
-        raise ConfigError(f"n_points must be >= 1, got {n_points}")
     _, d = _draw_via_points(rng, n_points, params, workspace or RandomWorkspace(), _home(params)[1])
     via = np.concatenate([np.zeros((1, 3)), d], axis=0)
     if np.ndim(segment_time) == 0 and np.isfinite(segment_time) and segment_time > 0:

@@ -189,6 +189,12 @@ class EnvConfig:
         """Whether the servo loop draws noise (measurement or actuator)."""
         return self.meas_noise_position > 0 or self.meas_noise_velocity > 0 or self.actuator_noise > 0
 
+    @property
+    def loop_perturbed(self) -> bool:
+        """Whether any servo-loop perturbation is on (noise, filter, delays, lag)."""
+        return bool(self.loop_noise or self.meas_filter_cutoff > 0 or self.meas_delay_steps > 0
+                    or self.command_delay_steps > 0 or self.actuator_lag > 0)
+
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
         return tuple(f.name for f in dataclasses.fields(cls))

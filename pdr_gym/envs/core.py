@@ -100,20 +100,18 @@ class TrackingCore:
         self.baseline = make_baseline(config.baseline, config.baseline_kwargs, config.controller_model)
         self.residual_scale = config.effective_residual_scale
         S = servo
-        perturbed = bool(config.loop_noise or config.meas_filter_cutoff > 0 or config.meas_delay_steps > 0
-                         or config.command_delay_steps > 0 or config.actuator_lag > 0)
+        perturbed = config.loop_perturbed
         hm, hc = config.meas_delay_steps + 1, config.command_delay_steps + 1
         task = S.pack_task(config.error_scale, config.action_cost, config.max_step_cost, config.termination_penalty,
                            OBS_CLIP, POS_SCALE, VEL_SCALE, ACC_SCALE, FORCE_SCALE, config.integrator,
                            config.integrator_substeps)
         try:
-            self.C, model_row = S.pack_constants(self.baseline, task, config.dt, config.n_sub, config.min_elevation,
-                                                 self.residual_scale, hm, hc, perturbed)
+            S.pack_controller(self.baseline)
             self.compiled = True
-        except TypeError:
-            self.C, model_row = S.pack_constants(None, task, config.dt, config.n_sub, config.min_elevation,
-                                                 self.residual_scale, hm, hc, perturbed)
+        except TypeError:  # a user's Controller: the generic Python path
             self.compiled = False
+        self.C, model_row = S.pack_constants(self.baseline if self.compiled else None, task, config.dt, config.n_sub,
+                                             config.min_elevation, self.residual_scale, hm, hc, perturbed)
         if config.action_delay:
             self.C[S.C_OWNRES] = 0.0  # the residual is the delayed action, written here
         self.nominal_row = S.pack_params(p)
@@ -182,9 +180,9 @@ class TrackingCore:
         self._loop_noise = config.loop_noise
         self._obs_noise = config.obs_noise_position > 0 or config.obs_noise_velocity > 0
         self._delay = config.action_delay > 0
-        #: the step is one kernel call (no Python-side options: delays, pushes, noise, custom controller)
-        self.plain = (self.compiled and not self._delay and not self.n_pushes and not self._loop_noise
-                      and not self._obs_noise)
+        # nothing to do in Python around the kernel: no action delay, pushes, noise or custom controller
+        self._kernel_only = (self.compiled and not self._delay and not self._loop_noise and not self._obs_noise
+                             and not self.n_pushes)
         self._paper: ViaPointTrajectory | None = None
         self._seed_cursor = 0
         self._fallback_rng = np.random.default_rng(0)
@@ -344,8 +342,13 @@ class TrackingCore:
         robot or from ``noise_rng``. Reward and episode flags land in
         ``reward``, ``term``, ``trunc`` (valid where ``stepping``).
         """
-        cfg = self.cfg
         a = self.coerce_actions(action)
+        if self._kernel_only:  # the common task: the step is the kernel call (it checks and clips the actions)
+            bad = self._kernel(self.X, self.Z, self.R, self.C, self.obs, a, stepping, self._no_noise, self._work)
+            if bad >= 0:
+                self._raise_non_finite(a, bad)
+            return
+        cfg = self.cfg
         if self._delay:
             self._check_finite(a, stepping)
             res = np.clip(a, -1.0, 1.0) * self.residual_scale

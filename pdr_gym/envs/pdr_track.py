@@ -176,16 +176,10 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     def step(self, action: Any):  # type: ignore[override]
         if self._needs_reset:
             raise RuntimeError("PDRTrackEnv: call reset() before step() (and after an episode ends)")
-        if type(action) is np.ndarray and action.shape == (3,) and action.dtype.char in "fd" and action.flags.c_contiguous:
-            a = action[None]  # a view; the kernel checks it is finite and clips it
-        else:
-            a = check_action(action, (3,))[None]
-        core = self.core
-        if core.plain:  # the whole step is one kernel call
-            if core._kernel(core.X, core.Z, core.R, core.C, core.obs, a, self._stepping, core._no_noise, core._work) >= 0:
-                core._raise_non_finite(a, 0)
-        else:
-            core.advance(a, self._stepping, self._rngs)
+        # an array of shape (3,) goes on as a view (the core makes it float and contiguous, the kernel checks it
+        # is finite and clips it); anything else gets check_action's messages
+        a = action[None] if type(action) is np.ndarray and action.shape == (3,) else check_action(action, (3,))[None]
+        self.core.advance(a, self._stepping, self._rngs)
         z = self._z0
         terminated, truncated = z.item(servo.Z_TERM) == 1, z.item(servo.Z_TRUNC) == 1
         reason = STATUS_NAMES[z.item(servo.Z_STATUS)] if terminated else ""
