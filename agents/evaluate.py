@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from agents.evaluation import EpisodeBatch, load_agent, run_episodes, summarize
+from pdr_gym.agents.evaluation import EpisodeBatch, load_agent, run_episodes, summarize
 from pdr_gym.envs.core import heldout_seeds
 from pdr_gym.errors import PDRError
 
@@ -29,8 +29,8 @@ CONTROLLER_CHOICES = ("fuzzy", "pd", "computed_torque")
 
 
 def parse_env_kwargs(items: list[str] | None) -> dict[str, Any]:
-    """rl-zoo style ``key:value`` pairs (values read as YAML), or one YAML/JSON mapping (see agents.common)."""
-    from agents.common import parse_env_kwargs as _parse
+    """rl-zoo style ``key:value`` pairs (values read as YAML), or one YAML/JSON mapping (see pdr_gym.agents.common)."""
+    from pdr_gym.agents.common import parse_env_kwargs as _parse
 
     try:
         return _parse(list(items or []))
@@ -126,7 +126,7 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _figures(batches: list[EpisodeBatch], out: Path, suite: str) -> None:
-    from agents.plots import plot_joint_tracking, plot_path_3d, plot_rmse_bars, plot_robot, plot_tracking_errors
+    from pdr_gym.agents.plots import plot_joint_tracking, plot_path_3d, plot_rmse_bars, plot_robot, plot_tracking_errors
 
     if suite == "paper":
         plot_robot(batches[0], out / "robot.png")

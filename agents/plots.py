@@ -11,7 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from agents.evaluation import EpisodeBatch  # noqa: E402
+from pdr_gym.agents.evaluation import EpisodeBatch  # noqa: E402
 from pdr_gym.kinematics import forward_kinematics  # noqa: E402
 from pdr_gym.paper_data import table1_task_points  # noqa: E402
 from pdr_gym.params import RobotParams  # noqa: E402

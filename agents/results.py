@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from agents.evaluation import load_agent, run_episodes
+from pdr_gym.agents.evaluation import load_agent, run_episodes
 from pdr_gym.envs.core import heldout_seeds
 from pdr_gym.errors import PDRError
 

@@ -40,7 +40,7 @@ after changing pdr_gym's code: the key cannot see that).
 
 Noise and pushes are seeded: trajectory ``i`` of a suite draws from
 ``numpy.random.default_rng(seed + i)``; the default seed 1234 is the one
-``pdr-eval`` (:func:`agents.evaluation.run_episodes`) uses, so every grid point
+``pdr-eval`` (:func:`pdr_gym.agents.evaluation.run_episodes`) uses, so every grid point
 reproduces ``pdr-eval`` run with the same env options. (Seeds closer than the
 number of trajectories share streams between trajectories.)
 
@@ -70,8 +70,8 @@ from typing import Any
 import numpy as np
 
 import pdr_gym
-from agents.evaluation import Policy, load_agent, run_episodes
-from pdr_gym.config import check_keys, load_yaml, repo_configs_dir
+from pdr_gym.agents.evaluation import Policy, load_agent, run_episodes
+from pdr_gym.config import check_keys, load_yaml, configs_dir
 from pdr_gym.envs.config import BASELINES, EnvConfig
 from pdr_gym.envs.core import heldout_seeds
 from pdr_gym.errors import ConfigError, PDRError
@@ -80,7 +80,7 @@ from pdr_gym.params import RobotParams
 __all__ = ["main", "build_parser", "load_config", "build_sweeps", "run_point", "ResultCache", "Sweep", "CATEGORIES"]
 
 PROG = "pdr-robustness"
-DEFAULT_CONF = repo_configs_dir() / "robustness" / "default.yaml"
+DEFAULT_CONF = configs_dir() / "robustness" / "default.yaml"
 CACHE_NAME = "cache.jsonl"
 CACHE_VERSION = 1
 
@@ -284,7 +284,7 @@ def model_entry(path: str, env: Mapping[str, Any], algo: str | None) -> Entry:
 # --------------------------------------------------------------------------- one grid point
 def run_point(env_kwargs: Mapping[str, Any], policy: Policy | None, trajectory_seeds: Sequence[int] | None,
               seed: int) -> dict[str, Any]:
-    """One episode per trajectory, all in one batched core (:func:`agents.evaluation.run_episodes`);
+    """One episode per trajectory, all in one batched core (:func:`pdr_gym.agents.evaluation.run_episodes`);
     trajectory ``i`` draws its noise and pushes from ``default_rng(seed + i)``. Per-trajectory metrics (SI)."""
     b = run_episodes(env_kwargs, policy, trajectory_seeds, record=False, seed=seed)
     return {"rmse": b.rmse.tolist(), "max_error": b.max_error.tolist(), "steps": b.steps.tolist(),
@@ -294,7 +294,7 @@ def run_point(env_kwargs: Mapping[str, Any], policy: Policy | None, trajectory_s
 def _display_path(path: str) -> str:
     """``path`` relative to the repository (or the working directory) when it lies inside it."""
     p = Path(path).resolve()
-    for root in (repo_configs_dir().parent, Path.cwd()):
+    for root in (configs_dir().parent, Path.cwd()):
         try:
             return str(p.relative_to(root.resolve()))
         except ValueError:

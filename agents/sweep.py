@@ -1,7 +1,7 @@
 """``pdr-sweep``: train one configuration over several seeds in parallel, then tabulate held-out results.
 
 Runs ``pdr-train`` once per ``--seeds`` value, ``--workers`` at a time, each as its
-own process (``python -m agents.train``; its output goes to ``<output-dir>/seed_<s>.log``).
+own process (``python -m pdr_gym.agents.train``; its output goes to ``<output-dir>/seed_<s>.log``).
 Every option ``pdr-sweep`` does not know itself is passed through to ``pdr-train``
 unchanged (``-conf``, ``-n``, ``--env-kwargs``, ``--eval-freq``, ``--n-envs``, ...),
 and checked by ``pdr-train``'s own parser before anything starts. The runs land in
@@ -10,7 +10,7 @@ works on them too).
 
 Then each run's ``--model-name`` (default ``best_model.zip``, the best on pdr-train's
 held-out evaluations; the final model if the run made no evaluation) is evaluated with
-:func:`agents.evaluation.run_episodes` on the paper trajectory and on
+:func:`pdr_gym.agents.evaluation.run_episodes` on the paper trajectory and on
 ``--n-trajectories`` held-out random trajectories, and ``sweep.md`` / ``sweep.json``
 in ``--output-dir`` give per-seed RMSEs and their mean +- std over the seeds, beside
 the baseline controller alone on the same task.
@@ -49,8 +49,8 @@ from typing import Any
 import numpy as np
 import yaml
 
-from agents.evaluation import load_agent, run_episodes
-from agents.train import build_parser as train_parser
+from pdr_gym.agents.evaluation import load_agent, run_episodes
+from pdr_gym.agents.train import build_parser as train_parser
 from pdr_gym.envs import ENV_ID
 from pdr_gym.envs.core import heldout_seeds
 from pdr_gym.errors import PDRError
@@ -106,7 +106,7 @@ class _Seeds:
 
     def command(self, seed: int) -> list[str]:
         a = self.args
-        return [sys.executable, "-m", "agents.train", "--algo", a.algo, "--env", a.env, "--seed", str(seed),
+        return [sys.executable, "-m", "pdr_gym.agents.train", "--algo", a.algo, "--env", a.env, "--seed", str(seed),
                 "-f", a.log_folder, *self.rest]
 
     def run(self, seed: int) -> dict[str, Any]:

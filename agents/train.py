@@ -1,7 +1,7 @@
 """Train a residual RL agent on ``PDR-Track-v0`` with Stable-Baselines3 (rl-baselines3-zoo flags).
 
 The agent adds a residual force to the fuzzy baseline; its output layer starts
-at zero (see :mod:`agents.residual`), so training starts from the baseline.
+at zero (see :mod:`pdr_gym.agents.residual`), so training starts from the baseline.
 One run, read top to bottom in :func:`main`:
 
 1. hyperparameters: ``configs/agents/<algo>.yaml`` (or ``-conf``), section ``--env``,
@@ -25,12 +25,12 @@ Files of a run::
 
 Examples::
 
-    python -m agents.train --algo ppo                        # defaults of configs/agents/ppo.yaml
-    python -m agents.train --algo sac -n 100000 --seed 1 -tb runs/tb -P
-    python -m agents.train --algo td3 --env-kwargs residual_scale:5.0 n_via_points:3
-    python -m agents.train --algo ppo --env-kwargs '{trajectory: paper, baseline: pd}'
-    python -m agents.train --algo ppo -i logs/ppo/PDR-Track-v0_1/PDR-Track-v0.zip -n 50000   # continue
-    python -m agents.train --algo ppo -conf logs/ppo/PDR-Track-v0_1/config.yml --seed 0       # reproduce
+    python -m pdr_gym.agents.train --algo ppo                        # defaults of configs/agents/ppo.yaml
+    python -m pdr_gym.agents.train --algo sac -n 100000 --seed 1 -tb runs/tb -P
+    python -m pdr_gym.agents.train --algo td3 --env-kwargs residual_scale:5.0 n_via_points:3
+    python -m pdr_gym.agents.train --algo ppo --env-kwargs '{trajectory: paper, baseline: pd}'
+    python -m pdr_gym.agents.train --algo ppo -i logs/ppo/PDR-Track-v0_1/PDR-Track-v0.zip -n 50000   # continue
+    python -m pdr_gym.agents.train --algo ppo -conf logs/ppo/PDR-Track-v0_1/config.yml --seed 0       # reproduce
 
 Exit status: 0 done, 130 interrupted (everything saved), 2 bad arguments or configuration.
 """
@@ -54,7 +54,7 @@ from stable_baselines3.common.logger import Logger, make_output_format
 from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize
 
-from agents.common import (
+from pdr_gym.agents.common import (
     ALGOS,
     StoreEnvKwargs,
     OFF_POLICY,
@@ -68,8 +68,8 @@ from agents.common import (
     resolve_hyperparams,
     to_yaml_safe,
 )
-from agents.residual import zero_init_residual
-from pdr_gym.config import repo_configs_dir
+from pdr_gym.agents.residual import zero_init_residual
+from pdr_gym.config import configs_dir
 from pdr_gym.envs import ENV_ID
 from pdr_gym.errors import ConfigError, PDRError
 
@@ -207,7 +207,7 @@ def train(args: argparse.Namespace, argv: list[str]) -> int:
             raise ConfigError(f"{flag} must be >= 1, got {value}")
 
     # 1. hyperparameters: file section, then the command line on top
-    conf_file = Path(args.conf_file) if args.conf_file else repo_configs_dir() / "agents" / f"{algo}.yaml"
+    conf_file = Path(args.conf_file) if args.conf_file else configs_dir() / "agents" / f"{algo}.yaml"
     if not conf_file.is_file():
         raise ConfigError(f"-conf/--conf-file: hyperparameter file {str(conf_file)!r} does not exist")
     hp = load_hyperparams(conf_file, env_id, algo)
@@ -256,7 +256,7 @@ def train(args: argparse.Namespace, argv: list[str]) -> int:
 
     # 4. the run folder and what it ran with
     run_dir = new_run_dir(args.log_folder, algo, env_id)
-    config = {  # top-level algo/env/seed/env_kwargs for readers (agents.evaluation), then a hyperparameter file
+    config = {  # top-level algo/env/seed/env_kwargs for readers (pdr_gym.agents.evaluation), then a hyperparameter file
         "algo": algo, "env": env_id, "seed": args.seed, "n_timesteps": n_timesteps, "n_envs": n_envs,
         "env_kwargs": to_yaml_safe(env_kwargs),
         env_id: to_yaml_safe({**algo_defaults(algo), **hp}),  # the resolved section: usable with -conf

@@ -4,7 +4,7 @@ Each trial trains a residual agent with hyperparameters drawn from a search
 space (``configs/tune/<algo>.yaml``) on top of a base hyperparameter file
 (``-conf``, default ``configs/agents/<algo>.yaml``), and returns the **held-out
 tracking RMSE** (m; mean over the joints and over ``--eval-episodes`` fixed
-held-out random trajectories, :func:`agents.evaluation.run_episodes`): lower is
+held-out random trajectories, :func:`pdr_gym.agents.evaluation.run_episodes`): lower is
 better. ``--n-evaluations`` intermediate RMSEs are reported to Optuna during
 training, so the pruner (``--pruner median|halving|none``) stops poor trials early.
 
@@ -79,7 +79,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
-from agents.common import (
+from pdr_gym.agents.common import (
     ALGOS,
     StoreEnvKwargs,
     OFF_POLICY,
@@ -91,9 +91,9 @@ from agents.common import (
     resolve_hyperparams,
     to_yaml_safe,
 )
-from agents.evaluation import run_episodes
-from agents.residual import zero_init_residual
-from pdr_gym.config import check_keys, load_yaml, repo_configs_dir
+from pdr_gym.agents.evaluation import run_episodes
+from pdr_gym.agents.residual import zero_init_residual
+from pdr_gym.config import check_keys, load_yaml, configs_dir
 from pdr_gym.envs import ENV_ID
 from pdr_gym.envs.config import EnvConfig
 from pdr_gym.envs.core import heldout_seeds
@@ -600,8 +600,8 @@ def _check_args(args: argparse.Namespace) -> None:
 
 def _settings(args: argparse.Namespace) -> dict[str, Any]:
     """What every worker of a study must agree on (stored with the study), checked for mistakes now."""
-    conf_file = Path(args.conf_file) if args.conf_file else repo_configs_dir() / "agents" / f"{args.algo}.yaml"
-    space_file = Path(args.search_space) if args.search_space else repo_configs_dir() / "tune" / f"{args.algo}.yaml"
+    conf_file = Path(args.conf_file) if args.conf_file else configs_dir() / "agents" / f"{args.algo}.yaml"
+    space_file = Path(args.search_space) if args.search_space else configs_dir() / "tune" / f"{args.algo}.yaml"
     for flag, f in (("-conf/--conf-file", conf_file), ("--search-space", space_file)):
         if not f.is_file():
             raise ConfigError(f"{flag}: file {str(f)!r} does not exist")

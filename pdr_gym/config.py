@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import difflib
+import importlib.resources
 import os
 from collections.abc import Iterable, Mapping
 from pathlib import Path
@@ -12,7 +13,7 @@ import yaml
 
 from pdr_gym.errors import ConfigError
 
-__all__ = ["load_yaml", "check_keys", "repo_configs_dir"]
+__all__ = ["load_yaml", "check_keys", "configs_dir", "config_file", "repo_configs_dir"]
 
 
 def load_yaml(path: str | os.PathLike[str]) -> dict[str, Any]:
@@ -50,6 +51,31 @@ def check_keys(given: Iterable[str], allowed: Iterable[str], where: str) -> None
     )
 
 
-def repo_configs_dir() -> Path:
-    """The repository's ``configs/`` folder (present in a source checkout or editable install)."""
-    return Path(__file__).resolve().parent.parent / "configs"
+def configs_dir() -> Path:
+    """The folder of the shipped configuration files (``robot/``, ``env/``, ``agents/``, ...).
+
+    An installed wheel carries them inside the package (``pdr_gym/configs``, found
+    through :mod:`importlib.resources`); a source checkout or an editable install
+    reads the repository's ``configs/`` folder, their source of truth. Either way the
+    result does not depend on the working directory.
+
+    Raises:
+        ConfigError: if neither exists (a broken installation).
+    """
+    packaged = Path(str(importlib.resources.files("pdr_gym") / "configs"))
+    if (packaged / "agents").is_dir():
+        return packaged
+    checkout = Path(__file__).resolve().parent.parent / "configs"
+    if (checkout / "agents").is_dir():
+        return checkout
+    raise ConfigError(f"pdr-gym's configuration files are missing (looked in {str(packaged)!r} and {str(checkout)!r}); "
+                      "reinstall the package")
+
+
+def config_file(*parts: str) -> Path:
+    """A shipped configuration file, e.g. ``config_file("agents", "ppo.yaml")`` (see :func:`configs_dir`)."""
+    return configs_dir().joinpath(*parts)
+
+
+#: Old name of :func:`configs_dir` (kept for existing scripts).
+repo_configs_dir = configs_dir

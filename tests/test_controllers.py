@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from pdr_gym import ConfigError, RobotParams
-from pdr_gym.config import repo_configs_dir
+from pdr_gym.config import configs_dir
 from pdr_gym.controllers import (
     ComputedTorqueController,
     Controller,
@@ -77,7 +77,7 @@ def test_pd_holds_the_home_pose_with_gravity_compensation():
 @pytest.mark.parametrize("name, cls", [("fuzzy", FuzzyController), ("pd", PDController),
                                        ("computed_torque", ComputedTorqueController)])
 def test_yaml_configs_equal_defaults(name, cls):
-    c = cls.from_yaml(repo_configs_dir() / "controllers" / f"{name}.yaml")
+    c = cls.from_yaml(configs_dir() / "controllers" / f"{name}.yaml")
     d = cls()
     for attr in ("kp", "kd", "input_params", "output_params", "output_gain"):
         if hasattr(d, attr):

@@ -256,11 +256,11 @@ def test_sb3_vecenv_adapter_same_step_autoreset():
 
 
 def test_default_yaml_equals_the_env_defaults():
-    from pdr_gym.config import repo_configs_dir
+    from pdr_gym.config import configs_dir
     from pdr_gym.envs.config import EnvConfig
 
-    assert EnvConfig.from_yaml(repo_configs_dir() / "env" / "default.yaml") == EnvConfig()
-    assert EnvConfig.from_yaml(repo_configs_dir() / "env" / "default.yaml", segment_time=2.0).segment_time == 2.0
+    assert EnvConfig.from_yaml(configs_dir() / "env" / "default.yaml") == EnvConfig()
+    assert EnvConfig.from_yaml(configs_dir() / "env" / "default.yaml", segment_time=2.0).segment_time == 2.0
 
 
 def test_record_video_wrapper_writes_a_video(tmp_path):

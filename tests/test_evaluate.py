@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from agents.evaluate import main, parse_env_kwargs
+from pdr_gym.agents.evaluate import main, parse_env_kwargs
 from pdr_gym import PDRError
 from test_controllers import FUZZY_PAPER_RMSE
 

@@ -19,7 +19,7 @@ import math
 import numpy as np
 import pytest
 
-from pdr_gym.config import load_yaml, repo_configs_dir
+from pdr_gym.config import load_yaml, configs_dir
 from pdr_gym.controllers.fuzzy import (
     DEFAULT_INPUT_PARAMS,
     DEFAULT_INPUT_SETS,
@@ -35,7 +35,7 @@ from pdr_gym.errors import ConfigError
 TOL = 1e-6  # required agreement with scikit-fuzzy, output units
 TIGHT = 1e-9  # what the exact evaluator actually achieves (rounding only)
 FAST = FuzzyController()
-YAML_PATH = repo_configs_dir() / "controllers" / "fuzzy.yaml"
+YAML_PATH = configs_dir() / "controllers" / "fuzzy.yaml"
 
 
 def _on_joint(e: np.ndarray, joint: int) -> np.ndarray:

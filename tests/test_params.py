@@ -5,7 +5,7 @@ import pytest
 from scipy.optimize import least_squares
 
 from pdr_gym import ConfigError, RobotParams, inverse_kinematics
-from pdr_gym.config import repo_configs_dir
+from pdr_gym.config import configs_dir
 from pdr_gym.paper_data import (
     TABLE1_INCONSISTENT_ENTRY,
     TABLE1_JOINT_CM,
@@ -77,7 +77,7 @@ def test_inconsistent_entry_is_the_one_that_breaks_the_fit():
 
 
 def test_yaml_matches_defaults_and_round_trips(tmp_path):
-    p = RobotParams.from_yaml(repo_configs_dir() / "robot" / "paper.yaml")
+    p = RobotParams.from_yaml(configs_dir() / "robot" / "paper.yaml")
     assert p == RobotParams()
     import yaml
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import pdr_gym  # noqa: F401
-from agents.evaluation import run_episodes
+from pdr_gym.agents.evaluation import run_episodes
 from pdr_gym import ConfigError
 from pdr_gym.pretrained import available, load, load_model
 from test_controllers import FUZZY_PAPER_RMSE

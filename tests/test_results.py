@@ -5,8 +5,8 @@ import json
 import pytest
 import yaml
 
-from agents.results import baseline_return, main as results_main
-from agents.train import main as train_main
+from pdr_gym.agents.results import baseline_return, main as results_main
+from pdr_gym.agents.train import main as train_main
 
 
 def test_results_table_over_seeds(tmp_path, capsys):

@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 import yaml
 
-import agents.robustness as rb
-from agents.evaluation import run_episodes
-from pdr_gym.config import repo_configs_dir
+import pdr_gym.agents.robustness as rb
+from pdr_gym.agents.evaluation import run_episodes
+from pdr_gym.config import configs_dir
 from pdr_gym.envs.core import heldout_seeds
 
-QUICK = repo_configs_dir() / "robustness" / "quick.yaml"
+QUICK = configs_dir() / "robustness" / "quick.yaml"
 N_TRAJ = 2
 FAST = ["--conf", str(QUICK), "--no-progress"]
 
@@ -142,7 +142,7 @@ def test_a_zero_residual_agent_scores_exactly_as_its_baseline(tmp_path, capsys):
     """--model: loaded with load_agent; training-only options (randomisation, noise) are dropped."""
     from stable_baselines3 import SAC
 
-    from agents.residual import zero_init_residual
+    from pdr_gym.agents.residual import zero_init_residual
     from pdr_gym.envs.sb3 import PDRTrackSB3VecEnv
 
     run_dir = tmp_path / "sac" / "PDR-Track-v0_1"

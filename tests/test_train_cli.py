@@ -1,4 +1,4 @@
-"""End-to-end tests of the training CLI (agents.train) and of the residual zero initialisation.
+"""End-to-end tests of the training CLI (pdr_gym.agents.train) and of the residual zero initialisation.
 
 Every run is a few hundred timesteps of a tiny network on 100-step episodes
 (``n_via_points: 1``), so the whole file takes well under a minute on 2 CPU cores.
@@ -18,9 +18,9 @@ import pytest
 import yaml
 from stable_baselines3.common.vec_env import VecNormalize
 
-from agents.common import ALGOS, companion_paths, parse_env_kwargs
-from agents.residual import output_layer, zero_init_residual
-from agents.train import main
+from pdr_gym.agents.common import ALGOS, companion_paths, parse_env_kwargs
+from pdr_gym.agents.residual import output_layer, zero_init_residual
+from pdr_gym.agents.train import main
 from pdr_gym.envs.sb3 import PDRTrackSB3VecEnv
 
 REPO = Path(__file__).resolve().parent.parent
@@ -178,10 +178,10 @@ def test_keyboard_interrupt_saves_everything(tmp_path, monkeypatch, capsys):
 
 
 def test_sigint_to_a_real_training_process_saves_model_and_replay_buffer(tmp_path):
-    """A real Ctrl-C (SIGINT) to ``python -m agents.train``: exit 130, nothing lost."""
+    """A real Ctrl-C (SIGINT) to ``python -m pdr_gym.agents.train``: exit 130, nothing lost."""
     log = tmp_path / "logs"
     conf = write_conf(tmp_path, "sac", n_timesteps=1_000_000)
-    cmd = [sys.executable, "-m", "agents.train", "--algo", "sac", "-conf", str(conf), "-f", str(log),
+    cmd = [sys.executable, "-m", "pdr_gym.agents.train", "--algo", "sac", "-conf", str(conf), "-f", str(log),
            "--verbose", "0", "--eval-freq", "-1", "--save-freq", "100", *SHORT_EPISODES]
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)

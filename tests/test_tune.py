@@ -1,4 +1,4 @@
-"""Tests of ``pdr-tune`` (agents.tune) and ``pdr-sweep`` (agents.sweep).
+"""Tests of ``pdr-tune`` (pdr_gym.agents.tune) and ``pdr-sweep`` (pdr_gym.agents.sweep).
 
 Every trial is a tiny PPO (2 robots, 8-unit layers, 256 timesteps) on 100-step
 episodes (``n_via_points: 1``) evaluated on 1 held-out trajectory, so a trial
@@ -39,10 +39,10 @@ import pytest
 import yaml
 from optuna.trial import TrialState
 
-import agents.tune as tune
-from agents.common import ALGOS
-from agents.sweep import main as sweep_main
-from agents.train import main as train_main
+import pdr_gym.agents.tune as tune
+from pdr_gym.agents.common import ALGOS
+from pdr_gym.agents.sweep import main as sweep_main
+from pdr_gym.agents.train import main as train_main
 
 ENV = "PDR-Track-v0"
 BASE = {"n_timesteps": 256, "policy": "MlpPolicy", "n_envs": 2, "normalize": True, "n_steps": 32, "batch_size": 32,
@@ -93,7 +93,7 @@ def _no_worker_left_behind():
 
 
 def start_worker(args: list[str], cwd: Path) -> subprocess.Popen:
-    p = subprocess.Popen([sys.executable, "-m", "agents.tune", *args], cwd=cwd, env=CHILD_ENV,
+    p = subprocess.Popen([sys.executable, "-m", "pdr_gym.agents.tune", *args], cwd=cwd, env=CHILD_ENV,
                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     _STARTED.append(p)
     return p
@@ -352,7 +352,7 @@ def test_search_space_mistakes_are_config_errors(tmp_path, files, capsys):
 
 # --------------------------------------------------------------------------- pdr-sweep
 def test_sweep_trains_seeds_in_parallel_and_reports_a_failed_seed(tmp_path, files, monkeypatch):
-    import agents.sweep as sweep
+    import pdr_gym.agents.sweep as sweep
 
     command = sweep._Seeds.command
 
@@ -384,7 +384,7 @@ def test_sweep_trains_seeds_in_parallel_and_reports_a_failed_seed(tmp_path, file
 def test_sweep_ctrl_c_stops_the_trainings_and_reports_them(tmp_path, files):
     log, out = tmp_path / "logs", tmp_path / "sweep"
     sweep = subprocess.Popen(
-        [sys.executable, "-m", "agents.sweep", "--algo", "ppo", "--seeds", "0", "1", "--workers", "1", "-f", str(log),
+        [sys.executable, "-m", "pdr_gym.agents.sweep", "--algo", "ppo", "--seeds", "0", "1", "--workers", "1", "-f", str(log),
          "-o", str(out), "--n-trajectories", "1", "-conf", str(files[0]), "-n", "10000000",
          "--env-kwargs", "n_via_points:1", "--eval-freq", "64", "--eval-episodes", "1"],
         cwd=tmp_path, env=CHILD_ENV, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
