@@ -40,8 +40,9 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 import pdr_gym  # noqa: F401  (registers PDR-Track-v0)
 from pdr_gym.config import check_keys, load_yaml
 from pdr_gym.envs import ENV_ID
-from pdr_gym.envs.core import heldout_seeds
+from pdr_gym.envs.core import validation_seeds
 from pdr_gym.errors import ConfigError
+from pdr_gym.pretrained import companion_paths, saved_algorithm
 
 __all__ = [
     "ALGOS",
@@ -258,10 +259,12 @@ def make_vec_env(env_id: str, n_envs: int, seed: int | None, env_kwargs: Mapping
 
 
 def make_eval_env(env_id: str, seed: int | None, env_kwargs: Mapping[str, Any], n_eval_episodes: int) -> VecEnv:
-    """The evaluation VecEnv (not yet monitored/normalised): the held-out random trajectories.
+    """An evaluation VecEnv (not yet monitored/normalised) on the validation random trajectories.
 
+    (``pdr-train`` evaluates ``PDR-Track-v0`` with
+    :class:`pdr_gym.agents.callbacks.ValidationCallback` instead.)
     For ``PDR-Track-v0``: ``n_eval_episodes`` robots in one batched VecEnv with
-    ``trajectory="random", trajectory_seeds=heldout_seeds(n_eval_episodes)``, other
+    ``trajectory="random", trajectory_seeds=validation_seeds(n_eval_episodes)``, other
     keyword arguments as in training. The seeds are dealt out cyclically at each
     reset, and ``evaluate_policy`` counts the first episode of each robot after its
     reset, so every evaluation runs each of those held-out trajectories exactly
@@ -269,33 +272,16 @@ def make_eval_env(env_id: str, seed: int | None, env_kwargs: Mapping[str, Any], 
     and cost one batched episode instead of ``n_eval_episodes`` sequential ones.
     (With a seed list longer than the episodes per evaluation, successive
     evaluations would see different windows of it.) Any other env id: one ``gym.make``.
+    The validation set is for choosing (best model, early stopping, tuning); the
+    test set (:func:`pdr_gym.envs.core.test_seeds`) only for reporting.
     """
     if env_id == ENV_ID:
-        kwargs = dict(env_kwargs, trajectory="random", trajectory_seeds=heldout_seeds(n_eval_episodes))
+        kwargs = dict(env_kwargs, trajectory="random", trajectory_seeds=validation_seeds(n_eval_episodes))
         return make_vec_env(env_id, n_eval_episodes, seed, kwargs)
     return make_vec_env(env_id, 1, seed, env_kwargs)
 
 
 # --------------------------------------------------------------------------- files of a run
-def companion_paths(model_path: str | os.PathLike[str]) -> tuple[Path, Path]:
-    """Where the VecNormalize statistics and the replay buffer of a saved model are.
-
-    * ``rl_model_<N>_steps.zip`` (a checkpoint) -> ``rl_model_vecnormalize_<N>_steps.pkl``,
-      ``rl_model_replay_buffer_<N>_steps.pkl`` (SB3's CheckpointCallback names);
-    * ``best_model.zip`` -> ``best_model_vecnormalize.pkl`` (no replay buffer);
-    * any other ``<name>.zip`` (the final model) -> ``vecnormalize.pkl``, ``replay_buffer.pkl``.
-    """
-    p = Path(model_path)
-    folder, stem = p.parent, p.name[:-4] if p.name.endswith(".zip") else p.name
-    m = re.fullmatch(r"(.*)_(\d+)_steps", stem)
-    if m:
-        prefix, steps = m.groups()
-        return folder / f"{prefix}_vecnormalize_{steps}_steps.pkl", folder / f"{prefix}_replay_buffer_{steps}_steps.pkl"
-    if stem == "best_model":
-        return folder / "best_model_vecnormalize.pkl", folder / "best_model_replay_buffer.pkl"
-    return folder / "vecnormalize.pkl", folder / "replay_buffer.pkl"
-
-
 def new_run_dir(log_folder: str | os.PathLike[str], algo: str, env_id: str) -> Path:
     """Create and return ``<log_folder>/<algo>/<env_id>_<k>``, ``k`` one more than the largest present."""
     base = Path(log_folder) / algo

@@ -1,4 +1,4 @@
-"""``pdr-eval``: evaluate baselines and trained agents on the paper trajectory and held-out random ones.
+"""``pdr-eval``: evaluate baselines and trained agents on the paper trajectory and test-set random ones.
 
 The project's main job. By default it runs the paper's fuzzy controller on
 Table 1's trajectory, prints per-joint RMSE, max error and control effort,
@@ -6,7 +6,7 @@ and writes ``metrics.json`` and the figures of the paper's Figs 10-13::
 
     pdr-eval                                          # fuzzy on the paper trajectory
     pdr-eval --controllers fuzzy pd computed_torque   # the three baselines side by side
-    pdr-eval --trajectory random --n-trajectories 50  # held-out random trajectories
+    pdr-eval --trajectory random --n-trajectories 50  # test random trajectories
     pdr-eval --model logs/sac/PDR-Track-v0_1/best_model.zip   # a trained residual agent beside the baselines
 """
 
@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from pdr_gym.agents.evaluation import EpisodeBatch, load_agent, run_episodes, summarize
-from pdr_gym.envs.core import heldout_seeds
+from pdr_gym.envs.core import test_seeds
 from pdr_gym.errors import PDRError
 
 __all__ = ["main", "parse_env_kwargs"]
@@ -62,7 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", nargs="+", default=[], help="trained agent(s) (.zip), evaluated beside the baselines")
     p.add_argument("--algo", default=None, choices=["ppo", "sac", "td3"], help="algorithm of --model if its config.yml is missing")
     p.add_argument("--trajectory", default="paper", choices=["paper", "random", "both"])
-    p.add_argument("--n-trajectories", type=int, default=50, help="number of held-out random trajectories")
+    p.add_argument("--n-trajectories", type=int, default=50, help="number of test random trajectories")
     p.add_argument("--env-kwargs", nargs="*", default=None, help="env options as key:value (rl-zoo style)")
     p.add_argument("-o", "--output-dir", default="results/eval", help="where metrics.json and the figures go")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
@@ -102,7 +102,7 @@ def _run(args: argparse.Namespace) -> int:
     metrics: dict[str, Any] = {"env_kwargs": env_kwargs, "suites": {}}
     t0 = time.perf_counter()
     for suite in suites:
-        seeds = None if suite == "paper" else heldout_seeds(args.n_trajectories)
+        seeds = None if suite == "paper" else test_seeds(args.n_trajectories)
         batches: list[EpisodeBatch] = []
         for name in controllers:
             batches.append(run_episodes({**env_kwargs, "baseline": name}, None, seeds, name, progress=progress))
@@ -113,7 +113,7 @@ def _run(args: argparse.Namespace) -> int:
             "trajectory_seeds": seeds,
             "results": {name: s for name, s in rows},
         }
-        title = "paper trajectory (Table 1)" if suite == "paper" else f"{len(seeds)} held-out random trajectories"
+        title = "paper trajectory (Table 1)" if suite == "paper" else f"{len(seeds)} test random trajectories"
         print(_table(rows, title))
         print()
         if not args.no_plots:
@@ -137,7 +137,7 @@ def _figures(batches: list[EpisodeBatch], out: Path, suite: str) -> None:
         plot_joint_tracking(batches, out / "random_joint_tracking_ep0.png")
         plot_tracking_errors(batches, out / "random_tracking_errors_ep0.png")
         rows = [(b.name, b.rmse.mean(axis=0), b.rmse.std(axis=0)) for b in batches]
-        plot_rmse_bars(rows, out / "random_rmse.png", f"RMSE over {batches[0].n} held-out random trajectories")
+        plot_rmse_bars(rows, out / "random_rmse.png", f"RMSE over {batches[0].n} test random trajectories")
 
 
 if __name__ == "__main__":

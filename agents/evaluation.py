@@ -42,6 +42,7 @@ class EpisodeBatch:
     effort: Array  #: per-joint sum Q^2 dt (N, 3), N^2 s
     steps: NDArray[np.int64]  #: agent steps run per episode (N,)
     termination: list[str] = field(default_factory=list)  #: "" or the reason, per episode
+    returns: Array = field(default_factory=lambda: np.zeros(0))  #: undiscounted episode return (N,)
 
     @property
     def n(self) -> int:
@@ -96,6 +97,7 @@ def run_episodes(
     eff = np.zeros((n, 3))
     done = np.zeros(n, dtype=bool)
     steps = np.zeros(n, dtype=np.int64)
+    returns = np.zeros(n)
     reasons = [""] * n
     zeros = np.zeros((n, 3))
     bar = None
@@ -109,7 +111,8 @@ def run_episodes(
         if not np.all(np.isfinite(action)):
             raise ValueError(f"policy {name!r} returned non-finite actions")
         stepping = ~done
-        _, term, trunc = core.step(np.clip(action, -1.0, 1.0), stepping, rngs)
+        reward, term, trunc = core.step(np.clip(action, -1.0, 1.0), stepping, rngs)
+        returns[stepping] += reward[stepping]
         sq[stepping] += core.sq_err[stepping]
         mx[stepping] = np.maximum(mx[stepping], core.max_err[stepping])
         eff[stepping] += core.sq_force[stepping] * cfg.dt
@@ -128,7 +131,7 @@ def run_episodes(
         bar.close()
     rmse = np.sqrt(sq / np.maximum(steps * cfg.n_sub, 1)[:, None])
     t = np.arange(T + 1) / cfg.control_freq
-    return EpisodeBatch(name, t, d_hist, r_hist, f_hist, rmse, mx, eff, steps, reasons)
+    return EpisodeBatch(name, t, d_hist, r_hist, f_hist, rmse, mx, eff, steps, reasons, returns)
 
 
 def summarize(batch: EpisodeBatch) -> dict[str, Any]:

@@ -3,8 +3,8 @@
 Modelled on the robustness benchmark of the dfki-ric-underactuated-lab double
 pendulum: every controller -- the baselines by name, trained residual agents by
 ``--model`` -- runs the same sweeps, one perturbation at a time, on the paper
-trajectory (Table 1) and on held-out random trajectories
-(:func:`pdr_gym.envs.core.heldout_seeds`, 20 by default so that the full suite
+trajectory (Table 1) and on test random trajectories
+(:func:`pdr_gym.envs.core.test_seeds`, 20 by default so that the full suite
 stays fast; ``--n-trajectories`` changes it). The six categories and their grids
 are in ``configs/robustness/default.yaml``:
 
@@ -73,7 +73,7 @@ import pdr_gym
 from pdr_gym.agents.evaluation import Policy, load_agent, run_episodes
 from pdr_gym.config import check_keys, load_yaml, configs_dir
 from pdr_gym.envs.config import BASELINES, EnvConfig
-from pdr_gym.envs.core import heldout_seeds
+from pdr_gym.envs.core import test_seeds
 from pdr_gym.errors import ConfigError, PDRError
 from pdr_gym.params import RobotParams
 
@@ -425,7 +425,7 @@ def suite_description(suites: Mapping[str, Sequence[int] | None]) -> str:
         if seeds is None:
             parts.append("the paper trajectory (Table 1)")
         else:
-            parts.append(f"{len(seeds)} held-out random trajectories (seeds {seeds[0]}..{seeds[-1]})")
+            parts.append(f"{len(seeds)} test random trajectories (seeds {seeds[0]}..{seeds[-1]})")
     return " and ".join(parts)
 
 
@@ -524,7 +524,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", nargs="*", default=[], metavar="ZIP", help="trained agent(s) (.zip) to test too")
     p.add_argument("--algo", default=None, choices=["ppo", "sac", "td3"], help="algorithm of --model if its config.yml is missing")
     p.add_argument("--conf", default=str(DEFAULT_CONF), help="sweep definitions (default: configs/robustness/default.yaml)")
-    p.add_argument("--n-trajectories", type=int, default=None, help="held-out random trajectories (default: the config's, 20)")
+    p.add_argument("--n-trajectories", type=int, default=None, help="test random trajectories (default: the config's, 20)")
     p.add_argument("--trajectory", default="both", choices=["paper", "random", "both"], help="trajectory suite(s)")
     p.add_argument("--threshold", type=float, default=None, help="success threshold on max |error| (m; default: the config's, 0.005)")
     p.add_argument("--seed", type=int, default=None, help="noise / push seed (default: the config's, 1234 as pdr-eval)")
@@ -580,7 +580,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.trajectory in ("paper", "both"):
         suites["paper"] = None
     if args.trajectory in ("random", "both"):
-        suites["random"] = heldout_seeds(n_traj)
+        suites["random"] = test_seeds(n_traj)
 
     # every grid point of every controller, validated before anything runs
     points = [("nominal", None, {})] + [(f"{sw.category}/{sw.name}/{j}", sw, ov)

@@ -1,4 +1,4 @@
-"""``pdr-sweep``: train one configuration over several seeds in parallel, then tabulate held-out results.
+"""``pdr-sweep``: train one configuration over several seeds in parallel, then tabulate test-set results.
 
 Runs ``pdr-train`` once per ``--seeds`` value, ``--workers`` at a time, each as its
 own process (``python -m pdr_gym.agents.train``; its output goes to ``<output-dir>/seed_<s>.log``).
@@ -11,7 +11,7 @@ works on them too).
 Then each run's ``--model-name`` (default ``best_model.zip``, the best on pdr-train's
 held-out evaluations; the final model if the run made no evaluation) is evaluated with
 :func:`pdr_gym.agents.evaluation.run_episodes` on the paper trajectory and on
-``--n-trajectories`` held-out random trajectories, and ``sweep.md`` / ``sweep.json``
+``--n-trajectories`` test random trajectories, and ``sweep.md`` / ``sweep.json``
 in ``--output-dir`` give per-seed RMSEs and their mean +- std over the seeds, beside
 the baseline controller alone on the same task.
 
@@ -52,7 +52,7 @@ import yaml
 from pdr_gym.agents.evaluation import load_agent, run_episodes
 from pdr_gym.agents.train import build_parser as train_parser
 from pdr_gym.envs import ENV_ID
-from pdr_gym.envs.core import heldout_seeds
+from pdr_gym.envs.core import test_seeds
 from pdr_gym.errors import PDRError
 
 __all__ = ["main", "build_parser"]
@@ -62,7 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="pdr-sweep", allow_abbrev=False,  # never take an abbreviation of a pdr-train option for ours
         description="Train one configuration over several seeds in parallel (pdr-train processes), then the "
-                    "mean +- std of the held-out tracking RMSE over the seeds. Options not listed here go to pdr-train.",
+                    "mean +- std of the test-set tracking RMSE over the seeds. Options not listed here go to pdr-train.",
         epilog="Example: pdr-sweep --algo ppo --seeds 0 1 2 --workers 2 -n 1000000 -f logs/sweep_ppo",
     )
     p.add_argument("--algo", required=True, choices=("ppo", "sac", "td3"), help="RL algorithm (passed to pdr-train)")
@@ -71,7 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=None,
                    help="trainings at a time (default: the number of seeds, at most the number of CPU cores)")
     p.add_argument("-f", "--log-folder", default="logs", help="pdr-train's log folder (default: %(default)s)")
-    p.add_argument("--n-trajectories", type=int, default=50, help="held-out random trajectories (default: %(default)s)")
+    p.add_argument("--n-trajectories", type=int, default=50, help="test random trajectories (default: %(default)s)")
     p.add_argument("--model-name", default="best_model.zip",
                    help="model of each run to evaluate (default: %(default)s; the final model if a run has none)")
     p.add_argument("-o", "--output-dir", default=None, help="where sweep.md, sweep.json and the logs go "
@@ -207,7 +207,7 @@ def _table(args: argparse.Namespace, results: list[dict[str, Any]], baseline: di
     ok = [r for r in results if r["status"] == "done"]
     lines = [
         f"{args.algo.upper()} over training seeds {' '.join(map(str, args.seeds))}: RMSE in mm (per joint d1 / d2 / d3, "
-        f"and the mean over the joints); paper trajectory and {len(seeds)} held-out random trajectories "
+        f"and the mean over the joints); paper trajectory and {len(seeds)} test random trajectories "
         f"(seeds {seeds[0]}..{seeds[-1]}, mean over them); model: {args.model_name}.",
         "",
         "| seed | run | paper: d1 / d2 / d3 | paper mean | random: d1 / d2 / d3 | random mean | ended early (paper, random) | train time |",
@@ -318,7 +318,7 @@ def _sweep(args: argparse.Namespace, rest: list[str]) -> int:
     ordered = [results[s] for s in args.seeds]
     _find_run_dirs(ordered, log_folder, args.algo, args.env, before)
 
-    seeds = heldout_seeds(args.n_trajectories)
+    seeds = test_seeds(args.n_trajectories)
     kw_task = None
     for r in ordered:
         if r["status"] != "done":
@@ -342,7 +342,7 @@ def _sweep(args: argparse.Namespace, rest: list[str]) -> int:
     table, summary = _table(args, ordered, baseline, seeds)
     data = {"algo": args.algo, "env": args.env, "seeds": args.seeds, "pdr_train_args": rest,
             "log_folder": str(log_folder), "model_name": args.model_name, "n_trajectories": args.n_trajectories,
-            "heldout_seeds": [seeds[0], seeds[-1]], "summary": summary, "baseline": baseline, "runs": ordered,
+            "test_seeds": [seeds[0], seeds[-1]], "summary": summary, "baseline": baseline, "runs": ordered,
             "interrupted": interrupted, "wall_time_s": round(time.perf_counter() - t0, 1)}
     print(table)
     (out / "sweep.md").write_text(table + "\n")

@@ -2,9 +2,9 @@
 
 Each trial trains a residual agent with hyperparameters drawn from a search
 space (``configs/tune/<algo>.yaml``) on top of a base hyperparameter file
-(``-conf``, default ``configs/agents/<algo>.yaml``), and returns the **held-out
+(``-conf``, default ``configs/agents/<algo>.yaml``), and returns the **validation
 tracking RMSE** (m; mean over the joints and over ``--eval-episodes`` fixed
-held-out random trajectories, :func:`pdr_gym.agents.evaluation.run_episodes`): lower is
+validation random trajectories, :func:`pdr_gym.agents.evaluation.run_episodes`): lower is
 better. ``--n-evaluations`` intermediate RMSEs are reported to Optuna during
 training, so the pruner (``--pruner median|halving|none``) stops poor trials early.
 
@@ -96,14 +96,14 @@ from pdr_gym.agents.residual import zero_init_residual
 from pdr_gym.config import check_keys, load_yaml, configs_dir
 from pdr_gym.envs import ENV_ID
 from pdr_gym.envs.config import EnvConfig
-from pdr_gym.envs.core import heldout_seeds
+from pdr_gym.envs.core import validation_seeds
 from pdr_gym.errors import ConfigError, PDRError
 from pdr_gym.pretrained import ResidualPolicy
 
 __all__ = ["main", "build_parser", "open_storage", "load_search_space", "build_section", "StorageError",
            "FAILED_EPISODE_RMSE", "CONNECT_TIMEOUT"]
 
-#: A held-out episode that ends early (joint limit, singularity, divergence) counts at least this RMSE (m):
+#: A validation episode that ends early (joint limit, singularity, divergence) counts at least this RMSE (m):
 #: ten times the fuzzy baseline's, so a policy cannot look good by failing before its errors add up.
 FAILED_EPISODE_RMSE = 0.01
 #: Seconds to wait for a database server before giving up (PostgreSQL, MySQL).
@@ -355,8 +355,8 @@ def build_section(base: Mapping[str, Any], params: Mapping[str, Any], space: Map
 
 
 # --------------------------------------------------------------------------- one trial
-def heldout_rmse(model: Any, env_kwargs: Mapping[str, Any], n_episodes: int) -> tuple[float, int]:
-    """(mean held-out RMSE in m, number of episodes that ended early) of ``model``'s deterministic policy.
+def validation_rmse(model: Any, env_kwargs: Mapping[str, Any], n_episodes: int) -> tuple[float, int]:
+    """(mean validation RMSE in m, number of episodes that ended early) of ``model``'s deterministic policy.
 
     The observation statistics are those of the model's VecNormalize (if any), as
     :func:`pdr_gym.pretrained.load_model` would apply them to the saved model.
@@ -368,13 +368,13 @@ def heldout_rmse(model: Any, env_kwargs: Mapping[str, Any], n_episodes: int) -> 
     else:
         policy = ResidualPolicy(model, dict(env_kwargs))
     kw = {k: v for k, v in env_kwargs.items() if k not in ("trajectory", "trajectory_seeds")}
-    batch = run_episodes(kw, policy, heldout_seeds(n_episodes), "trial", record=False)
+    batch = run_episodes(kw, policy, validation_seeds(n_episodes), "trial", record=False)
     per_episode = batch.rmse.mean(axis=1)
     failed = np.array([bool(r) for r in batch.termination])
     per_episode = np.where(failed, np.maximum(per_episode, FAILED_EPISODE_RMSE), per_episode)
     value = float(per_episode.mean())
     if not np.isfinite(value):
-        raise FloatingPointError(f"held-out RMSE is {value}")
+        raise FloatingPointError(f"validation RMSE is {value}")
     return value, int(failed.sum())
 
 
@@ -406,7 +406,7 @@ class _TrialEvalCallback(BaseCallback):
 
 def run_trial(trial: optuna.Trial, section: Mapping[str, Any], settings: Mapping[str, Any], seed: int,
               device: str, verbose: int, stop: threading.Event) -> float:
-    """Train with ``section`` (zoo format), report intermediate RMSEs, return the final held-out RMSE (m)."""
+    """Train with ``section`` (zoo format), report intermediate RMSEs, return the final validation RMSE (m)."""
     algo, env_id = settings["algo"], settings["env"]
     n_timesteps, n_evaluations, n_episodes = settings["n_timesteps"], settings["n_evaluations"], settings["eval_episodes"]
     where = f"trial {trial.number}"
@@ -428,7 +428,7 @@ def run_trial(trial: optuna.Trial, section: Mapping[str, Any], settings: Mapping
         def evaluate() -> float:
             if stop.is_set():
                 raise KeyboardInterrupt
-            value, failed = heldout_rmse(model, env_kwargs, n_episodes)
+            value, failed = validation_rmse(model, env_kwargs, n_episodes)
             history.append(value)
             steps.append(int(model.num_timesteps))
             trial.set_user_attr("rmse_history", history)
@@ -443,7 +443,7 @@ def run_trial(trial: optuna.Trial, section: Mapping[str, Any], settings: Mapping
         model.learn(n_timesteps, callback=callback)
         trial.set_user_attr("train_time_s", round(time.perf_counter() - t0, 2))
         if callback.pruned_at is not None:
-            raise optuna.TrialPruned(f"held-out RMSE {history[-1] * 1e3:.4f} mm at evaluation "
+            raise optuna.TrialPruned(f"validation RMSE {history[-1] * 1e3:.4f} mm at evaluation "
                                      f"{callback.pruned_at}/{n_evaluations} ({model.num_timesteps} timesteps)")
         value = evaluate()
         trial.report(value, n_evaluations)
@@ -490,8 +490,8 @@ def export_best(study: optuna.Study, out: Path, storage_shown: str) -> Path | No
     header = (
         f"# pdr-tune: best of {len(complete)} completed trials ({len(trials)} in all) of study "
         f"{study.study_name!r} ({storage_shown}):\n"
-        f"# trial {best.number}, held-out RMSE {best.value * 1e3:.4f} mm (mean over joints and "
-        f"{settings['eval_episodes']} held-out trajectories) after {settings['n_timesteps']} timesteps, seed {settings['seed']}.\n"
+        f"# trial {best.number}, validation RMSE {best.value * 1e3:.4f} mm (mean over joints and "
+        f"{settings['eval_episodes']} validation trajectories) after {settings['n_timesteps']} timesteps, seed {settings['seed']}.\n"
         f"# sampled: {sampled}\n"
         f"# base: {settings['conf_file']}; search space: {settings['space_file']}\n"
         f"# Train with it: pdr-train --algo {settings['algo']} -conf {out / BEST_FILE} [-n <more timesteps>]\n"
@@ -538,7 +538,7 @@ def export_plots(study: optuna.Study, out: Path) -> list[str]:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="pdr-tune",
-        description="Hyperparameter search (Optuna) for residual RL on PDR-Track-v0: minimises the held-out tracking RMSE.",
+        description="Hyperparameter search (Optuna) for residual RL on PDR-Track-v0: minimises the validation tracking RMSE.",
         epilog="Example: pdr-tune --algo ppo -n 200000 --n-trials 30 "
                "(several machines: the same --storage postgresql://... and --study-name on each)",
     )
@@ -561,10 +561,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="random trials before TPE models the results, and completed trials before the median "
                         "pruner prunes (default: %(default)s)")
     p.add_argument("--n-evaluations", type=int, default=5,
-                   help="held-out evaluations per trial, the last at the end of training; the earlier ones are "
+                   help="validation evaluations per trial, the last at the end of training; the earlier ones are "
                         "reported for pruning (default: %(default)s)")
     p.add_argument("--eval-episodes", type=int, default=10,
-                   help="held-out random trajectories per evaluation (default: %(default)s)")
+                   help="validation random trajectories per evaluation (default: %(default)s)")
     p.add_argument("--storage", default=None,
                    help="SQLAlchemy database URL of the study (default: sqlite:///<log-folder>/<algo>_<study-name>.db); "
                         "e.g. postgresql://user:password@host:5432/dbname for workers on several machines")
@@ -589,7 +589,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _check_args(args: argparse.Namespace) -> None:
     if args.env != ENV_ID:
-        raise ConfigError(f"--env: the objective is the held-out tracking RMSE of {ENV_ID}; got {args.env!r}")
+        raise ConfigError(f"--env: the objective is the validation tracking RMSE of {ENV_ID}; got {args.env!r}")
     for flag, value, low in (("--n-trials", args.n_trials, 0), ("--n-jobs", args.n_jobs, 1),
                              ("--n-evaluations", args.n_evaluations, 1), ("--eval-episodes", args.eval_episodes, 1),
                              ("--n-startup-trials", args.n_startup_trials, 0), ("--heartbeat", args.heartbeat, 0),
@@ -802,7 +802,7 @@ def tune(args: argparse.Namespace) -> int:
         log(f"pdr-tune: {note}")
     if best is not None:
         trial = study.best_trial
-        log(f"pdr-tune: best: trial {trial.number}, held-out RMSE {trial.value * 1e3:.4f} mm: {trial.params}")
+        log(f"pdr-tune: best: trial {trial.number}, validation RMSE {trial.value * 1e3:.4f} mm: {trial.params}")
         log(f"pdr-tune: wrote {best} (pdr-train --algo {algo} -conf {best}), trials.csv and plots in {out}")
     else:
         log(f"pdr-tune: no completed trial yet: wrote {out / 'trials.csv'}")

@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 
 from pdr_gym.errors import ConfigError
 
-__all__ = ["ResidualPolicy", "load", "load_model", "PRETRAINED_DIR", "available"]
+__all__ = ["ResidualPolicy", "load", "load_model", "PRETRAINED_DIR", "available", "companion_paths", "saved_algorithm"]
 
 #: Where the shipped models live (inside the installed package).
 PRETRAINED_DIR = Path(__file__).resolve().parent / "assets" / "pretrained"
@@ -58,17 +58,53 @@ class ResidualPolicy:
         return np.asarray(action, dtype=np.float32)
 
 
-def _stats_path(model_path: Path) -> Path:
-    """The VecNormalize file that belongs to a model file (pdr-train's names)."""
+def companion_paths(model_path: str | os.PathLike[str]) -> tuple[Path, Path]:
+    """Where the VecNormalize statistics and the replay buffer of a saved model are (``pdr-train``'s names).
+
+    * ``rl_model_<N>_steps.zip`` (a checkpoint) -> ``rl_model_vecnormalize_<N>_steps.pkl``,
+      ``rl_model_replay_buffer_<N>_steps.pkl`` (SB3's CheckpointCallback names);
+    * ``best_model.zip`` -> ``best_model_vecnormalize.pkl`` (no replay buffer);
+    * any other ``<name>.zip`` (the final model) -> ``vecnormalize.pkl``, ``replay_buffer.pkl``.
+    """
     import re
 
-    stem = model_path.name[:-4] if model_path.name.endswith(".zip") else model_path.name
+    p = Path(model_path)
+    folder, stem = p.parent, p.name[:-4] if p.name.endswith(".zip") else p.name
     m = re.fullmatch(r"(.*)_(\d+)_steps", stem)
     if m:
-        return model_path.parent / f"{m.group(1)}_vecnormalize_{m.group(2)}_steps.pkl"
+        prefix, steps = m.groups()
+        return folder / f"{prefix}_vecnormalize_{steps}_steps.pkl", folder / f"{prefix}_replay_buffer_{steps}_steps.pkl"
     if stem == "best_model":
-        return model_path.parent / "best_model_vecnormalize.pkl"
-    return model_path.parent / "vecnormalize.pkl"
+        return folder / "best_model_vecnormalize.pkl", folder / "best_model_replay_buffer.pkl"
+    return folder / "vecnormalize.pkl", folder / "replay_buffer.pkl"
+
+
+def _stats_path(model_path: Path) -> Path:
+    return companion_paths(model_path)[0]
+
+
+#: Keys of an SB3 model file's ``data`` that only one of the supported algorithms saves.
+_ALGO_MARKERS = (("td3", "policy_delay"), ("sac", "target_entropy"), ("ppo", "clip_range"))
+
+
+def saved_algorithm(path: str | os.PathLike[str]) -> str | None:
+    """The algorithm (``"ppo"``, ``"sac"``, ``"td3"``) that saved the SB3 ``.zip`` at ``path``, or ``None`` if unknown.
+
+    Read from the file's own ``data`` record (no model is built), so a mismatch
+    with ``--algo`` can be reported before anything is loaded.
+    """
+    import json
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(path) as zf:
+            data = json.loads(zf.read("data").decode("utf-8"))
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile):
+        return None
+    for algo, key in _ALGO_MARKERS:
+        if key in data:
+            return algo
+    return None
 
 
 def load_model(path: str | os.PathLike[str], algo: str | None = None, device: str = "cpu") -> ResidualPolicy:
@@ -90,7 +126,7 @@ def load_model(path: str | os.PathLike[str], algo: str | None = None, device: st
         if c.is_file():
             conf = yaml.safe_load(c.read_text()) or {}
             break
-    algo = (algo or conf.get("algo") or "").lower()
+    algo = (algo or conf.get("algo") or saved_algorithm(p) or "").lower()
     algos = {"ppo": PPO, "sac": SAC, "td3": TD3}
     if algo not in algos:
         raise ConfigError(f"cannot tell the algorithm of {str(p)!r}: give algo= one of {sorted(algos)}")

@@ -267,3 +267,158 @@ def test_env_kwargs_syntax_zoo_pairs_and_mappings():
     assert parse_env_kwargs(["{trajectory: random, baseline: None}"]) == {"trajectory": "random", "baseline": None}
     with pytest.raises(ValueError, match="key:value"):
         parse_env_kwargs(["residual_scale=5"])
+
+
+# --------------------------------------------------------------------------- interrupt, resume, budgets
+def _interrupt_at_second_update(monkeypatch, algo: str) -> list[int]:
+    """Make ``algo``'s second gradient update raise KeyboardInterrupt (what Ctrl-C does), once."""
+    cls = ALGOS[algo]
+    real_train = cls.train
+    calls: list[int] = []
+
+    def interrupted_train(self, *args, **kwargs):
+        calls.append(self.num_timesteps)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real_train(self, *args, **kwargs)
+
+    monkeypatch.setattr(cls, "train", interrupted_train)
+    return calls
+
+
+def _printed_command(err: str) -> list[str]:
+    line = next(ln for ln in err.splitlines() if "Continue with: pdr-train " in ln)
+    return line.split("Continue with: pdr-train ", 1)[1].split()
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac", "td3"])
+def test_printed_continue_command_resumes_the_same_run(tmp_path, monkeypatch, capsys, algo):
+    """The command printed at an interrupt, run verbatim from another folder, finishes the same run."""
+    log = tmp_path / "logs"
+    budget = 512 if algo == "ppo" else 400
+    conf = write_conf(tmp_path, algo, n_timesteps=budget)
+    calls = _interrupt_at_second_update(monkeypatch, algo)
+    rc = main(["--algo", algo, "-conf", str(conf), "-f", str(log), "--verbose", "0", "--eval-freq", "100",
+               "--eval-episodes", "2", *SHORT_EPISODES])
+    assert rc == 130 and len(calls) == 2
+    (run,) = run_dirs(log, algo)
+    stopped = ALGOS[algo].load(run / f"{ENV}.zip", device="cpu")
+    assert 0 < stopped.num_timesteps < budget
+    evals_before = np.load(run / "evaluations.npz")["timesteps"]
+    progress_rows = len((run / "progress.csv").read_text().splitlines())
+    monitor_rows = len((run / "monitor.csv").read_text().splitlines())
+    if algo != "ppo":
+        stopped.load_replay_buffer(run / "replay_buffer.pkl")
+        stored = stopped.replay_buffer.size()
+        assert stored > 0
+    else:
+        count_before = VecNormalize.load(str(run / "vecnormalize.pkl"), PDRTrackSB3VecEnv(2, n_via_points=1)).obs_rms.count
+    cmd = _printed_command(capsys.readouterr().err)
+    assert cmd == ["--resume", str(run)]
+
+    monkeypatch.undo()
+    monkeypatch.chdir(tmp_path / "..")  # run verbatim from another folder: nothing lands in ./logs
+    assert main(cmd) == 0
+    assert run_dirs(log, algo) == [run]  # the same run, no new folder
+    assert not (Path.cwd() / "logs").exists()
+    done = ALGOS[algo].load(run / f"{ENV}.zip", device="cpu")
+    assert budget <= done.num_timesteps < budget + 200  # counted on to the run's own budget, not restarted
+    evals = np.load(run / "evaluations.npz")
+    assert np.array_equal(evals["timesteps"][: len(evals_before)], evals_before)  # appended
+    assert evals["timesteps"][-1] == done.num_timesteps and np.all(np.diff(evals["timesteps"]) > 0)
+    assert len((run / "progress.csv").read_text().splitlines()) > progress_rows
+    monitor = (run / "monitor.csv").read_text().splitlines()
+    assert len(monitor) > monitor_rows and sum(ln.startswith("#") for ln in monitor) == 1  # one header
+    config = yaml.safe_load((run / "config.yml").read_text())
+    assert config["run"]["resumed"][0]["command"][1:] == cmd
+    if algo == "ppo":  # the statistics were loaded and went on updating
+        after = VecNormalize.load(str(run / "vecnormalize.pkl"), PDRTrackSB3VecEnv(2, n_via_points=1))
+        assert after.obs_rms.count == count_before + done.num_timesteps - stopped.num_timesteps + 2  # + the reset of 2 envs
+    else:  # the replay buffer came along and grew
+        done.load_replay_buffer(run / "replay_buffer.pkl")
+        assert done.replay_buffer.size() == stored + (done.num_timesteps - stopped.num_timesteps) // 2
+    # a complete run says so, and trains nothing more
+    assert main(["--resume", str(run), "--verbose", "0"]) == 0
+    assert ALGOS[algo].load(run / f"{ENV}.zip", device="cpu").num_timesteps == done.num_timesteps
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac", "td3"])
+def test_continue_from_run_config_and_model(tmp_path, algo):
+    """``-conf <run>/config.yml -i <model>`` (a new run from a saved one) works for every algorithm."""
+    log = tmp_path / "logs"
+    common = ["--algo", algo, "-f", str(log), "--verbose", "0", "--eval-freq", "-1", *SHORT_EPISODES]
+    assert main([*common, "-conf", str(write_conf(tmp_path, algo))]) == 0
+    (run,) = run_dirs(log, algo)
+    first = ALGOS[algo].load(run / f"{ENV}.zip", device="cpu")
+    assert main([*common, "-conf", str(run / "config.yml"), "-i", str(run / f"{ENV}.zip"), "-n", "64"]) == 0
+    second = ALGOS[algo].load(run_dirs(log, algo)[-1] / f"{ENV}.zip", device="cpu")
+    assert second.num_timesteps >= first.num_timesteps + 64
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
+def test_stop_signals_save_the_run_and_print_the_resume_command(tmp_path, sig):
+    """SIGTERM (timeout, kill, schedulers, docker stop) and SIGHUP save and hint exactly as Ctrl-C does."""
+    log = tmp_path / "logs"
+    conf = write_conf(tmp_path, "ppo", n_timesteps=10_000_000)
+    cmd = [sys.executable, "-m", "pdr_gym.agents.train", "--algo", "ppo", "-conf", str(conf), "-f", str(log),
+           "--verbose", "0", "--eval-freq", "-1", "--save-freq", "256", *SHORT_EPISODES]
+    proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    try:
+        deadline = time.monotonic() + 90
+        while not list(log.glob(f"ppo/{ENV}_1/rl_model_*_steps.zip")):
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline, "no checkpoint within 90 s"
+            time.sleep(0.1)
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    run = log / "ppo" / f"{ENV}_1"
+    assert proc.returncode == 130, err
+    assert _printed_command(err) == ["--resume", str(run)]
+    assert ALGOS["ppo"].load(run / f"{ENV}.zip", device="cpu").num_timesteps >= 256
+    assert (run / "vecnormalize.pkl").is_file()
+
+
+@pytest.mark.parametrize("n", ["0", "-5"])
+def test_non_positive_budget_is_refused(tmp_path, capsys, n):
+    log = tmp_path / "logs"
+    assert main(["--algo", "ppo", "-conf", str(write_conf(tmp_path, "ppo")), "-f", str(log), "-n", n]) == 2
+    err = capsys.readouterr().err
+    assert "-n/--n-timesteps" in err and n in err
+    assert not log.exists()
+
+
+def test_wrong_algorithm_for_a_saved_model_is_named(tmp_path, capsys):
+    log = tmp_path / "logs"
+    args = ["-f", str(log), "--verbose", "0", "--eval-freq", "-1", *SHORT_EPISODES]
+    assert main(["--algo", "ppo", "-conf", str(write_conf(tmp_path, "ppo")), *args]) == 0
+    saved = run_dirs(log, "ppo")[0] / f"{ENV}.zip"
+    assert main(["--algo", "sac", "-conf", str(write_conf(tmp_path, "sac")), "-i", str(saved), *args]) == 2
+    err = capsys.readouterr().err
+    assert "holds a PPO model, not SAC" in err and "--algo ppo" in err and "Traceback" not in err
+    assert not (log / "sac").exists()
+
+
+def test_resume_needs_a_run_folder(tmp_path, capsys):
+    assert main(["--resume", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "--resume" in err and "config.yml" in err
+    with pytest.raises(SystemExit):
+        main([])  # neither --algo nor --resume
+    assert "--algo" in capsys.readouterr().err
+
+
+def test_a_run_shorter_than_eval_freq_still_has_a_best_model(tmp_path):
+    """Evaluations at the start and the end of every run: best_model.zip always exists."""
+    log = tmp_path / "logs"
+    assert main(["--algo", "ppo", "-conf", str(write_conf(tmp_path, "ppo")), "-f", str(log), "--verbose", "0",
+                 "--eval-freq", "1000000", "--eval-episodes", "3", *SHORT_EPISODES]) == 0
+    (run,) = run_dirs(log, "ppo")
+    assert (run / "best_model.zip").is_file() and (run / "best_model_vecnormalize.pkl").is_file()
+    ev = np.load(run / "evaluations.npz")
+    final = ALGOS["ppo"].load(run / f"{ENV}.zip", device="cpu")
+    assert list(ev["timesteps"]) == [0, final.num_timesteps]
+    assert ev["rmse"].shape == (2, 3) and np.all(ev["rmse"] > 0) and np.all(np.diff(ev["walltime"]) > 0)

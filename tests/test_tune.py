@@ -1,7 +1,7 @@
 """Tests of ``pdr-tune`` (pdr_gym.agents.tune) and ``pdr-sweep`` (pdr_gym.agents.sweep).
 
 Every trial is a tiny PPO (2 robots, 8-unit layers, 256 timesteps) on 100-step
-episodes (``n_via_points: 1``) evaluated on 1 held-out trajectory, so a trial
+episodes (``n_via_points: 1``) evaluated on 1 validation trajectory, so a trial
 takes about half a second; the time goes to starting worker processes.
 
 * two worker processes on one SQLite study, and on one PostgreSQL database (a
@@ -116,7 +116,7 @@ def check_shared_study(url: str, study_name: str, procs: list[subprocess.Popen],
     assert [t.state for t in trials] == [TrialState.COMPLETE] * len(trials), [t.state for t in trials]
     workers = collections.Counter(t.user_attrs["worker"] for t in trials)
     assert workers == {f"{socket.gethostname()}:{p.pid}": per_worker for p in procs}
-    for t in trials:  # intermediate held-out RMSEs were reported; the value is the last (end of training)
+    for t in trials:  # intermediate validation RMSEs were reported; the value is the last (end of training)
         assert sorted(t.intermediate_values) == [1, 2] and t.value == t.intermediate_values[2]
         assert 1e-5 < t.value < 0.01  # metres: a sub-millimetre tracking error
     return study
@@ -267,7 +267,7 @@ def test_ctrl_c_fails_the_running_trial_and_the_study_resumes(tmp_path, files, m
     def interrupted(*a, **k):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(tune, "heldout_rmse", interrupted)  # Ctrl-C at the first evaluation of trial 0
+    monkeypatch.setattr(tune, "validation_rmse", interrupted)  # Ctrl-C at the first evaluation of trial 0
     assert tune.main(args) == 130
     assert [t.state for t in study_of(tmp_path, "intr").trials] == [TrialState.FAIL]
     assert not (tmp_path / "logs" / "ppo_intr" / "best_hyperparams.yml").exists()  # nothing completed yet
@@ -287,7 +287,7 @@ def test_pruning_and_total_trial_budget(tmp_path, files, monkeypatch):
         calls.append(1)
         return (1.0 if len(calls) <= 3 else 2.0), 0
 
-    monkeypatch.setattr(tune, "heldout_rmse", fake_rmse)
+    monkeypatch.setattr(tune, "validation_rmse", fake_rmse)
     args = tune_args(files, tmp_path / "logs", None, "prune", "--n-evaluations", "3", "--pruner", "median",
                      "--n-startup-trials", "1", "--n-trials", "10", "--max-total-trials", "3")
     assert tune.main(args) == 0

@@ -30,7 +30,11 @@ from pdr_gym.params import RobotParams
 from pdr_gym import servo
 from pdr_gym.trajectory import paper_trajectory, random_trajectory, ViaPointTrajectory
 
-__all__ = ["TrackingCore", "make_baseline", "OBS_DIM", "OBS_NAMES", "HELDOUT_SEED_BASE", "heldout_seeds"]
+__all__ = [
+    "TrackingCore", "make_baseline", "OBS_DIM", "OBS_NAMES",
+    "TRAINING_SEED_LIMIT", "TEST_SEED_BASE", "VALIDATION_SEED_BASE", "SET_SIZE_LIMIT",
+    "training_seed", "validation_seeds", "test_seeds", "heldout_seeds", "trajectory_set",
+]
 
 Array = NDArray[np.float64]
 
@@ -55,8 +59,19 @@ OBS_DIM = len(OBS_NAMES)
 #: e.g. a tracking error beyond 10 cm), so the observation space is bounded.
 OBS_CLIP = 20.0
 
-#: Trajectory seeds from here on form the held-out evaluation set (never drawn in training).
-HELDOUT_SEED_BASE = 1_000_000
+# ---- the three trajectory sets (seeds of ``random_trajectory``), disjoint by construction:
+#: training resets draw their trajectory seed uniformly from ``[0, TRAINING_SEED_LIMIT)``;
+TRAINING_SEED_LIMIT = 1_000_000
+#: the test set, ``test_seeds(n)``: ``TEST_SEED_BASE + k`` (the former "held-out" set, kept so
+#: that published numbers stay comparable); only for reporting;
+TEST_SEED_BASE = 1_000_000
+#: the validation set, ``validation_seeds(n)``: ``VALIDATION_SEED_BASE + k``; for every choice
+#: (best-model selection, early stopping, tuning);
+VALIDATION_SEED_BASE = 2_000_000
+#: at most this many seeds in each of the validation and test sets (so they never overlap).
+SET_SIZE_LIMIT = 1_000_000
+#: Old name of :data:`TEST_SEED_BASE`.
+HELDOUT_SEED_BASE = TEST_SEED_BASE
 
 _RESET_OPTIONS = ("trajectory_seed", "via_points")
 
@@ -67,9 +82,42 @@ def _seeded_trajectory(seed: int, n_via_points: int, params: RobotParams, segmen
     return random_trajectory(np.random.default_rng(seed), n_via_points, params, segment_time)
 
 
-def heldout_seeds(n: int = 50) -> list[int]:
-    """The first ``n`` trajectory seeds of the held-out evaluation set."""
-    return list(range(HELDOUT_SEED_BASE, HELDOUT_SEED_BASE + int(n)))
+def _set_size(n: Any, name: str) -> int:
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 0 <= n <= SET_SIZE_LIMIT:
+        raise ConfigError(f"{name}: n must be an integer in [0, {SET_SIZE_LIMIT}], got {n!r}")
+    return int(n)
+
+
+def training_seed(rng: np.random.Generator) -> int:
+    """The trajectory seed of a training reset: uniform on ``[0, TRAINING_SEED_LIMIT)``, never a validation or test seed."""
+    return int(rng.integers(0, TRAINING_SEED_LIMIT))
+
+
+def validation_seeds(n: int = 50) -> list[int]:
+    """The first ``n`` trajectory seeds of the validation set: for model selection, early stopping and tuning."""
+    return list(range(VALIDATION_SEED_BASE, VALIDATION_SEED_BASE + _set_size(n, "validation_seeds")))
+
+
+def test_seeds(n: int = 50) -> list[int]:
+    """The first ``n`` trajectory seeds of the test set: for reported results only."""
+    return list(range(TEST_SEED_BASE, TEST_SEED_BASE + _set_size(n, "test_seeds")))
+
+
+test_seeds.__test__ = False  # type: ignore[attr-defined]  # not a pytest test when imported into a test module
+
+#: Old name of :func:`test_seeds` (the held-out set is the test set).
+heldout_seeds = test_seeds
+
+
+def trajectory_set(seed: int) -> str:
+    """Which set a trajectory seed belongs to: ``"training"``, ``"test"``, ``"validation"`` or ``"none"``."""
+    if 0 <= seed < TRAINING_SEED_LIMIT:
+        return "training"
+    if TEST_SEED_BASE <= seed < TEST_SEED_BASE + SET_SIZE_LIMIT:
+        return "test"
+    if VALIDATION_SEED_BASE <= seed < VALIDATION_SEED_BASE + SET_SIZE_LIMIT:
+        return "validation"
+    return "none"
 
 
 def make_baseline(
@@ -219,7 +267,7 @@ class TrackingCore:
             if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
                 raise ConfigError(f"options['trajectory_seed'] must be a non-negative integer, got {seed!r}")
         else:
-            seed = int(rng.integers(0, HELDOUT_SEED_BASE))
+            seed = training_seed(rng)
         return _seeded_trajectory(int(seed), cfg.n_via_points, params, cfg.segment_time)
 
     def _sample_params(self, rng: np.random.Generator) -> RobotParams:
