@@ -51,6 +51,7 @@ import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
+from pdr_gym import _compile_notice  # noqa: F401  (says so on stderr when the kernels compile: a cold cache)
 from pdr_gym.params import RobotParams
 from pdr_gym.units import CM
 
@@ -118,6 +119,12 @@ C_GAINS = C_NINT + 1  # 7 gains
 C_FZ = C_GAINS + 7  # fuzzy table (3 joints x 5 sets x 9)
 _FZW = 9
 NC = C_FZ + 3 * 5 * _FZW
+# fuzzy gains: C_GAINS + 0, 1, 2 = output_gain, universe lo, hi; + 3 = 1 for the sampled
+# centroid (output_samples), + 4 = its kept samples per joint M. The sampled centroid's
+# table (3 joints x M samples x [x, mu_1 .. mu_5]) follows the fixed part: C has NC + 18 M entries.
+C_FZSAMPLED, C_FZM = C_GAINS + 3, C_GAINS + 4
+C_FZS = NC
+_FZSW = 6
 #: Robots per block (lanes of the vectorised loops).
 BLOCK = 64
 #: Batches up to this size run in the serial build.
@@ -152,7 +159,9 @@ def r_layout(k_max: int) -> tuple[int, int, int, int, int]:
 def pack_controller(controller: object | None) -> tuple[int, NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64] | None]:
     """``(ctrl_id, gains, fuzzy_in, fuzzy_out, model_params_row)`` of a built-in controller.
 
-    ``gains``: fuzzy ``[output_gain, u_min, u_max]``; PD ``[kp1..3, kd1..3, gravity_comp]``;
+    ``gains``: fuzzy ``[output_gain, u_min, u_max, sampled, M]`` (``sampled`` 1 for the
+    sampled centroid with ``M`` kept samples per joint, :func:`fuzzy_sample_table`);
+    PD ``[kp1..3, kd1..3, gravity_comp]``;
     computed torque ``[kp1..3, kd1..3, friction_comp]``. ``fuzzy_in`` (3, 5, 4) are the
     input sets as trapezoids (cm), ``fuzzy_out`` (3, 5, 3) the output triangles.
     Raises ``TypeError`` for a controller the kernel does not know.
@@ -165,7 +174,9 @@ def pack_controller(controller: object | None) -> tuple[int, NDArray[np.float64]
     if controller is None:
         return CTRL_NONE, np.zeros(7), fz_in, fz_out, None
     if type(controller) is FuzzyController:
-        gains = np.array([controller.output_gain, controller.universe[0], controller.universe[1]])
+        sx = controller.sample_x
+        gains = np.array([controller.output_gain, controller.universe[0], controller.universe[1],
+                          0.0 if sx is None else 1.0, 0.0 if sx is None else float(sx.shape[1])])
         return CTRL_FUZZY, gains, controller.input_params.copy(), controller.output_params.copy(), None
     if type(controller) is PDController:
         gains = np.concatenate([controller.kp, controller.kd, [float(controller.gravity_compensation)]])
@@ -194,6 +205,20 @@ def fuzzy_table(fz_in: NDArray[np.float64], fz_out: NDArray[np.float64]) -> NDAr
                        1.0 / (d - c) if d > c else 0.0, 0.0 if d > c else 1.0,
                        0.5 * (lw + rw), ob, (rw - lw) / 3.0]
     return t
+
+
+def fuzzy_sample_table(controller: object | None) -> NDArray[np.float64]:
+    """The sampled centroid's table (3, M, 6) ``[x, mu_1 .. mu_5]`` per joint and kept sample.
+
+    From :attr:`FuzzyController.sample_x` and ``sample_mu``
+    (:func:`pdr_gym.controllers.fuzzy.sample_coefficients`); shape (3, 0, 6) for any
+    other controller or the exact centroid.
+    """
+    sx = getattr(controller, "sample_x", None)
+    if sx is None:
+        return np.zeros((3, 0, _FZSW))
+    mu = controller.sample_mu  # type: ignore[attr-defined]
+    return np.ascontiguousarray(np.concatenate([sx[:, :, None], np.transpose(mu, (0, 2, 1))], axis=2))
 
 
 def pack_task(error_scale: float, action_cost: float, max_step_cost: float, termination_penalty: float, obs_clip: float,
@@ -231,7 +256,9 @@ def pack_constants(controller: object | None, task: NDArray[np.float64], dt: flo
     C[C_PERTURB] = float(perturbed)
     C[C_ERR:C_NINT + 1] = task
     C[C_GAINS:C_GAINS + len(gains)] = gains
-    C[C_FZ:] = fuzzy_table(fz_in, fz_out).ravel()
+    C[C_FZ:NC] = fuzzy_table(fz_in, fz_out).ravel()
+    if cid == CTRL_FUZZY and C[C_FZSAMPLED] != 0.0:
+        C = np.concatenate([C, fuzzy_sample_table(controller).ravel()])
     return C, model_row
 
 
@@ -480,6 +507,47 @@ def _euler_blk(W, n, dt, coulomb):
 
 
 # --------------------------------------------------------------------- controllers
+@_inline
+def _fz_cut(C, o, x):
+    """Cut level (membership of x) of the input trapezoid at C[o:o + 6] (:func:`fuzzy_table`)."""
+    a, d = C[o], C[o + 1]
+    h = min(min((x - a) * C[o + 2] + C[o + 3], (d - x) * C[o + 4] + C[o + 5]), 1.0)
+    return h if (x >= a and x <= d and h > 0.0) else 0.0
+
+
+@_jit
+def _fuzzy_sampled_blk(W, n, C):
+    """The Mamdani baseline with the sampled centroid (``output_samples``, MATLAB's): W_B (N).
+
+    Cut levels as in :func:`_fuzzy_blk`; then ``sum_i x_i mu_i / sum_i mu_i`` over the
+    M kept output samples of :func:`fuzzy_sample_table`, ``mu_i = max_k min(h_k, mu_k(x_i))``;
+    no sample firing gives 0.
+    """
+    lo, hi, g0 = C[C_GAINS + 1], C[C_GAINS + 2], C[C_GAINS]
+    m = int(C[C_FZM])
+    for jj in range(3):
+        base = C_FZ + jj * 5 * _FZW
+        sb = C_FZS + jj * m * _FZSW
+        for j in range(n):
+            x = min(max((W[(W_R + jj) * BLOCK + j] - W[(W_Y + jj) * BLOCK + j]) * _M_TO_CM, lo), hi)
+            h0 = _fz_cut(C, base, x)
+            h1 = _fz_cut(C, base + _FZW, x)
+            h2 = _fz_cut(C, base + 2 * _FZW, x)
+            h3 = _fz_cut(C, base + 3 * _FZW, x)
+            h4 = _fz_cut(C, base + 4 * _FZW, x)
+            num = 0.0
+            den = 0.0
+            for i in range(m):
+                o = sb + i * _FZSW
+                mu = max(max(max(max(min(h0, C[o + 1]), min(h1, C[o + 2])), min(h2, C[o + 3])),
+                             min(h3, C[o + 4])), min(h4, C[o + 5]))
+                num += C[o] * mu
+                den += mu
+            W[(W_B + jj) * BLOCK + j] = g0 * (num / den if den > 0.0 else 0.0)
+    for j in range(n):
+        W[(W_BOK) * BLOCK + j] = 1.0
+
+
 @_jit
 def _fuzzy_blk(W, n, C):
     """The Mamdani baseline (eqs of section 5) on the measured positions W_Y: W_B (N).
@@ -487,8 +555,12 @@ def _fuzzy_blk(W, n, C):
     Per joint, the error ``e = d_ref - d`` in cm is clipped to the universe and
     fuzzified by the five input trapezoids (``min(L, 1, R)``, branch-free with the
     coefficients of :func:`fuzzy_table`); the centroid of the clipped, disjoint
-    output triangles is ``sum A x / sum A``; no rule firing gives 0.
+    output triangles is ``sum A x / sum A``; no rule firing gives 0. With the
+    sampled centroid (``C[C_FZSAMPLED]``) :func:`_fuzzy_sampled_blk` runs instead.
     """
+    if C[C_FZSAMPLED] != 0.0:
+        _fuzzy_sampled_blk(W, n, C)
+        return
     lo, hi, g0 = C[C_GAINS + 1], C[C_GAINS + 2], C[C_GAINS]
     sy = W_Y
     for jj in range(3):

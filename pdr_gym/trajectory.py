@@ -24,6 +24,7 @@ import numba as nb
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from pdr_gym import _compile_notice  # noqa: F401  (says so on stderr when the kernels compile: a cold cache)
 from pdr_gym.errors import ConfigError
 from pdr_gym.kinematics import (_fk_core, column_xy, forward_kinematics, inverse_kinematics, is_reachable,
                                 min_leg_elevation)

@@ -11,6 +11,13 @@ universe: [-47.0, 47.0]   # cm (input: errors beyond it are clipped) and output 
 
 output_gain: 1.0          # N per output unit (the paper does not say what the output drives)
 
+# Defuzzification: null (default) = the exact centroid of the aggregate set.
+# An integer N >= 2 = the centroid over N equally spaced samples of the output
+# universe, sum(x_i mu(x_i)) / sum(mu(x_i)): MATLAB's Mamdani inference (the
+# paper's MATLAB/Simulink) uses N = 101 (NumSamplePoints). Paper-trajectory RMSE
+# per joint: exact 1.030 / 1.048 / 1.340 mm, 101 samples 1.098 / 1.110 / 1.533 mm.
+output_samples: null
+
 input_sets:               # joint position error, cm
   NLI: [-47.0, -47.0, -2.0, -1.0]   # trapezoid [a, b, c, d]
   NSI: [-2.0, -1.0, 0.0]            # triangle [a, b, c]

@@ -43,8 +43,12 @@ Output
 Universe ``[-47, 47]``, five triangles NLO ``[-47 -47 -46]``, NSO
 ``[-24.5 -23.5 -22.5]``, OZ ``[-0.5 0 0.5]``, PSO ``[22.5 23.5 24.5]``, PLO
 ``[46 47 47]``; rules NLI->NLO, NSI->NSO, IZ->OZ, PSI->PSO, PLI->PLO; min
-implication, max aggregation, centroid defuzzification (MATLAB's Mamdani
-defaults, which the paper used).
+implication, max aggregation, centroid defuzzification. The default centroid is
+the **exact** centroid of the aggregate set (below). The paper simulated in
+MATLAB/Simulink, whose Mamdani inference (Fuzzy Logic Toolbox) does not: it
+samples the output universe at ``NumSamplePoints = 101`` points and takes the
+mean of those sample points weighted by their membership; ``output_samples=101``
+reproduces that (see *Sampled centroid*).
 
 **What the output drives** is not stated by the paper, which labels it cm. In
 pdr-gym it is the carriage actuator force: one output unit is ``output_gain``
@@ -77,6 +81,24 @@ the two agree to rounding (~1e-12 output units).
 
 The math lives in the pure function :func:`mamdani_output`, whose parameters are
 plain float64 arrays (:func:`input_coefficients`, :func:`output_coefficients`).
+
+Sampled centroid (MATLAB's)
+---------------------------
+With ``output_samples = N`` the aggregate is evaluated only at the ``N`` points
+``x_i = lo + i (hi - lo)/(N - 1)``, ``i = 0 .. N-1``, and the output is
+``sum_i x_i mu(x_i) / sum_i mu(x_i)`` with ``mu(x_i) = max_k min(h_k, T_k(x_i))``:
+what MATLAB's Fuzzy Logic Toolbox computes for a Mamdani FIS with centroid
+defuzzification (``evalfis`` / ``evalfisOptions('NumSamplePoints', 101)``, the
+Fuzzy Logic Controller block's 101 output samples; the toolbox's C evaluator
+forms ``x_i`` the same way). ``T_k`` is the triangle with MATLAB's and
+scikit-fuzzy's ``trimf`` semantics (0 at ``a`` and ``c``, 1 at ``b``). On
+``[-47, 47]`` the step is 0.94, so the narrow output triangles are seen by one
+to three samples each (OZ by its apex alone) and the output is not the exact
+centroid: on the paper trajectory the per-joint RMSE is 1.098 / 1.110 / 1.533 mm
+against 1.030 / 1.048 / 1.340 mm exact. The evaluation (:func:`mamdani_output_sampled`)
+keeps only the samples where some output triangle is nonzero
+(:func:`sample_coefficients`). No rule firing gives 0 as before (MATLAB returns
+the middle of the output range, also 0 for the default universe).
 """
 
 from __future__ import annotations
@@ -96,6 +118,9 @@ from pdr_gym.units import m_to_cm
 __all__ = [
     "FuzzyController",
     "mamdani_output",
+    "mamdani_output_sampled",
+    "sample_coefficients",
+    "validate_output_samples",
     "input_coefficients",
     "output_coefficients",
     "validate_fuzzy_params",
@@ -312,6 +337,60 @@ def output_coefficients(output_params: ArrayLike) -> Array:
     return np.ascontiguousarray(np.stack([area, area * b, area * ((c - b) - (b - a)) / 3.0]))
 
 
+def validate_output_samples(output_samples: Any, where: str = "FuzzyController") -> int | None:
+    """``None`` (the exact centroid) or the number of output samples, an integer >= 2.
+
+    Raises:
+        ConfigError: for anything else (a bool, a float, a number < 2).
+    """
+    if output_samples is None:
+        return None
+    if isinstance(output_samples, bool) or not isinstance(output_samples, (int, np.integer)) or output_samples < 2:
+        raise ConfigError(
+            f"{where}.output_samples must be None (the exact centroid) or an integer >= 2 "
+            f"(MATLAB's NumSamplePoints, 101 by default there), got {output_samples!r}"
+        )
+    return int(output_samples)
+
+
+def sample_coefficients(output_params: ArrayLike, lo: float, hi: float, n_samples: int) -> tuple[Array, Array]:
+    """Output samples for :func:`mamdani_output_sampled` (the sampled centroid, MATLAB's).
+
+    The samples are ``x_i = lo + i (hi - lo)/(n_samples - 1)`` (the last one may
+    differ from ``hi`` by rounding, as in MATLAB's evaluator). Per joint only the
+    samples where some output triangle is nonzero are kept (the others add 0 to
+    both sums of the centroid); the joints are padded to the same count ``M``
+    with ``x = 0`` and zero membership.
+
+    Args:
+        output_params: triangles ``[a, b, c]``, shape ``(3, 5, 3)``, output units.
+        lo, hi: output universe. n_samples: number of samples ``N >= 2``.
+
+    Returns:
+        ``(x (3, M), mu (3, 5, M))``: the kept sample points and the membership of
+        each in each output triangle (``trimf``: 0 at ``a`` and ``c``, 1 at ``b``).
+    """
+    p = np.asarray(output_params, dtype=np.float64)
+    n = int(n_samples)
+    x = lo + (hi - lo) / (n - 1) * np.arange(n, dtype=np.float64)
+    a, b, c = (p[..., i, None] for i in range(3))  # (3, 5, 1)
+    mu = np.zeros(p.shape[:2] + (n,))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        up = (a < x) & (x < b)
+        mu = np.where(up, (x - a) / (b - a), mu)
+        down = (b < x) & (x < c)
+        mu = np.where(down, (c - x) / (c - b), mu)
+    mu = np.where(x == b, 1.0, mu)
+    keep = [np.flatnonzero(mu[j].max(axis=0) > 0.0) for j in range(p.shape[0])]
+    m = max(len(k) for k in keep)
+    xs = np.zeros((p.shape[0], m))
+    mus = np.zeros((p.shape[0], p.shape[1], m))
+    for j, k in enumerate(keep):
+        xs[j, : len(k)] = x[k]
+        mus[j, :, : len(k)] = mu[j][:, k]
+    return xs, mus
+
+
 DEFAULT_UNIVERSE, DEFAULT_INPUT_PARAMS, DEFAULT_OUTPUT_PARAMS, _DEFAULT_GAIN = validate_fuzzy_params()
 #: Default input-membership coefficients, ``(4, 3, 5)``.
 DEFAULT_IN_COEF: Array = input_coefficients(DEFAULT_INPUT_PARAMS)
@@ -371,6 +450,50 @@ def mamdani_output(
     return num
 
 
+def mamdani_output_sampled(
+    error_cm: ArrayLike,
+    in_coef: Array,
+    sample_x: Array,
+    sample_mu: Array,
+    lo: float = DEFAULT_UNIVERSE_CM[0],
+    hi: float = DEFAULT_UNIVERSE_CM[1],
+) -> Array:
+    """Mamdani output (output units) with the sampled centroid (MATLAB's; module docstring).
+
+    Args:
+        error_cm: joint position errors ``d_ref - d`` in cm, shape ``(..., 3)``.
+        in_coef: input coefficients from :func:`input_coefficients`, ``(4, 3, 5)``.
+        sample_x, sample_mu: the output samples from :func:`sample_coefficients`,
+            ``(3, M)`` and ``(3, 5, M)``.
+        lo, hi: universe; the error is clipped to ``[lo, hi]`` first.
+
+    Returns:
+        ``sum_i x_i mu_i / sum_i mu_i`` with ``mu_i = max_k min(h_k, mu_k(x_i))``,
+        shape ``(..., 3)``; 0 where no sample has membership; NaN where the error is NaN.
+    """
+    e = np.asarray(error_cm, dtype=np.float64)
+    if e.ndim == 0 or e.shape[-1] != 3:
+        raise ValueError(f"error_cm must have shape (..., 3) (one error per joint, cm), got shape {e.shape}")
+    x = np.clip(e, lo, hi)[..., None]  # (..., 3, 1)
+    bl, kl, cr, kr = in_coef
+    h = x - bl
+    h *= kl
+    h += 1.0
+    t = np.subtract(cr, x)
+    t *= kr
+    t += 1.0
+    np.minimum(h, t, out=h)
+    np.clip(h, 0.0, 1.0, out=h)  # cut levels (..., 3, 5)
+    mu = np.minimum(h[..., 0, None], sample_mu[:, 0])  # (..., 3, M)
+    for k in range(1, sample_mu.shape[1]):
+        np.maximum(mu, np.minimum(h[..., k, None], sample_mu[:, k]), out=mu)
+    num = np.einsum("...jm,jm->...j", mu, sample_x)
+    den = mu.sum(axis=-1)
+    den += den == 0.0  # nothing sampled fires: num == 0, output 0 (NaN stays NaN)
+    num /= den
+    return num
+
+
 class FuzzyController(Controller):
     """The paper's per-joint Mamdani fuzzy controller (section 5), exact and batched.
 
@@ -386,13 +509,17 @@ class FuzzyController(Controller):
             :data:`DEFAULT_OUTPUT_SETS`. They must be ordered and disjoint.
         universe: ``[lo, hi]`` universe of discourse, cm (input) and output units.
         output_gain: newtons per output unit (default 1.0 N).
+        output_samples: ``None`` (default): the exact centroid. An integer ``N >= 2``:
+            the centroid over ``N`` samples of the output universe, as MATLAB's
+            Mamdani inference computes it (``N = 101`` there by default; module
+            docstring, *Sampled centroid*).
 
     Raises:
         ConfigError: for an invalid parameter.
     """
 
     name = "fuzzy"
-    _keys: tuple[str, ...] = ("input_sets", "output_sets", "universe", "output_gain")
+    _keys: tuple[str, ...] = ("input_sets", "output_sets", "universe", "output_gain", "output_samples")
 
     def __init__(
         self,
@@ -400,10 +527,13 @@ class FuzzyController(Controller):
         output_sets: Mapping[str, ArrayLike] | None = None,
         universe: ArrayLike = DEFAULT_UNIVERSE_CM,
         output_gain: float = DEFAULT_OUTPUT_GAIN,
+        output_samples: int | None = None,
     ) -> None:
         uni, ip, op, gain = validate_fuzzy_params(
             input_sets, output_sets, universe, output_gain, where=type(self).__name__
         )
+        #: ``None`` (exact centroid) or the number of output samples of the centroid.
+        self.output_samples: int | None = validate_output_samples(output_samples, type(self).__name__)
         #: Universe ``[lo, hi]``, cm.
         self.universe: Array = uni
         #: Input trapezoids ``[a, b, c, d]`` (triangles as ``[a, b, b, c]``), cm, ``(3, 5, 4)``.
@@ -415,6 +545,11 @@ class FuzzyController(Controller):
         self.in_coef: Array = input_coefficients(ip)
         self.out_coef: Array = output_coefficients(op)
         self._lo, self._hi = float(uni[0]), float(uni[1])
+        self.sample_x: Array | None = None
+        self.sample_mu: Array | None = None
+        if self.output_samples is not None:
+            #: The kept output samples ``(3, M)`` and memberships ``(3, 5, M)`` (:func:`sample_coefficients`).
+            self.sample_x, self.sample_mu = sample_coefficients(op, self._lo, self._hi, self.output_samples)
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> FuzzyController:
@@ -429,14 +564,17 @@ class FuzzyController(Controller):
 
     def evaluate(self, error_cm: ArrayLike) -> Array:
         """Mamdani output in output units for errors in cm, shape ``(..., 3)``."""
+        if self.sample_x is not None:
+            return mamdani_output_sampled(error_cm, self.in_coef, self.sample_x, self.sample_mu, self._lo, self._hi)
         return mamdani_output(error_cm, self.in_coef, self.out_coef, self._lo, self._hi)
 
     def compute(self, d: Array, d_dot: Array, d_ref: Array, d_ref_dot: Array, d_ref_ddot: Array) -> Array:
         """Carriage force command, N, shape ``(..., 3)``; positions in m (SI)."""
-        u = mamdani_output(m_to_cm(np.subtract(d_ref, d)), self.in_coef, self.out_coef, self._lo, self._hi)
+        u = self.evaluate(m_to_cm(np.subtract(d_ref, d)))
         if self.output_gain != 1.0:
             u *= self.output_gain
         return u
 
     def __repr__(self) -> str:
-        return f"FuzzyController(output_gain={self.output_gain}, universe={self.universe.tolist()})"
+        samples = "" if self.output_samples is None else f", output_samples={self.output_samples}"
+        return f"FuzzyController(output_gain={self.output_gain}, universe={self.universe.tolist()}{samples})"

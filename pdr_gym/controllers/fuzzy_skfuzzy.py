@@ -26,6 +26,22 @@ so the result is exact up to rounding and independent of ``step``.
 Inputs beyond the universe are clipped by ``ControlSystemSimulation``
 (``clip_to_bounds=True``). Where no rule fires scikit-fuzzy drops the output
 (scalar mode) or raises (array mode); this module returns 0 there.
+
+Sampled centroid (``output_samples=N``, MATLAB's)
+-------------------------------------------------
+``skfuzzy.control`` always integrates the aggregate exactly, so the sampled
+centroid is built from scikit-fuzzy's functional Mamdani API instead, on the
+same discretisation as MATLAB: the cut levels are ``interp_membership`` of the
+(clipped) error in the input sets on the grid above, the output sets are
+``trimf`` on the ``N`` sample points ``x_i = lo + i (hi - lo)/(N - 1)``, the
+aggregate is ``fmax`` over ``fmin(cut_k, trimf_k)``, and the output is
+``skfuzzy.defuzz(x, mu, "centroid")`` over the samples padded with one
+zero-membership point at each end. scikit-fuzzy's centroid integrates the
+piecewise-linear interpolant of the samples; with zero membership at both ends
+its moment and area are exactly ``step sum_i x_i mu_i`` and ``step sum_i mu_i``
+(trapezoid rule, whose end correction vanishes), i.e. MATLAB's discrete
+``sum_i x_i mu_i / sum_i mu_i``. Unpadded they differ wherever NLO or PLO fire
+(their membership at the universe ends is nonzero).
 """
 
 from __future__ import annotations
@@ -43,12 +59,13 @@ from pdr_gym.controllers.fuzzy import (
     DEFAULT_UNIVERSE_CM,
     INPUT_SET_NAMES,
     OUTPUT_SET_NAMES,
+    validate_output_samples,
     validate_fuzzy_params,
 )
 from pdr_gym.errors import ConfigError
 from pdr_gym.units import m_to_cm
 
-__all__ = ["SkfuzzyFuzzyController", "skfuzzy_output", "skfuzzy_outputs", "build_universe"]
+__all__ = ["SkfuzzyFuzzyController", "skfuzzy_output", "skfuzzy_outputs", "build_universe", "sample_universe"]
 
 Array = NDArray[np.float64]
 
@@ -76,6 +93,11 @@ def build_universe(lo: float, hi: float, step: float, breakpoints: ArrayLike) ->
     return np.union1d(grid, extra)
 
 
+def sample_universe(lo: float, hi: float, n_samples: int) -> Array:
+    """MATLAB's ``n_samples`` output sample points ``lo + i (hi - lo)/(n_samples - 1)``."""
+    return lo + (hi - lo) / (n_samples - 1) * np.arange(n_samples, dtype=np.float64)
+
+
 class SkfuzzyFuzzyController(Controller):
     """The paper's fuzzy controller (section 5) evaluated with ``skfuzzy.control`` (slow reference).
 
@@ -86,6 +108,8 @@ class SkfuzzyFuzzyController(Controller):
         input_sets, output_sets, universe, output_gain: as for ``FuzzyController``.
         step: universe grid step, cm (default 0.01; any step gives the same result
             up to rounding, as breakpoints are always put on the grid).
+        output_samples: ``None`` (exact centroid, ``skfuzzy.control``) or the number
+            of output samples of MATLAB's sampled centroid (module docstring).
 
     Attributes:
         systems: the three ``skfuzzy.control.ControlSystem`` objects (joints 1, 2, 3).
@@ -101,6 +125,7 @@ class SkfuzzyFuzzyController(Controller):
         universe: ArrayLike = DEFAULT_UNIVERSE_CM,
         output_gain: float = DEFAULT_OUTPUT_GAIN,
         step: float = 0.01,
+        output_samples: int | None = None,
     ) -> None:
         from skfuzzy import control as ctrl
         from skfuzzy import membership as mf
@@ -111,6 +136,13 @@ class SkfuzzyFuzzyController(Controller):
         self.universe, self.input_params, self.output_params = uni, ip, op
         self.output_gain = gain
         self.step = float(step)
+        self.output_samples = validate_output_samples(output_samples, type(self).__name__)
+        #: The sample points of the sampled centroid (None for the exact centroid).
+        self.samples: Array | None = None
+        if self.output_samples is not None:
+            self.samples = sample_universe(float(uni[0]), float(uni[1]), self.output_samples)
+        self.input_mfs: list[Array] = []  # per joint (5, grid): the input sets on the grid
+        self.sample_mfs: list[Array] = []  # per joint (5, samples): the output sets at the samples
         self.systems: list[Any] = []
         self.simulations: list[Any] = []
         self.grids: list[Array] = []
@@ -128,6 +160,9 @@ class SkfuzzyFuzzyController(Controller):
             self.systems.append(system)
             self.simulations.append(ctrl.ControlSystemSimulation(system, clip_to_bounds=True, cache=False))
             self.grids.append(grid)
+            self.input_mfs.append(np.array([error[name].mf for name in INPUT_SET_NAMES]))
+            if self.samples is not None:
+                self.sample_mfs.append(np.array([mf.trimf(self.samples, op[j, k]) for k in range(5)]))
 
     @staticmethod
     def _check_joint(joint: int) -> int:
@@ -137,8 +172,29 @@ class SkfuzzyFuzzyController(Controller):
             )
         return int(joint)
 
+    def _sampled_output(self, error_cm: float, j: int) -> float:
+        """MATLAB's sampled centroid with scikit-fuzzy's functional API (module docstring)."""
+        import skfuzzy as fuzz
+
+        assert self.samples is not None
+        x = min(max(float(error_cm), float(self.universe[0])), float(self.universe[1]))
+        grid = self.grids[j]
+        agg = np.zeros_like(self.samples)
+        for k in range(5):
+            cut = fuzz.interp_membership(grid, self.input_mfs[j][k], x)
+            agg = np.fmax(agg, np.fmin(cut, self.sample_mfs[j][k]))
+        if not np.any(agg > 0.0):
+            return 0.0
+        u = self.samples
+        step = u[1] - u[0]
+        padded_x = np.concatenate([[u[0] - step], u, [u[-1] + step]])
+        padded_mu = np.concatenate([[0.0], agg, [0.0]])
+        return float(fuzz.defuzz(padded_x, padded_mu, "centroid"))
+
     def output(self, error_cm: float, joint: int) -> float:
         """scikit-fuzzy output (output units) for one scalar error in cm; 0 if no rule fires."""
+        if self.samples is not None:
+            return self._sampled_output(error_cm, self._check_joint(joint))
         sim = self.simulations[self._check_joint(joint)]
         sim.input["error"] = float(error_cm)
         with warnings.catch_warnings():
@@ -157,6 +213,8 @@ class SkfuzzyFuzzyController(Controller):
         e = np.array(error_cm, dtype=np.float64)
         if e.size == 0:
             return np.zeros(e.shape)
+        if self.samples is not None:
+            return np.array([self._sampled_output(v, j) for v in e.ravel()]).reshape(e.shape)
         sim = self.simulations[j]
         sim.reset()
         sim._array_shape = None
@@ -196,7 +254,8 @@ class SkfuzzyFuzzyController(Controller):
         return self.output_gain * self.evaluate(m_to_cm(np.subtract(d_ref, d)))
 
     def __repr__(self) -> str:
-        return f"SkfuzzyFuzzyController(output_gain={self.output_gain}, step={self.step})"
+        samples = "" if self.output_samples is None else f", output_samples={self.output_samples}"
+        return f"SkfuzzyFuzzyController(output_gain={self.output_gain}, step={self.step}{samples})"
 
 
 _DEFAULT: SkfuzzyFuzzyController | None = None
