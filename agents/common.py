@@ -42,7 +42,7 @@ from pdr_gym.config import check_keys, load_yaml
 from pdr_gym.envs import ENV_ID
 from pdr_gym.envs.core import validation_seeds
 from pdr_gym.errors import ConfigError
-from pdr_gym.pretrained import companion_paths, saved_algorithm
+from pdr_gym.pretrained import companion_paths
 
 __all__ = [
     "ALGOS",

@@ -49,6 +49,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from pdr_gym.config import check_keys, load_yaml
 from pdr_gym.errors import ConfigError
 
@@ -109,6 +111,8 @@ class RobotParams:
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
+            if isinstance(v, np.generic):  # np.float32(0.5), np.int64(1): the Python number they hold
+                v = v.item()
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 raise ConfigError(
                     f"RobotParams.{f.name} must be a real number, got {v!r} ({type(v).__name__})"

@@ -26,10 +26,23 @@ Array = NDArray[np.float64]
 
 
 def _gain(value: ArrayLike, name: str) -> Array:
-    g = np.broadcast_to(np.asarray(value, dtype=np.float64), (3,)).copy()
+    what = f"{name} must be a finite number >= 0 (a scalar or one per joint), got {value!r}"
+    try:
+        raw = np.asarray(value)
+        if raw.dtype.kind not in "iuf":  # strings, booleans, None, mixed lists
+            raise TypeError
+        g = np.broadcast_to(raw.astype(np.float64), (3,)).copy()
+    except (TypeError, ValueError):
+        raise ConfigError(what) from None
     if not np.all(np.isfinite(g) & (g >= 0.0)):
-        raise ConfigError(f"{name} must be finite and >= 0 (a scalar or one per joint), got {value!r}")
+        raise ConfigError(what)
     return g
+
+
+def _flag(value: Any, name: str) -> bool:
+    if isinstance(value, (bool, np.bool_)) or (isinstance(value, (int, np.integer)) and value in (0, 1)):
+        return bool(value)
+    raise ConfigError(f"{name} must be true or false, got {value!r}")
 
 
 class _YamlMixin:
@@ -70,7 +83,7 @@ class PDController(_YamlMixin, Controller):
     ) -> None:
         self.kp = _gain(kp, "PDController.kp")
         self.kd = _gain(kd, "PDController.kd")
-        self.gravity_compensation = bool(gravity_compensation)
+        self.gravity_compensation = _flag(gravity_compensation, "PDController.gravity_compensation")
         self.model_params = model_params or RobotParams()
 
     def compute(self, d: Array, d_dot: Array, d_ref: Array, d_ref_dot: Array, d_ref_ddot: Array) -> Array:
@@ -113,7 +126,7 @@ class ComputedTorqueController(_YamlMixin, Controller):
     ) -> None:
         self.kp = _gain(kp, "ComputedTorqueController.kp")
         self.kd = _gain(kd, "ComputedTorqueController.kd")
-        self.friction_compensation = bool(friction_compensation)
+        self.friction_compensation = _flag(friction_compensation, "ComputedTorqueController.friction_compensation")
         self.model_params = model_params or RobotParams()
 
     def compute(self, d: Array, d_dot: Array, d_ref: Array, d_ref_dot: Array, d_ref_ddot: Array) -> Array:

@@ -9,6 +9,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from pdr_gym.config import check_keys, load_yaml
 from pdr_gym.controllers.base import Controller
 from pdr_gym.errors import ConfigError
@@ -61,6 +63,15 @@ class EnvConfig:
     pushes: Mapping[str, float] | None = None
 
     def __post_init__(self) -> None:
+        # a numpy scalar (np.int64(5), np.float32(1000), in pushes or randomize too) is the Python number it holds
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, np.generic):
+                object.__setattr__(self, f.name, v.item())
+        for name in ("pushes", "randomize"):
+            m = getattr(self, name)
+            if isinstance(m, Mapping):
+                object.__setattr__(self, name, {k: v.item() if isinstance(v, np.generic) else v for k, v in m.items()})
         object.__setattr__(self, "params", RobotParams.coerce(self.params))
         if self.model_params is not None:
             object.__setattr__(self, "model_params", RobotParams.coerce(self.model_params))
@@ -108,7 +119,8 @@ class EnvConfig:
         self._nonneg("obs_noise_velocity")
         if isinstance(self.action_delay, bool) or not isinstance(self.action_delay, int) or not 0 <= self.action_delay <= 100:
             raise ConfigError(f"action_delay must be an integer number of agent steps in [0, 100], got {self.action_delay!r}")
-        if not (isinstance(self.min_elevation, (int, float)) and 0.0 <= self.min_elevation < 1.0):
+        if isinstance(self.min_elevation, bool) or not (isinstance(self.min_elevation, (int, float))
+                                                        and 0.0 <= self.min_elevation < 1.0):
             raise ConfigError(f"min_elevation must be in [0, 1), got {self.min_elevation!r}")
         for name in ("meas_noise_position", "meas_noise_velocity", "meas_filter_cutoff", "actuator_noise", "actuator_lag"):
             self._nonneg(name)
@@ -132,7 +144,7 @@ class EnvConfig:
                 raise ConfigError(f"randomize must map parameter names to fractions, got {self.randomize!r}")
             check_keys(self.randomize.keys(), RANDOMIZABLE, "randomize")
             for k, v in self.randomize.items():
-                if not (isinstance(v, (int, float)) and 0.0 <= v < 1.0):
+                if isinstance(v, bool) or not (isinstance(v, (int, float)) and 0.0 <= v < 1.0):
                     raise ConfigError(f"randomize[{k!r}] must be a fraction in [0, 1), got {v!r}")
 
     def _positive(self, name: str, unit: str) -> None:
@@ -173,6 +185,12 @@ class EnvConfig:
         if self.baseline is None:
             return float(min(self.params.force_limit, 100.0))
         return 10.0
+
+    @property
+    def render_fps(self) -> int | float:
+        """Frames per second of simulated time when one frame is drawn per agent step: ``control_freq``."""
+        f = float(self.control_freq)
+        return int(f) if f.is_integer() else f
 
     @property
     def meas_delay_steps(self) -> int:

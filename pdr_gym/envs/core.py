@@ -128,7 +128,12 @@ def make_baseline(
         if kwargs:
             raise ConfigError("baseline_kwargs only applies to a named baseline, not to None or a Controller instance")
         return baseline
-    return make_controller(baseline, kwargs, model_params)
+    try:
+        return make_controller(baseline, kwargs, model_params)
+    except ConfigError as exc:
+        if not kwargs:
+            raise
+        raise ConfigError(f"baseline_kwargs of baseline={baseline!r}: {exc}") from None
 
 
 class TrackingCore:
@@ -164,22 +169,76 @@ class TrackingCore:
             self.C[S.C_OWNRES] = 0.0  # the residual is the delayed action, written here
         self.nominal_row = S.pack_params(p)
         n = self.n
-        # per-robot constants R: plant and controller-model parameters, via points, knot times
+        # the batch lives in packed arrays handed to the kernel: R (per-robot constants: plant and controller-model
+        # parameters, via points, knot times), X (float state), Z (int counters); the names below are views
         self.k_max = max(11, config.n_via_points + 1)
-        o_plant, o_model, o_via, o_knots, width = S.r_layout(self.k_max)
-        self.R = np.zeros((n, width))
-        self.plant = self.R[:, o_plant:o_plant + S.N_PARAMS]
-        self.model = self.R[:, o_model:o_model + S.N_PARAMS]
-        self.via = self.R[:, o_via:o_knots].reshape(n, self.k_max, 3)
-        self.knots = self.R[:, o_knots:width]
-        assert np.shares_memory(self.via, self.R)
+        self.R = np.zeros((n, S.r_layout(self.k_max)[-1]))
+        self.X = np.zeros((n, S.NX + 6 * hm + 3 * hc))
+        self.Z = np.zeros((n, S.NZ), dtype=np.int64)
+        self._bind_views()
         self.plant[:] = self.nominal_row
         self.model[:] = model_row if model_row is not None else self.nominal_row
         self.plant_params: list[RobotParams] = [p] * n
-        # the batch state lives in packed arrays handed to the kernel (X, Z; R above); the names below are views
-        self.X = np.zeros((n, S.NX + 6 * hm + 3 * hc))
-        self.Z = np.zeros((n, S.NZ), dtype=np.int64)
         X, Z = self.X, self.Z
+        self.duration[:] = 1.0
+        self.max_steps[:] = 1
+        self.nseg[:] = 1
+        self.delay_buf = np.zeros((config.action_delay, n, 3))
+        # servo-loop perturbations (see pdr_gym.servo.servo_steps)
+        X[:, S.X_SIGP] = config.meas_noise_position
+        X[:, S.X_SIGV] = config.meas_noise_velocity
+        X[:, S.X_SIGA] = config.actuator_noise
+        X[:, S.X_LAG] = config.actuator_lag
+        fc = config.meas_filter_cutoff
+        X[:, S.X_FALPHA] = 1.0 - np.exp(-2.0 * np.pi * fc * config.dt) if fc > 0 else 0.0
+        Z[:, S.Z_MDELAY] = config.meas_delay_steps
+        Z[:, S.Z_ADELAY] = config.command_delay_steps
+        self._no_noise = np.zeros((n, 0, 9))
+        pu = dict(config.pushes or {})
+        self.n_pushes = int(pu.get("count", 3)) if config.pushes is not None else 0
+        self.push_force = float(pu.get("force", 5.0))
+        self.push_duration = float(pu.get("duration", 0.1))
+        self.push_sched = np.zeros((n, max(self.n_pushes, 1), 5))  # start (s), end (s), Fx, Fy, Fz (N)
+        self.obs = np.zeros((n, OBS_DIM), dtype=np.float32)
+        # per-step decisions made once (the single env's step costs a few microseconds)
+        self._kernel = servo.kernel_for(n)
+        self._work = np.empty(servo.NW * servo.BLOCK)  # the serial kernel's scratch
+        self._loop_noise = config.loop_noise
+        self._obs_noise = config.obs_noise_position > 0 or config.obs_noise_velocity > 0
+        self._delay = config.action_delay > 0
+        # per-robot noise draws of one agent step: the servo loop's (n_sub x 9), then the observation's (6)
+        self._noise_width = (9 * config.n_sub if self._loop_noise else 0, 6 if self._obs_noise else 0)
+        self._noise_buf = np.zeros((n, sum(self._noise_width)))
+        # nothing to do in Python around the kernel: no action delay, pushes, noise or custom controller
+        self._kernel_only = (self.compiled and not self._delay and not self._loop_noise and not self._obs_noise
+                             and not self.n_pushes)
+        self._paper: ViaPointTrajectory | None = None
+        self._seed_cursor = 0
+        self._fallback_rng = np.random.default_rng(0)
+        if perturbed and not self.compiled:
+            raise ConfigError(
+                "servo-loop perturbations (meas_noise_*, meas_filter_cutoff, meas_delay, command_delay, actuator_noise, "
+                "actuator_lag) need a built-in baseline (fuzzy, pd, computed_torque or None); a custom Controller "
+                "runs on the generic Python path, which does not model them"
+            )
+
+    # ------------------------------------------------------------------ packed arrays, copies
+    #: attributes that are views into the packed arrays R, X, Z (rebuilt by :meth:`_bind_views`, never pickled:
+    #: a pickled view would come back as an independent copy that the kernel no longer writes)
+    _VIEWS = ("plant", "model", "via", "knots", "d", "v", "t", "residual", "push", "action", "sq_err", "max_err",
+              "sq_force", "base_force", "applied", "reward", "duration", "err_now", "status", "steps", "max_steps",
+              "nseg", "term", "trunc", "hist_meas", "hist_cmd")
+
+    def _bind_views(self) -> None:
+        """(Re)create the named views into the packed arrays ``R``, ``X``, ``Z``."""
+        S = servo
+        n, R, X, Z = self.n, self.R, self.X, self.Z
+        o_plant, o_model, o_via, o_knots, width = S.r_layout(self.k_max)
+        assert R.shape == (n, width)
+        self.plant = R[:, o_plant:o_plant + S.N_PARAMS]
+        self.model = R[:, o_model:o_model + S.N_PARAMS]
+        self.via = R[:, o_via:o_knots].reshape(n, self.k_max, 3)
+        self.knots = R[:, o_knots:width]
         self.d = X[:, S.X_D:S.X_D + 3]
         self.v = X[:, S.X_V:S.X_V + 3]
         self.t = X[:, S.X_T]
@@ -194,67 +253,104 @@ class TrackingCore:
         self.reward = X[:, S.X_REW]
         self.duration = X[:, S.X_DUR]
         self.err_now = X[:, S.X_ERR:S.X_ERR + 3]
-        self.duration[:] = 1.0
         self.status = Z[:, S.Z_STATUS]
         self.steps = Z[:, S.Z_STEPS]
         self.max_steps = Z[:, S.Z_MAXSTEPS]
-        self.max_steps[:] = 1
         self.nseg = Z[:, S.Z_NSEG]
-        self.nseg[:] = 1
         self.term = Z[:, S.Z_TERM]
         self.trunc = Z[:, S.Z_TRUNC]
-        self.delay_buf = np.zeros((config.action_delay, n, 3))
-        # servo-loop perturbations (see pdr_gym.servo.servo_steps)
-        X[:, S.X_SIGP] = config.meas_noise_position
-        X[:, S.X_SIGV] = config.meas_noise_velocity
-        X[:, S.X_SIGA] = config.actuator_noise
-        X[:, S.X_LAG] = config.actuator_lag
-        fc = config.meas_filter_cutoff
-        X[:, S.X_FALPHA] = 1.0 - np.exp(-2.0 * np.pi * fc * config.dt) if fc > 0 else 0.0
-        Z[:, S.Z_MDELAY] = config.meas_delay_steps
-        Z[:, S.Z_ADELAY] = config.command_delay_steps
+        hm = self.cfg.meas_delay_steps + 1
         self.hist_meas = X[:, S.NX:S.NX + 6 * hm].reshape(n, hm, 6)
-        self.hist_cmd = X[:, S.NX + 6 * hm:].reshape(n, hc, 3)
-        self._no_noise = np.zeros((n, 0, 9))
-        pu = dict(config.pushes or {})
-        self.n_pushes = int(pu.get("count", 3)) if config.pushes is not None else 0
-        self.push_force = float(pu.get("force", 5.0))
-        self.push_duration = float(pu.get("duration", 0.1))
-        self.push_sched = np.zeros((n, max(self.n_pushes, 1), 5))  # start (s), end (s), Fx, Fy, Fz (N)
-        self.obs = np.zeros((n, OBS_DIM), dtype=np.float32)
-        # per-step decisions made once (the single env's step costs a few microseconds)
-        self._kernel = servo.kernel_for(n)
-        self._work = np.empty(servo.NW * servo.BLOCK)  # the serial kernel's scratch
-        self._loop_noise = config.loop_noise
-        self._obs_noise = config.obs_noise_position > 0 or config.obs_noise_velocity > 0
-        self._delay = config.action_delay > 0
-        # nothing to do in Python around the kernel: no action delay, pushes, noise or custom controller
-        self._kernel_only = (self.compiled and not self._delay and not self._loop_noise and not self._obs_noise
-                             and not self.n_pushes)
-        self._paper: ViaPointTrajectory | None = None
-        self._seed_cursor = 0
-        self._fallback_rng = np.random.default_rng(0)
-        if perturbed and not self.compiled:
-            raise ConfigError(
-                "servo-loop perturbations (meas_noise_*, meas_filter_cutoff, meas_delay, command_delay, actuator_noise, "
-                "actuator_lag) need a built-in baseline (fuzzy, pd, computed_torque or None); a custom Controller "
-                "runs on the generic Python path, which does not model them"
-            )
+        self.hist_cmd = X[:, S.NX + 6 * hm:].reshape(n, self.cfg.command_delay_steps + 1, 3)
+        assert np.shares_memory(self.via, R) and np.shares_memory(self.hist_cmd, X)
+
+    def __getstate__(self) -> dict[str, Any]:
+        # the packed arrays travel, their views and the kernel handle are rebuilt (see __setstate__)
+        state = self.__dict__.copy()
+        for name in (*self._VIEWS, "_kernel", "_work"):
+            state.pop(name, None)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._bind_views()
+        self._kernel = servo.kernel_for(self.n)
+        self._work = np.empty(servo.NW * servo.BLOCK)
+
+    def ensure_via_capacity(self, k: int) -> None:
+        """Make room in ``R`` for trajectories of ``k`` via points (the kernel reads the width from ``R``)."""
+        if k <= self.k_max:
+            return
+        old_k, plant, model, via, knots = self.k_max, self.plant, self.model, self.via, self.knots
+        self.k_max = int(k)
+        self.R = np.zeros((self.n, servo.r_layout(self.k_max)[-1]))
+        self._bind_views()
+        self.plant[:] = plant
+        self.model[:] = model
+        self.via[:, :old_k] = via
+        self.via[:, old_k:] = via[:, -1:]  # every robot rests at its last point, as before
+        self.knots[:, :old_k] = knots
+        self.knots[:, old_k:] = knots[:, -1:]
+
+    def show_robot(self, src: TrackingCore, i: int) -> None:
+        """Copy what a drawing needs of robot ``i`` of ``src`` (pose, time, trajectory) into robot 0 of this core."""
+        self.ensure_via_capacity(src.k_max)
+        k = src.k_max
+        for name in ("d", "v", "t", "nseg", "duration"):
+            getattr(self, name)[0] = getattr(src, name)[i]
+        self.via[0, :k] = src.via[i]
+        self.knots[0, :k] = src.knots[i]
 
     # ------------------------------------------------------------------ reset
+    def _options_trajectory(self, options: Mapping[str, Any]) -> ViaPointTrajectory | None:
+        """Check the reset options once for all robots (before anything changes); the ``via_points`` trajectory."""
+        cfg = self.cfg
+        seed = options.get("trajectory_seed")
+        raw = options.get("via_points")
+        if seed is not None:
+            if cfg.trajectory != "random":
+                raise ConfigError(
+                    f"options['trajectory_seed'] = {seed!r}: a trajectory seed picks a random trajectory, but this env "
+                    f"tracks trajectory={cfg.trajectory!r}; make the env with trajectory='random' to use trajectory "
+                    "seeds (or pass options['via_points'] for a path of your own)"
+                )
+            if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+                raise ConfigError(f"options['trajectory_seed'] must be a non-negative integer, got {seed!r}")
+            if raw is not None:
+                raise ConfigError("reset options: give either 'trajectory_seed' or 'via_points', not both")
+        if raw is None:
+            return None
+        what = "options['via_points'] must be task-space points (K, 3) in m with K >= 2"
+        try:
+            A = np.asarray(raw)
+            if A.dtype.kind not in "iuf":
+                raise TypeError
+            P = A.astype(np.float64)
+        except (TypeError, ValueError):
+            text = repr(raw)
+            raise ConfigError(f"{what}, got {text if len(text) <= 200 else text[:200] + '...'}") from None
+        if P.ndim != 2 or P.shape[1] != 3 or P.shape[0] < 2:
+            raise ConfigError(f"{what}, got shape {P.shape}")
+        if not np.all(np.isfinite(P)):
+            k = int(np.flatnonzero(~np.all(np.isfinite(P), axis=1))[0])
+            raise ConfigError(f"{what} and finite, but point {k} is {P[k].tolist()}")
+        params = cfg.params  # planned on the configured robot, as every trajectory
+        try:
+            d = inverse_kinematics(P, params)
+        except UnreachablePoseError as exc:
+            raise ConfigError(f"options['via_points']: {exc}") from None
+        out = (d < params.d_min) | (d > params.d_max)
+        if np.any(out):
+            k, j = (int(x) for x in np.argwhere(out)[0])
+            raise ConfigError(
+                f"options['via_points'][{k}] = {P[k].tolist()} m is reachable but outside the carriage travel: it "
+                f"needs d{j + 1} = {d[k, j]:.4g} m, and carriage {j + 1} travels in [d_min, d_max] = "
+                f"[{params.d_min:g}, {params.d_max:g}] m"
+            )
+        return ViaPointTrajectory(d, cfg.segment_time)
+
     def _trajectory(self, rng: np.random.Generator, params: RobotParams, options: Mapping[str, Any]) -> ViaPointTrajectory:
         cfg = self.cfg
-        if "via_points" in options:
-            P = np.asarray(options["via_points"], dtype=np.float64)
-            if P.ndim != 2 or P.shape[1] != 3 or not 2 <= P.shape[0] <= self.k_max:
-                raise ConfigError(
-                    f"options['via_points'] must be task-space points (K, 3) in m with 2 <= K <= {self.k_max}, got shape {P.shape}"
-                )
-            try:
-                d = inverse_kinematics(P, params)
-            except UnreachablePoseError as exc:
-                raise ConfigError(f"options['via_points']: {exc}") from None
-            return ViaPointTrajectory(d, cfg.segment_time)
         if cfg.trajectory == "paper":
             if self._paper is None:
                 self._paper = paper_trajectory(params, cfg.segment_time)
@@ -282,11 +378,14 @@ class TrackingCore:
         options = dict(options or {})
         check_keys(options.keys(), _RESET_OPTIONS, "reset options")
         cfg = self.cfg
+        given = self._options_trajectory(options)
+        if given is not None:
+            self.ensure_via_capacity(given.via_points.shape[0])
         for i in idx:
             rng = rngs[i]
             params = self._sample_params(rng)
             # planned on the configured robot, before randomisation (only geometry and travel matter)
-            traj = self._trajectory(rng, cfg.params, options)
+            traj = given if given is not None else self._trajectory(rng, cfg.params, options)
             vp, kt = traj.via_points, traj.knot_times
             k = vp.shape[0]
             self.via[i, k:] = vp[-1]
@@ -386,8 +485,10 @@ class TrackingCore:
 
         ``action`` is the agents' normalised action (N, 3); it must be finite
         (``ValueError`` otherwise, before anything changes) and is clipped to
-        [-1, 1]. Observation noise, if configured, is drawn from ``rngs[i]`` per
-        robot or from ``noise_rng``. Reward and episode flags land in
+        [-1, 1]. Noise (the servo loop's, then the observation's), if configured,
+        is drawn from ``rngs[i]`` for each stepping robot ``i``, exactly as a
+        single env draws it from its own generator (or, without ``rngs``, from
+        ``noise_rng`` for the batch). Reward and episode flags land in
         ``reward``, ``term``, ``trunc`` (valid where ``stepping``).
         """
         a = self.coerce_actions(action)
@@ -408,8 +509,12 @@ class TrackingCore:
             ps = self.push_sched
             on = (self.t[:, None] >= ps[:, :, 0]) & (self.t[:, None] < ps[:, :, 1])
             self.push[:] = np.einsum("np,npk->nk", on.astype(np.float64), ps[:, :, 2:])
+        noise, obs_nz = self._no_noise, None
+        if self._loop_noise or self._obs_noise:
+            if not np.isfinite(a).all():  # before any draw: a refused action changes nothing
+                self._check_finite(a, stepping)
+            noise, obs_nz = self._draw_noise(np.flatnonzero(stepping), rngs, noise_rng)
         if self.compiled:
-            noise = self._draw_loop_noise(rngs, noise_rng) if self._loop_noise else self._no_noise
             bad = self._kernel(self.X, self.Z, self.R, self.C, self.obs, a, stepping, noise, self._work)
             if bad >= 0:
                 self._raise_non_finite(a, bad)
@@ -428,9 +533,10 @@ class TrackingCore:
             self.reward[idx] = np.where(te, rew - cfg.termination_penalty, rew)
             self.term[idx] = te
             self.trunc[idx] = (self.steps[idx] >= self.max_steps[idx]) & ~te
-            self._write_obs(idx)
+            if not self._obs_noise:
+                self._write_obs(idx)
         if self._obs_noise:
-            self._write_obs(np.flatnonzero(stepping), rngs, noise_rng)
+            self._write_obs(np.flatnonzero(stepping), nz=obs_nz)
 
     def step(
         self,
@@ -451,13 +557,28 @@ class TrackingCore:
         """Start ``trajectory_seeds`` from its first seed again (on a seeded reset)."""
         self._seed_cursor = 0
 
-    def _draw_loop_noise(self, rngs: Sequence[np.random.Generator] | None, noise_rng: np.random.Generator | None) -> Array:
-        """Standard normal draws (N, n_sub, 9) for the servo loop's measurement and actuator noise."""
-        shape = (self.cfg.n_sub, 9)
-        if noise_rng is not None or rngs is None:
+    def _draw_noise(self, idx: NDArray[np.integer], rngs: Sequence[np.random.Generator] | None,
+                    noise_rng: np.random.Generator | None) -> tuple[Array, Array | None]:
+        """Standard normal draws of one agent step for the stepping robots ``idx``.
+
+        Returns the servo loop's (N, n_sub, 9) (measured position, velocity, actuator force; rows of robots not
+        stepping are unused) and the observation's (len(idx), 6), or None without observation noise. Each robot
+        draws from its own ``rngs[i]`` in one call (the loop's draws, then the observation's: the same numbers as
+        two calls), so robot ``i`` of a batch draws exactly what a single env with that generator draws.
+        """
+        n_loop, n_obs = self._noise_width
+        buf = self._noise_buf
+        if rngs is not None and noise_rng is None:
+            for i in idx:
+                rngs[i].standard_normal(out=buf[i])
+        else:
             g = noise_rng if noise_rng is not None else self._fallback_rng
-            return g.standard_normal((self.n,) + shape)
-        return np.stack([rngs[i].standard_normal(shape) for i in range(self.n)])
+            buf[idx] = g.standard_normal((len(idx), n_loop + n_obs))
+        loop = self._no_noise
+        if n_loop:
+            loop = np.ascontiguousarray(buf[:, :n_loop]) if n_obs else buf
+            loop = loop.reshape(self.n, self.cfg.n_sub, 9)
+        return loop, (buf[idx, n_loop:] if n_obs else None)
 
     def _step_generic(self, idx: NDArray[np.integer]) -> None:
         """Python servo loop with the numpy model, for user controllers."""
@@ -514,16 +635,17 @@ class TrackingCore:
 
     # ------------------------------------------------------------------ observation
     def _write_obs(self, idx: NDArray[np.integer], rngs: Sequence[np.random.Generator] | None = None,
-                   noise_rng: np.random.Generator | None = None) -> None:
+                   noise_rng: np.random.Generator | None = None, nz: Array | None = None) -> None:
+        """Observations of robots ``idx``; observation noise ``nz`` (len(idx), 6), or drawn here."""
         cfg = self.cfg
         idx = np.asarray(idx, dtype=np.int64)
         r, rv, ra = self._ref_arrays(idx)
         d = self.d[idx]
         v = self.v[idx]
         if cfg.obs_noise_position > 0 or cfg.obs_noise_velocity > 0:
-            if noise_rng is not None:
-                nz = noise_rng.standard_normal((len(idx), 6))
-            else:
+            if nz is None and (noise_rng is not None or rngs is None):
+                nz = (noise_rng if noise_rng is not None else self._fallback_rng).standard_normal((len(idx), 6))
+            elif nz is None:
                 nz = np.stack([rngs[i].standard_normal(6) for i in idx]) if len(idx) else np.zeros((0, 6))
             d = d + cfg.obs_noise_position * nz[:, :3]
             v = v + cfg.obs_noise_velocity * nz[:, 3:]

@@ -135,17 +135,26 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     validates them all.
 
     ``reset(options=...)`` accepts ``trajectory_seed`` (an integer: that random
-    trajectory; seeds from :data:`~pdr_gym.envs.core.HELDOUT_SEED_BASE` on are the
-    held-out evaluation set) and ``via_points`` (task-space points (K, 3), m).
+    trajectory, with ``trajectory="random"`` only; seeds from
+    :data:`~pdr_gym.envs.core.HELDOUT_SEED_BASE` on are the held-out evaluation
+    set) or ``via_points`` (task-space points (K, 3), m, any K >= 2, each
+    reachable with every carriage inside its travel ``[d_min, d_max]``).
+
+    ``metadata["render_fps"]`` is ``control_freq``: one frame is drawn per agent
+    step, so recorded videos play in real time. ``copy.deepcopy`` and pickling
+    give an env that continues exactly as the original would.
     """
 
-    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 25}
+    #: ``render_fps`` is that of the default ``control_freq``; each instance has its own (one frame per agent step)
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 100}
 
     def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ConfigError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         self.config = EnvConfig.from_kwargs(**kwargs)
         self.core = TrackingCore(1, self.config)
+        # one frame per agent step (RecordVideo, the human window): real time at control_freq frames per second
+        self.metadata = {**type(self).metadata, "render_fps": self.config.render_fps}
         self.render_mode = render_mode
         self.action_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
         self.observation_space = spaces.Box(-OBS_CLIP, OBS_CLIP, (OBS_DIM,), np.float32)
@@ -155,13 +164,31 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self._trail: list[NDArray[np.float64]] = []
         self._needs_reset = True
         self._rngs: list[np.random.Generator] = []
+        self._bind_views()
+
+    def _bind_views(self) -> None:
         # views of robot 0's packed state, read at every step
         S = servo
         self._x0, self._z0, self._obs0 = self.core.X[0], self.core.Z[0], self.core.obs[0]
         self._info_rows = self.core.X[0, S.X_ERR:S.X_SQF + 3].reshape(7, 3)
 
+    _VIEWS = ("_x0", "_z0", "_obs0", "_info_rows")
+
+    def __getstate__(self) -> dict[str, Any]:
+        # views into the core's arrays are rebuilt after a copy (a copied view would no longer see the core);
+        # the drawing helpers (matplotlib, a window) are made again on demand
+        state = {k: v for k, v in self.__dict__.items() if k not in self._VIEWS}
+        state["_renderer"] = state["_window"] = None
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._bind_views()
+
     # ------------------------------------------------------------------ API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):  # type: ignore[override]
+        if isinstance(seed, np.integer):  # as the vector env: np.int64(3) is the seed 3 (Gymnasium wants an int)
+            seed = int(seed)
         super().reset(seed=seed)
         if seed is not None:
             self.core.rewind_trajectory_seeds()

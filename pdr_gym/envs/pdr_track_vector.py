@@ -34,9 +34,10 @@ class PDRTrackVectorEnv(VectorEnv):
 
     Seeding: ``reset(seed=s)`` seeds robot ``i`` with ``s + i``, exactly as
     ``SyncVectorEnv`` seeds its sub-environments, so robot ``i`` reproduces a
-    single ``PDRTrackEnv`` reset with seed ``s + i`` step for step (observation
-    noise, when enabled, is drawn from one batched generator instead and does not
-    match the single env's stream).
+    single ``PDRTrackEnv`` reset with seed ``s + i`` step for step, with every
+    option: each robot draws all its randomness (trajectory, randomised
+    parameters, pushes, observation and servo-loop noise) from its own generator,
+    in the single env's order.
 
     ``info`` holds arrays of shape ``(num_envs, ...)`` for every key of the single
     environment's info (``termination_reason`` as an array of strings), each with
@@ -45,7 +46,7 @@ class PDRTrackVectorEnv(VectorEnv):
 
     metadata = {
         "render_modes": ["rgb_array"],
-        "render_fps": 25,
+        "render_fps": 100,  # the default control_freq; each instance has its own (one frame per step)
         "autoreset_mode": AutoresetMode.NEXT_STEP,
     }
 
@@ -55,6 +56,8 @@ class PDRTrackVectorEnv(VectorEnv):
         kwargs.pop("max_episode_steps", None)  # make_vec may pass the spec's; episodes end with the trajectory
         self.config = EnvConfig.from_kwargs(**kwargs)
         self.core = TrackingCore(num_envs, self.config)
+        # one frame (robot 0) per step: videos play in real time at the agent's rate
+        self.metadata = {**type(self).metadata, "render_fps": self.config.render_fps}
         self.num_envs = self.core.n
         self.render_mode = render_mode
         self.single_action_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
@@ -62,7 +65,6 @@ class PDRTrackVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self._rngs: list[np.random.Generator] = []
-        self._noise_rng = np.random.default_rng()
         self._prev_done = np.zeros(self.num_envs, dtype=bool)
         self._all = np.arange(self.num_envs)
         self._mask = np.ones(self.num_envs, dtype=bool)
@@ -81,7 +83,6 @@ class PDRTrackVectorEnv(VectorEnv):
                 raise ConfigError(f"reset(seed=list) needs {self.num_envs} seeds, got {len(seeds)}")
         # the same generator a single env gets from gymnasium.utils.seeding.np_random(seed)
         self._rngs = [seeding.np_random(s)[0] for s in seeds]
-        self._noise_rng = seeding.np_random(None if seed is None else int(seeds[0] or 0) + 7919)[0]
         if seed is not None:
             self.core.rewind_trajectory_seeds()
         self.core.reset_envs(self._all, self._rngs, options)
@@ -95,7 +96,7 @@ class PDRTrackVectorEnv(VectorEnv):
             raise RuntimeError("PDRTrackVectorEnv: call reset() before step()")
         a = self.core.coerce_actions(actions)  # the kernel checks they are finite, and clips
         stepping = ~self._prev_done
-        reward, term, trunc = self.core.step(a, stepping, None, self._noise_rng)
+        reward, term, trunc = self.core.step(a, stepping, self._rngs)
         done_now = term | trunc
         idx_reset = np.flatnonzero(self._prev_done)
         if len(idx_reset):
@@ -124,13 +125,16 @@ class PDRTrackVectorEnv(VectorEnv):
         if self._renderer_env is None:
             self._renderer_env = PDRTrackEnv(render_mode="rgb_array", **self._kwargs_for_render())
         e = self._renderer_env
-        c, src = e.core, self.core
-        for name in ("d", "v", "t", "via", "knots", "nseg", "duration"):
-            getattr(c, name)[0] = getattr(src, name)[0]
+        e.core.show_robot(self.core, 0)
         return e.render()
 
     def _kwargs_for_render(self) -> dict[str, Any]:
         return {"params": self.config.params, "baseline": None}
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_renderer_env"] = None  # a drawing helper (matplotlib), made again on demand
+        return state
 
     def close_extras(self, **kwargs: Any) -> None:
         if self._renderer_env is not None:

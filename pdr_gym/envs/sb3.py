@@ -35,16 +35,19 @@ class PDRTrackSB3VecEnv(VecEnv):
 
     Args:
         num_envs: number of robots.
-        seed: base seed; robot ``i`` gets ``seed + i`` (as SB3's ``make_vec_env``).
+        seed: base seed; robot ``i`` gets ``seed + i`` (as SB3's ``make_vec_env``), so it reproduces a
+            single ``PDR-Track-v0`` reset with seed ``seed + i`` step for step, with every option.
         **kwargs: the options of ``PDR-Track-v0``.
     """
 
     def __init__(self, num_envs: int = 1, seed: int | None = None, **kwargs: Any) -> None:
+        seed = int(seed) if isinstance(seed, np.integer) else seed
         self.config = EnvConfig.from_kwargs(**kwargs)
         self.core = TrackingCore(num_envs, self.config)
         obs_space = spaces.Box(-OBS_CLIP, OBS_CLIP, (OBS_DIM,), np.float32)
         act_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
         super().__init__(self.core.n, obs_space, act_space)
+        self.metadata["render_fps"] = self.config.render_fps  # one frame per step (get_images)
         self._seed = seed
         self._rngs = [seeding.np_random(None if seed is None else seed + i)[0] for i in range(self.num_envs)]
         self._actions = np.zeros((self.num_envs, 3))
@@ -84,6 +87,7 @@ class PDRTrackSB3VecEnv(VecEnv):
         pass
 
     def seed(self, seed: int | None = None) -> Sequence[None | int]:  # type: ignore[override]
+        seed = int(seed) if isinstance(seed, np.integer) else seed
         self._seed = seed
         return [None if seed is None else seed + i for i in range(self.num_envs)]
 
@@ -112,9 +116,7 @@ class PDRTrackSB3VecEnv(VecEnv):
 
     def get_images(self) -> Sequence[np.ndarray | None]:
         env = PDRTrackEnv(render_mode="rgb_array", params=self.config.params, baseline=None)
-        c = env.core
-        for name in ("d", "v", "t", "via", "knots", "nseg", "duration"):
-            getattr(c, name)[0] = getattr(self.core, name)[0]
+        env.core.show_robot(self.core, 0)
         frame = env.render()
         env.close()
         return [frame] + [None] * (self.num_envs - 1)
