@@ -1,0 +1,104 @@
+"""The product as a user gets it: a wheel built from this checkout, installed in a fresh venv, run from an empty folder.
+
+The wheel is built without build isolation (no download), installed with
+``--no-deps`` into a new virtual environment whose only view of the third-party
+dependencies is a ``.pth`` line to this environment's site-packages. The
+checkout itself is not importable there: ``pdr_gym`` must come from the wheel
+(asserted), so a missing package, module, config file or asset shows up here.
+Every console script then runs on its defaults with short budgets, in an empty
+temporary folder, and must exit 0 and write what it says.
+"""
+
+from __future__ import annotations
+
+import os
+import site
+import subprocess
+import sys
+import sysconfig
+import zipfile
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+SCRIPTS = ("pdr-eval", "pdr-train", "pdr-results", "pdr-robustness", "pdr-tune", "pdr-sweep")
+
+
+def _run(cmd: list[str], cwd: Path, env: dict[str, str], timeout: float = 600) -> subprocess.CompletedProcess[str]:
+    proc = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
+    assert proc.returncode == 0, f"{' '.join(cmd)} exited {proc.returncode}\nstdout:\n{proc.stdout[-3000:]}\nstderr:\n{proc.stderr[-3000:]}"
+    return proc
+
+
+@pytest.fixture(scope="module")
+def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("wheel")
+    _run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(out), str(REPO)],
+         cwd=out, env=dict(os.environ))
+    (whl,) = out.glob("pdr_gym-*.whl")
+    return whl
+
+
+@pytest.fixture(scope="module")
+def installed(wheel: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
+    """A fresh venv with the wheel installed; returns the environment to run its scripts with."""
+    venv = tmp_path_factory.mktemp("venv") / "v"
+    _run([sys.executable, "-m", "venv", "--without-pip", str(venv)], cwd=venv.parent, env=dict(os.environ))
+    py = venv / "bin" / "python"
+    purelib = Path(_run([str(py), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+                        cwd=venv.parent, env=dict(os.environ)).stdout.strip())
+    deps = {sysconfig.get_paths()["purelib"], sysconfig.get_paths()["platlib"], *site.getsitepackages()}
+    (purelib / "_pdr_test_deps.pth").write_text("\n".join(sorted(deps)) + "\n")
+    _run([sys.executable, "-m", "pip", "--python", str(py), "install", "--no-deps", "-q", str(wheel)],
+         cwd=venv.parent, env=dict(os.environ))
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
+    env.update(PATH=f"{venv / 'bin'}{os.pathsep}{env.get('PATH', '')}", MPLBACKEND="Agg", PYTHONUNBUFFERED="1")
+    where = _run([str(py), "-c", "import pdr_gym, pdr_gym.agents; print(pdr_gym.__file__); print(pdr_gym.agents.__file__)"],
+                 cwd=venv.parent, env=env).stdout.split()
+    assert all(Path(w).is_relative_to(purelib) for w in where), where  # from the wheel, not the checkout
+    env["PDR_TEST_PY"] = str(py)
+    return env
+
+
+def test_wheel_carries_the_package_the_clis_and_their_data(wheel: Path) -> None:
+    names = set(zipfile.ZipFile(wheel).namelist())
+    for required in ("pdr_gym/py.typed", "pdr_gym/agents/train.py", "pdr_gym/configs/agents/ppo.yaml",
+                     "pdr_gym/configs/robustness/default.yaml", "pdr_gym/configs/tune/sac.yaml",
+                     "pdr_gym/configs/env/default.yaml", "pdr_gym/assets/pretrained/ppo_residual/model.zip"):
+        assert required in names, required
+    assert not any(n.startswith(("agents/", "configs/", "tests/")) for n in names)  # no generic top-level names
+    top = {n.split("/", 1)[0] for n in names}
+    assert top == {"pdr_gym", next(t for t in top if t.endswith(".dist-info"))}
+    meta = next(n for n in names if n.endswith(".dist-info/entry_points.txt"))
+    entry_points = zipfile.ZipFile(wheel).read(meta).decode()
+    for script in SCRIPTS:
+        assert f"{script} = pdr_gym.agents." in entry_points
+    assert any(n.endswith(".dist-info/licenses/LICENSE") for n in names)
+
+
+def test_every_console_script_runs_on_its_defaults_from_an_empty_folder(installed: dict[str, str], tmp_path: Path) -> None:
+    env = installed
+    work = tmp_path / "empty"
+    work.mkdir()
+    _run(["pdr-eval", "--no-progress"], work, env)
+    assert (work / "results" / "eval" / "metrics.json").is_file()
+
+    _run(["pdr-train", "--algo", "ppo", "-n", "2000", "--verbose", "0"], work, env)
+    run = work / "logs" / "ppo" / "PDR-Track-v0_1"
+    assert (run / "best_model.zip").is_file() and (run / "PDR-Track-v0.zip").is_file()
+
+    _run(["pdr-eval", "--model", str(run / "best_model.zip"), "--no-plots", "--no-progress", "-o", "eval_agent"], work, env)
+    _run(["pdr-results", "logs", "--n-trajectories", "2", "--bootstrap-reps", "50", "-o", "res"], work, env)
+    assert (work / "res" / "results.json").is_file()
+
+    _run(["pdr-robustness", "--controllers", "fuzzy", "--trajectory", "paper", "--no-plots", "--no-progress",
+          "-o", "rob"], work, env)
+    assert (work / "rob" / "leaderboard.json").is_file()
+
+    _run(["pdr-tune", "--algo", "ppo", "-n", "2000", "--n-trials", "1", "--eval-episodes", "2", "-f", "tune"], work, env)
+    _run(["pdr-sweep", "--algo", "ppo", "--seeds", "0", "-n", "2000", "-f", "sweep", "--n-trajectories", "2"], work, env)
+    assert sorted(p.name for p in work.iterdir()) == ["eval_agent", "logs", "res", "results", "rob", "sweep", "tune"]
+
+    for script in SCRIPTS:  # each one's --help works too (argparse, entry point)
+        assert "usage" in _run([script, "--help"], work, env).stdout
