@@ -10,7 +10,8 @@ PDR-Track-v0:
   env_kwargs:
     trajectory: random
   n_envs: 16                # 16 robots in one compiled call: cheap, decorrelated rollouts
-  n_timesteps: !!float 5e6  # ~8 min; a 1M-step run already went from -22.4 (baseline) to -3.1 on the held-out set
+  n_timesteps: !!float 2e6  # ~3.5 min on a quiet core; the validation RMSE is flat after ~1M steps
+                            # (a 5M-step run: 0.196 mm at 1M, 0.199 mm at 2.8M), so 5M bought nothing
   policy: MlpPolicy
   # observations are already O(1), but the error block (e / 5 mm) and forces vary
   # with the trajectory: running normalisation helps; rewards (~ -0.05 per step)

@@ -10,7 +10,8 @@ PDR-Track-v0:
     trajectory: random
   n_envs: 4                 # 4 transitions per gradient step: more data diversity per update at
                             # the same wall-clock cost (env steps are ~free), 4x the steps/min of n_envs 1
-  n_timesteps: !!float 1e6  # 250k gradient steps, ~22 min at ~46k timesteps/min
+  n_timesteps: !!float 3e5  # 75k gradient steps, ~6.5 min at ~46k timesteps/min; the off-policy agents'
+                            # validation RMSE flattens within ~100k steps (TD3: 0.26 mm at 50k, 0.27 at 250k)
   policy: MlpPolicy
   normalize: false          # observations are already O(1); running statistics would also change the
                             # meaning of the transitions stored in the replay buffer as they drift

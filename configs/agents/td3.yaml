@@ -9,7 +9,8 @@ PDR-Track-v0:
   env_kwargs:
     trajectory: random
   n_envs: 4                   # 4 transitions per gradient step (env steps are ~free)
-  n_timesteps: !!float 1.5e6  # ~375k gradient steps, ~20 min at ~77k timesteps/min
+  n_timesteps: !!float 3e5    # 75k gradient steps, ~4 min at ~77k timesteps/min; the validation RMSE is flat
+                              # after ~50k steps (a 1.5M-step run: 0.257 mm at 50k, 0.266 mm at 250k)
   policy: MlpPolicy
   normalize: false            # observations already O(1)
   buffer_size: 300000
