@@ -1,17 +1,16 @@
-"""Tests of ``pdr-tune`` (pdr_gym.agents.tune) and ``pdr-sweep`` (pdr_gym.agents.sweep).
+"""Tests of ``pdr-tune`` (pdr_gym.agents.tune); ``pdr-sweep``'s are in test_sweep.py.
 
 Every trial is a tiny PPO (2 robots, 8-unit layers, 256 timesteps) on 100-step
 episodes (``n_via_points: 1``) evaluated on 1 validation trajectory, so a trial
 takes about half a second; the time goes to starting worker processes.
 
 * two worker processes on one SQLite study, and on one PostgreSQL database (a
-  throw-away server started here if the PostgreSQL binaries are installed,
-  skipped otherwise) run the requested trials with distinct numbers, and the
+  throw-away server, the ``postgres_url`` fixture of conftest.py, skipped if
+  the PostgreSQL binaries are not installed) run the requested trials with distinct numbers, and the
   exported best hyperparameters train with ``pdr-train``;
 * a bad or unreachable storage is an error (exit 2) within seconds;
 * Ctrl-C (in-process, and a real SIGINT) and a killed worker leave FAIL trials,
-  never RUNNING ones, and the study resumes;
-* ``pdr-sweep`` trains seeds in parallel processes and reports a failed one.
+  never RUNNING ones, and the study resumes.
 
 ``--n-trials`` counts the trials of each process (Optuna's and the zoo's meaning):
 two workers with ``--n-trials 2`` run 4 trials. ``--max-total-trials`` caps the study.
@@ -20,17 +19,11 @@ two workers with ``--n-trials 2`` run 4 trials. ``--max-total-trials`` caps the 
 from __future__ import annotations
 
 import collections
-import glob
-import importlib.util
-import json
 import os
-import pwd
-import shutil
 import signal
 import socket
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -41,7 +34,6 @@ from optuna.trial import TrialState
 
 import pdr_gym.agents.tune as tune
 from pdr_gym.agents.common import ALGOS
-from pdr_gym.agents.sweep import main as sweep_main
 from pdr_gym.agents.train import main as train_main
 
 ENV = "PDR-Track-v0"
@@ -157,64 +149,6 @@ def test_two_sqlite_workers_share_one_study(tmp_path, files):
     assert (out / "param_importances.png").stat().st_size > 1000
     rows = (out / "trials.csv").read_text().splitlines()
     assert len(rows) == 5 and rows[0].startswith("number,state,rmse_mm")
-
-
-def _postgres_bin() -> Path | None:
-    found = sorted(glob.glob("/usr/lib/postgresql/*/bin/initdb"), key=lambda p: int(Path(p).parts[-3]))
-    if found:
-        return Path(found[-1]).parent
-    initdb = shutil.which("initdb")
-    return Path(initdb).parent if initdb and shutil.which("pg_ctl") else None
-
-
-@pytest.fixture
-def postgres_url():
-    """A throw-away PostgreSQL server on 127.0.0.1 (a free port), with a password; stopped afterwards."""
-    bindir = _postgres_bin()
-    if bindir is None:
-        pytest.skip("PostgreSQL server binaries not installed (initdb/pg_ctl; Debian: apt-get install postgresql)")
-    if importlib.util.find_spec("psycopg") is None and importlib.util.find_spec("psycopg2") is None:
-        pytest.skip("no PostgreSQL driver for SQLAlchemy (pip install 'psycopg[binary]')")
-    as_user: list[str] = []
-    folder = Path(tempfile.mkdtemp(prefix="pdr-pg-"))
-    if os.geteuid() == 0:  # initdb refuses to run as root: run the server as the postgres user
-        try:
-            pg = pwd.getpwnam("postgres")
-        except KeyError:
-            pytest.skip("running as root and there is no 'postgres' user to run the server as")
-        if shutil.which("runuser") is None:
-            pytest.skip("running as root and runuser is missing")
-        os.chown(folder, pg.pw_uid, pg.pw_gid)
-        as_user = ["runuser", "-u", "postgres", "--"]
-    (folder / "pw").write_text("s3cret\n")
-    if as_user:
-        os.chown(folder / "pw", pg.pw_uid, pg.pw_gid)
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    data = folder / "data"
-
-    def run(*cmd: str) -> None:
-        subprocess.run([*as_user, *cmd], check=True, capture_output=True, text=True, timeout=120, cwd=folder)
-
-    started = False
-    try:
-        run(str(bindir / "initdb"), "-D", str(data), "-U", "pdr", f"--pwfile={folder / 'pw'}",
-            "--auth=scram-sha-256", "--no-sync", "-E", "UTF8")
-        run(str(bindir / "pg_ctl"), "-D", str(data), "-l", str(folder / "server.log"), "-w", "-t", "60", "-o",
-            f"-c listen_addresses=127.0.0.1 -p {port} -k {folder} -c fsync=off -c synchronous_commit=off", "start")
-        started = True
-        subprocess.run([str(bindir / "createdb"), "-h", "127.0.0.1", "-p", str(port), "-U", "pdr", "optuna"],
-                       check=True, capture_output=True, text=True, timeout=60, env={**os.environ, "PGPASSWORD": "s3cret"})
-        yield f"postgresql://pdr:s3cret@127.0.0.1:{port}/optuna"
-    except subprocess.CalledProcessError as exc:
-        log = (folder / "server.log").read_text() if (folder / "server.log").is_file() else ""
-        pytest.fail(f"could not start PostgreSQL: {exc.cmd}: {exc.stderr}\n{log}")
-    finally:
-        if started:
-            subprocess.run([*as_user, str(bindir / "pg_ctl"), "-D", str(data), "-m", "immediate", "-w", "stop"],
-                           capture_output=True, timeout=60)
-        shutil.rmtree(folder, ignore_errors=True)
 
 
 def test_two_workers_share_a_postgresql_study(tmp_path, files, postgres_url):
@@ -348,58 +282,3 @@ def test_search_space_mistakes_are_config_errors(tmp_path, files, capsys):
         err = capsys.readouterr().err
         assert err.startswith("pdr-tune: error: ") and "search space" in err and word in err, err
     assert not (tmp_path / "logs" / "ppo_x.db").exists()  # checked before any storage is touched
-
-
-# --------------------------------------------------------------------------- pdr-sweep
-def test_sweep_trains_seeds_in_parallel_and_reports_a_failed_seed(tmp_path, files, monkeypatch):
-    import pdr_gym.agents.sweep as sweep
-
-    command = sweep._Seeds.command
-
-    def broken_seed_1(self, seed):  # seed 1 gets an unknown env option: pdr-train exits 2
-        return command(self, seed) + (["--env-kwargs", "not_an_option:1"] if seed == 1 else [])
-
-    monkeypatch.setattr(sweep._Seeds, "command", broken_seed_1)
-    log, out = tmp_path / "logs", tmp_path / "sweep"
-    rc = sweep_main(["--algo", "ppo", "--seeds", "0", "1", "2", "--workers", "2", "-f", str(log), "-o", str(out),
-                     "--n-trajectories", "2", "-conf", str(files[0]), "-n", "256", "--env-kwargs", "n_via_points:1",
-                     "--eval-freq", "128", "--eval-episodes", "1", "--verbose", "0"])
-    assert rc == 1
-    data = json.loads((out / "sweep.json").read_text())
-    runs = {r["seed"]: r for r in data["runs"]}
-    assert runs[1]["status"] == "failed" and runs[1]["returncode"] == 2 and "not_an_option" in runs[1]["error"]
-    for s in (0, 2):
-        r = runs[s]
-        assert r["status"] == "done" and r["model"].endswith("best_model.zip"), r
-        assert yaml.safe_load((Path(r["run_dir"]) / "config.yml").read_text())["seed"] == s
-        assert len(r["paper_rmse"]) == 3 and len(r["random_rmse"]) == 3 and 0 < min(r["random_rmse"]) < 0.01
-    summary = data["summary"]
-    assert summary["seeds_done"] == [0, 2] and summary["seeds_not_done"] == {"1": "failed"}
-    assert summary["random_rmse_mean"] == pytest.approx((sum(runs[0]["random_rmse"]) + sum(runs[2]["random_rmse"])) / 6)
-    table = (out / "sweep.md").read_text()
-    assert "FAILED (exit 2)" in table and "mean +- std (2 of 3 seeds)" in table and "fuzzy alone" in table
-    assert len(list((log / "ppo").iterdir())) == 2  # the failed seed left no run folder behind
-
-
-def test_sweep_ctrl_c_stops_the_trainings_and_reports_them(tmp_path, files):
-    log, out = tmp_path / "logs", tmp_path / "sweep"
-    sweep = subprocess.Popen(
-        [sys.executable, "-m", "pdr_gym.agents.sweep", "--algo", "ppo", "--seeds", "0", "1", "--workers", "1", "-f", str(log),
-         "-o", str(out), "--n-trajectories", "1", "-conf", str(files[0]), "-n", "10000000",
-         "--env-kwargs", "n_via_points:1", "--eval-freq", "64", "--eval-episodes", "1"],
-        cwd=tmp_path, env=CHILD_ENV, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    _STARTED.append(sweep)
-    evaluations = log / "ppo" / f"{ENV}_1" / "evaluations.npz"
-    t0 = time.perf_counter()
-    while not evaluations.is_file():  # seed 0 is inside learn()
-        assert sweep.poll() is None and time.perf_counter() - t0 < 90, sweep.communicate()[0]
-        time.sleep(0.3)
-    sweep.send_signal(signal.SIGINT)
-    text, _ = sweep.communicate(timeout=60)
-    assert sweep.returncode == 130, text
-    runs = {r["seed"]: r for r in json.loads((out / "sweep.json").read_text())["runs"]}
-    assert runs[0]["status"] == "interrupted" and runs[0]["returncode"] == 130
-    assert (Path(runs[0]["run_dir"]) / f"{ENV}.zip").is_file()  # pdr-train saved its model on the SIGINT
-    assert runs[1]["status"] == "not started" and not (log / "ppo" / f"{ENV}_2").exists()
-    table = (out / "sweep.md").read_text()
-    assert "INTERRUPTED (exit 130)" in table and "NOT STARTED" in table
