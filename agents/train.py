@@ -481,7 +481,7 @@ def train(args: argparse.Namespace, argv: list[str]) -> int:
     files = ", ".join(str(p) for p in written)
     if interrupted:
         print(f"\nInterrupted at {model.num_timesteps} timesteps: saved {files}. "
-              f"Continue with: pdr-train --resume {run_dir}", file=sys.stderr)
+              f"Continue with: pdr-train --resume {run_dir.resolve()}", file=sys.stderr)
         return 130
     log(f"Trained {steps_done} timesteps in {elapsed:.1f} s ({60 * steps_done / max(elapsed, 1e-9):.0f} timesteps/min), "
         f"now at {model.num_timesteps}; saved {files}")
