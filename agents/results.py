@@ -63,6 +63,7 @@ import yaml
 
 from pdr_gym.agents import stats
 from pdr_gym.agents.callbacks import load_evaluations
+from pdr_gym.agents.cli import add_output, run_cli
 from pdr_gym.agents.evaluation import load_agent, run_episodes
 from pdr_gym.agents.train import EVAL_SEED
 from pdr_gym.envs import ENV_ID
@@ -515,9 +516,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--bootstrap-reps", type=int, default=stats.DEFAULT_REPS,
                     help="bootstrap replicates of the confidence intervals (default: %(default)s)")
     ap.add_argument("--bootstrap-seed", type=int, default=0, help="seed of the bootstrap (default: %(default)s)")
-    ap.add_argument("-o", "--output-dir", default=None,
-                    help="where results.json, results.md and the figures go (default: results/agents; with --from, "
-                         "only results.md is rewritten, and only if given)")
+    add_output(ap, None, "where results.json, results.md and the figures go",
+               "results/agents; with --from, only results.md is rewritten, and only if given")
     ap.add_argument("--readme", "--update-readme", dest="readme", default=None, metavar="FILE",
                     help=f"rewrite the block between {README_BEGIN} and {README_END} in FILE with the tables")
     ap.add_argument("--from", dest="from_json", default=None, metavar="RESULTS_JSON",
@@ -526,6 +526,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    return run_cli(_main, argv, "pdr-results")
+
+
+def _main(argv: list[str] | None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     ap = build_parser()
     args = ap.parse_args(argv)
@@ -537,13 +541,9 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--n-trajectories must be >= 1")
     if args.bootstrap_reps < 1:
         ap.error("--bootstrap-reps must be >= 1")
-    try:
-        if args.from_json is not None:
-            return _regenerate(args)
-        return _run(args, argv)
-    except PDRError as exc:
-        print(f"pdr-results: error: {exc}", file=sys.stderr)
-        return 2
+    if args.from_json is not None:
+        return _regenerate(args)
+    return _run(args, argv)
 
 
 def _regenerate(args: argparse.Namespace) -> int:

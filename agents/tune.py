@@ -49,22 +49,26 @@ Examples::
     pdr-train --algo ppo -conf logs/ppo_pdr_ppo/best_hyperparams.yml -n 2000000       # train the best
 
 Exit status: 0 done, 130 interrupted, 2 bad arguments, configuration or storage.
+
+Modules: this one holds the command line, the settings of a study and the objective
+(:func:`run_trial` trains through :class:`pdr_gym.agents.experiment.Experiment`, as
+``pdr-train`` does; :func:`validation_rmse` scores it); :mod:`~pdr_gym.agents.tune_space`
+the search space, :mod:`~pdr_gym.agents.storage` the study's database,
+:mod:`~pdr_gym.agents.tune_report` the exported files.
 """
 
 from __future__ import annotations
 
+
 import argparse
 import copy
-import csv
 import json
 import logging
 import os
-import re
 import signal
 import socket
 import sys
 import threading
-import time
 import warnings
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -73,285 +77,56 @@ from typing import Any
 import numpy as np
 import optuna
 import torch as th
-import yaml
 from optuna.trial import FrozenTrial, TrialState
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.utils import set_random_seed
-from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
-from pdr_gym.agents.common import (
-    ALGOS,
-    StoreEnvKwargs,
-    OFF_POLICY,
-    ZOO_KEYS,
-    algo_param_names,
-    load_hyperparams,
-    make_vec_env,
-    python_expr,
-    resolve_hyperparams,
-    to_yaml_safe,
+from pdr_gym.agents.cli import (
+    add_algo,
+    add_conf_file,
+    add_device,
+    add_env,
+    add_env_kwargs,
+    add_eval_episodes,
+    add_log_folder,
+    add_n_envs,
+    add_n_timesteps,
+    add_num_threads,
+    add_seed,
+    add_storage,
+    add_verbose,
+    run_cli,
 )
+from pdr_gym.agents.common import OFF_POLICY, load_hyperparams, resolve_hyperparams, to_yaml_safe
 from pdr_gym.agents.evaluation import run_episodes
-from pdr_gym.agents.residual import zero_init_residual
-from pdr_gym.config import check_keys, load_yaml, configs_dir
+from pdr_gym.agents.experiment import Experiment
+from pdr_gym.agents.storage import CONNECT_TIMEOUT, StorageError, open_storage, shown_url
+from pdr_gym.agents.tune_report import BEST_FILE, SETTINGS_ATTR, export_best, export_plots, report_dir
+from pdr_gym.agents.tune_space import build_section, load_search_space, sample
+from pdr_gym.config import check_keys, configs_dir
 from pdr_gym.envs import ENV_ID
 from pdr_gym.envs.config import EnvConfig
 from pdr_gym.envs.core import validation_seeds
-from pdr_gym.errors import ConfigError, PDRError
+from pdr_gym.errors import ConfigError
 from pdr_gym.pretrained import ResidualPolicy
 
 __all__ = ["main", "build_parser", "open_storage", "load_search_space", "build_section", "StorageError",
-           "FAILED_EPISODE_RMSE", "CONNECT_TIMEOUT"]
+           "FAILED_EPISODE_RMSE", "CONNECT_TIMEOUT", "BEST_FILE", "sample", "shown_url", "export_best",
+           "export_plots", "report_dir", "validation_rmse", "run_trial"]
 
 #: A validation episode that ends early (joint limit, singularity, divergence) counts at least this RMSE (m):
 #: ten times the fuzzy baseline's, so a policy cannot look good by failing before its errors add up.
 FAILED_EPISODE_RMSE = 0.01
-#: Seconds to wait for a database server before giving up (PostgreSQL, MySQL).
-CONNECT_TIMEOUT = 5
 #: Exceptions of one trial that fail that trial only (bad combination of values, diverged training);
 #: anything else (a bug) stops the study.
 TRIAL_ERRORS = (ValueError, AssertionError, RuntimeError, ArithmeticError)
-#: What the exported file and the plots are called, in ``<log-folder>/<algo>_<study>/``.
-BEST_FILE = "best_hyperparams.yml"
-
-_SPEC_KEYS = {"float": ("type", "low", "high", "log", "step", "schedule"),
-              "int": ("type", "low", "high", "log", "step"),
-              "categorical": ("type", "choices")}
-_ACTIVATIONS = {"tanh": "Tanh", "relu": "ReLU", "elu": "ELU", "leaky_relu": "LeakyReLU"}
-_SETTINGS_ATTR = "pdr_tune"  # study user attribute: what every worker of the study must agree on
-
-
-class StorageError(PDRError):
-    """The ``--storage`` URL is not usable: malformed, unknown dialect, missing driver, unreachable server."""
-
-
-# --------------------------------------------------------------------------- storage
-def _pick_postgres_driver(url: Any) -> Any:
-    """``postgresql://`` without a driver: the one that is installed (SQLAlchemy 2.1 defaults to psycopg 3)."""
-    import importlib.util
-
-    if url.drivername != "postgresql":
-        return url
-    for module, driver in (("psycopg", "postgresql+psycopg"), ("psycopg2", "postgresql+psycopg2")):
-        if importlib.util.find_spec(module) is not None:
-            return url.set(drivername=driver)
-    return url
-
-
-def open_storage(url: str, heartbeat: int | None = 60) -> optuna.storages.RDBStorage:
-    """An Optuna RDB storage for ``url``, connected and checked, or :class:`StorageError` at once.
-
-    ``heartbeat`` (s): running trials send a heartbeat; one silent for ``2 x heartbeat`` s is
-    marked FAIL (its worker died). ``None`` disables it.
-    """
-    from sqlalchemy import exc as sa_exc
-    from sqlalchemy.engine import make_url
-
-    try:
-        parsed = make_url(url)
-    except (sa_exc.ArgumentError, ValueError) as exc:
-        raise StorageError(f"storage {url!r} is not a database URL ({exc}); expected e.g. sqlite:///study.db "
-                           f"or postgresql://user:password@host:5432/dbname") from None
-    shown = parsed.render_as_string(hide_password=True)
-    parsed = _pick_postgres_driver(parsed)
-    backend = parsed.get_backend_name()
-    connect_args: dict[str, Any] = {}
-    if backend == "sqlite":
-        connect_args["timeout"] = 60  # wait for another worker's write lock instead of "database is locked"
-        db = parsed.database
-        if db and db != ":memory:" and not Path(db).parent.is_dir():
-            raise StorageError(f"storage {shown}: folder {str(Path(db).parent)!r} of the SQLite file does not exist")
-    elif backend in ("postgresql", "mysql", "mariadb") and "connect_timeout" not in parsed.query:
-        connect_args["connect_timeout"] = CONNECT_TIMEOUT
-    kwargs: dict[str, Any] = {"engine_kwargs": {"connect_args": connect_args}}
-    if heartbeat:
-        kwargs.update(heartbeat_interval=int(heartbeat), grace_period=2 * int(heartbeat))
-    try:
-        for attempt in range(5):
-            try:
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)  # heartbeat_interval
-                    return optuna.storages.RDBStorage(parsed.render_as_string(hide_password=False), **kwargs)
-            except sa_exc.DBAPIError as exc:
-                # workers that start together on an empty database race to create Optuna's tables and
-                # to insert its schema version: the loser finds them there on the next try
-                if attempt == 4 or not (isinstance(exc, sa_exc.IntegrityError) or "already exists" in str(exc)):
-                    raise
-                time.sleep(0.5 + attempt)
-        raise AssertionError("not reached")
-    except sa_exc.NoSuchModuleError:
-        raise StorageError(f"storage {shown}: unknown database dialect or driver {parsed.drivername!r} "
-                           f"(sqlite, postgresql, mysql, ... are SQLAlchemy's)") from None
-    except ImportError as exc:
-        missing = getattr(exc.__cause__, "name", None) or exc
-        hint = " (pip install 'psycopg[binary]')" if backend == "postgresql" else ""
-        raise StorageError(f"storage {shown}: the database driver is not installed: {missing}{hint}") from None
-    except sa_exc.OperationalError as exc:
-        detail = str(exc.orig).strip().splitlines()[0] if exc.orig is not None else str(exc)
-        raise StorageError(f"storage {shown}: cannot connect to the database: {detail}") from None
-    except sa_exc.DBAPIError as exc:
-        detail = str(exc.orig).strip().splitlines()[0] if exc.orig is not None else str(exc)
-        raise StorageError(f"storage {shown}: the database refused Optuna's tables: {type(exc).__name__}: {detail}") from None
-    except (sa_exc.SQLAlchemyError, RuntimeError, ValueError) as exc:  # e.g. another Optuna's schema version
-        raise StorageError(f"storage {shown}: {type(exc).__name__}: {str(exc).splitlines()[0]}") from None
+_SETTINGS_ATTR = SETTINGS_ATTR  # study user attribute: what every worker of the study must agree on
 
 
 def default_storage(log_folder: str | os.PathLike[str], algo: str, study_name: str) -> str:
+    """The default study: the SQLite file ``<log-folder>/<algo>_<study>.db``."""
     path = Path(log_folder).resolve() / f"{algo}_{study_name}.db"
     path.parent.mkdir(parents=True, exist_ok=True)
     return f"sqlite:///{path}"
-
-
-def shown_url(url: str) -> str:
-    """``url`` with the password masked (for messages and files)."""
-    try:
-        from sqlalchemy.engine import make_url
-
-        return make_url(url).render_as_string(hide_password=True)
-    except Exception:  # noqa: BLE001 - only for display
-        return re.sub(r"://([^:/@]*):[^@]*@", r"://\1:***@", url)
-
-
-# --------------------------------------------------------------------------- search space
-def load_search_space(path: str | os.PathLike[str], algo: str) -> dict[str, dict[str, Any]]:
-    """The ``algo`` section of a search-space file (format: ``configs/tune/ppo.yaml``), checked."""
-    data = load_yaml(path)
-    where = f"search space {str(path)!r}"
-    if algo not in data:
-        raise ConfigError(f"{where} has no section {algo!r} (its top-level keys are: {', '.join(map(str, data)) or 'none'})")
-    space = data[algo] or {}
-    if not isinstance(space, Mapping) or not space:
-        raise ConfigError(f"{where} [{algo}]: must be a non-empty mapping of parameter -> spec")
-    allowed_plain = (*(k for k in algo_param_names(algo) if k != "policy_kwargs"),
-                     *(k for k in ZOO_KEYS if k not in ("n_timesteps", "env_kwargs", "policy")))
-    out: dict[str, dict[str, Any]] = {}
-    for name, spec in space.items():
-        name = str(name)
-        here = f"{where} [{algo}] {name}"
-        if name.startswith("env_kwargs."):
-            check_keys([name[len("env_kwargs."):]], EnvConfig.field_names(), here)
-        elif name.startswith("policy_kwargs."):
-            if not name[len("policy_kwargs."):].isidentifier():
-                raise ConfigError(f"{here}: policy_kwargs.<name> needs a keyword argument name")
-        else:
-            check_keys([name], allowed_plain, f"{where} [{algo}] (or use policy_kwargs.<name> / env_kwargs.<name>)")
-        if not isinstance(spec, Mapping) or spec.get("type") not in _SPEC_KEYS:
-            raise ConfigError(f"{here}: expected a mapping with type float, int or categorical, got {spec!r}")
-        kind = spec["type"]
-        check_keys(spec.keys(), _SPEC_KEYS[kind], here)
-        spec = dict(spec)
-        if kind == "categorical":
-            choices = spec.get("choices")
-            if not isinstance(choices, list) or not choices:
-                raise ConfigError(f"{here}: categorical needs a non-empty list of choices, got {choices!r}")
-            bad = [c for c in choices if c is not None and not isinstance(c, (bool, int, float, str))]
-            if bad:
-                raise ConfigError(f"{here}: choices must be numbers, strings, booleans or null, got {bad!r} "
-                                  f"(write a net_arch as \"64-64\")")
-        else:
-            for key in ("low", "high"):
-                if not isinstance(spec.get(key), (int, float)) or isinstance(spec.get(key), bool):
-                    raise ConfigError(f"{here}: {kind} needs numbers low and high, got {key}={spec.get(key)!r}")
-            if kind == "int" and not all(float(spec[k]).is_integer() for k in ("low", "high")):
-                raise ConfigError(f"{here}: int needs integer low and high, got {spec['low']!r}, {spec['high']!r}")
-            if not spec["low"] <= spec["high"] or (spec.get("log") and spec["low"] <= 0):
-                raise ConfigError(f"{here}: need low <= high (and low > 0 with log: true), got {spec['low']!r}, {spec['high']!r}")
-            if spec.get("log") and spec.get("step") is not None:
-                raise ConfigError(f"{here}: log: true and step cannot be combined")
-            if spec.get("schedule") not in (None, "linear"):
-                raise ConfigError(f"{here}: schedule must be linear, got {spec['schedule']!r}")
-        out[name] = spec
-    return out
-
-
-def sample(trial: optuna.Trial, space: Mapping[str, Mapping[str, Any]], fixed_env_kwargs: Mapping[str, Any]) -> dict[str, Any]:
-    """Draw every parameter of ``space`` (env kwargs fixed on the command line excepted)."""
-    params: dict[str, Any] = {}
-    for name, spec in space.items():
-        if name.startswith("env_kwargs.") and name[len("env_kwargs."):] in fixed_env_kwargs:
-            continue
-        kind = spec["type"]
-        if kind == "categorical":
-            params[name] = trial.suggest_categorical(name, spec["choices"])
-        elif kind == "float":
-            params[name] = trial.suggest_float(name, float(spec["low"]), float(spec["high"]),
-                                               log=bool(spec.get("log", False)), step=spec.get("step"))
-        else:
-            params[name] = trial.suggest_int(name, int(spec["low"]), int(spec["high"]),
-                                             log=bool(spec.get("log", False)), step=int(spec.get("step") or 1))
-    return params
-
-
-def _policy_value(key: str, value: Any) -> Any:
-    """A sampled policy kwarg as SB3 takes it: ``net_arch`` "64-64" -> [64, 64], activations by name."""
-    if key == "net_arch" and isinstance(value, str):
-        try:
-            return [int(x) for x in value.replace("x", "-").split("-") if x.strip()]
-        except ValueError:
-            raise ConfigError(f"policy_kwargs.net_arch: {value!r} is not layer sizes like \"64-64\"") from None
-    if key == "activation_fn" and isinstance(value, str):
-        name = _ACTIVATIONS.get(value.lower(), value)
-        if not isinstance(getattr(th.nn, name, None), type):
-            raise ConfigError(f"policy_kwargs.activation_fn: unknown activation {value!r} (one of {sorted(_ACTIVATIONS)})")
-        return getattr(th.nn, name)
-    return value
-
-
-def _expr(value: Any) -> str:
-    """A policy_kwargs value back as the zoo's expression text (``dict(net_arch=[64, 64], activation_fn=nn.Tanh)``)."""
-    if isinstance(value, type):
-        if issubclass(value, th.nn.Module) and getattr(th.nn, value.__name__, None) is value:
-            return f"nn.{value.__name__}"
-        if getattr(th.optim, value.__name__, None) is value:
-            return f"th.optim.{value.__name__}"
-        raise ConfigError(f"policy_kwargs: cannot write {value!r} to a hyperparameter file")
-    if isinstance(value, Mapping):
-        if all(isinstance(k, str) and k.isidentifier() for k in value):
-            return "dict(" + ", ".join(f"{k}={_expr(v)}" for k, v in value.items()) + ")"
-        return "{" + ", ".join(f"{k!r}: {_expr(v)}" for k, v in value.items()) + "}"
-    if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(_expr(v) for v in value) + "]"
-    if isinstance(value, np.generic):
-        value = value.item()
-    return repr(value)
-
-
-def build_section(base: Mapping[str, Any], params: Mapping[str, Any], space: Mapping[str, Mapping[str, Any]],
-                  algo: str, n_timesteps: int, cli_env_kwargs: Mapping[str, Any], where: str) -> dict[str, Any]:
-    """The zoo hyperparameter section of one trial: ``base`` with the drawn ``params`` put in.
-
-    ``cli_env_kwargs`` (``--env-kwargs``) go over the base file's ``env_kwargs``, as in
-    ``pdr-train``. PPO's ``batch_size`` is clipped to ``n_steps * n_envs``, the
-    off-policy one to ``buffer_size``. The same function makes the exported file, so
-    it holds exactly what the trial trained with.
-    """
-    section = copy.deepcopy(dict(base))
-    section["n_timesteps"] = int(n_timesteps)
-    env_kwargs = {**dict(section.get("env_kwargs") or {}), **dict(cli_env_kwargs)}
-    policy_kwargs = python_expr(section.get("policy_kwargs"), "policy_kwargs", where)
-    policy_kwargs = dict(policy_kwargs or {})
-    touched_policy = False
-    for name, value in params.items():
-        spec = space.get(name, {})
-        if name.startswith("env_kwargs."):
-            env_kwargs[name[len("env_kwargs."):]] = value
-        elif name.startswith("policy_kwargs."):
-            key = name[len("policy_kwargs."):]
-            policy_kwargs[key] = _policy_value(key, value)
-            touched_policy = True
-        elif spec.get("schedule") == "linear":
-            section[name] = f"lin_{float(value)!r}"
-        else:
-            section[name] = value
-    if touched_policy or "policy_kwargs" in section:
-        section["policy_kwargs"] = _expr(policy_kwargs)
-    section["env_kwargs"] = env_kwargs
-    n_envs = int(section.get("n_envs", 1))
-    if algo == "ppo" and "batch_size" in section:
-        section["batch_size"] = min(int(section["batch_size"]), int(section.get("n_steps", 2048)) * n_envs)
-    if algo in OFF_POLICY and "batch_size" in section and "buffer_size" in section:
-        section["batch_size"] = min(int(section["batch_size"]), int(section["buffer_size"]))
-    return to_yaml_safe(section)
 
 
 # --------------------------------------------------------------------------- one trial
@@ -406,22 +181,19 @@ class _TrialEvalCallback(BaseCallback):
 
 def run_trial(trial: optuna.Trial, section: Mapping[str, Any], settings: Mapping[str, Any], seed: int,
               device: str, verbose: int, stop: threading.Event) -> float:
-    """Train with ``section`` (zoo format), report intermediate RMSEs, return the final validation RMSE (m)."""
-    algo, env_id = settings["algo"], settings["env"]
+    """Train with ``section`` (zoo format), report intermediate RMSEs, return the final validation RMSE (m).
+
+    The training is :class:`~pdr_gym.agents.experiment.Experiment`'s, as ``pdr-train``'s: the
+    same hyperparameter resolution, environments, normalisation and zero residual output;
+    no run folder, and a ``KeyboardInterrupt`` goes to Optuna (the trial is FAIL).
+    """
     n_timesteps, n_evaluations, n_episodes = settings["n_timesteps"], settings["n_evaluations"], settings["eval_episodes"]
-    where = f"trial {trial.number}"
-    algo_kwargs, norm_kwargs = resolve_hyperparams(section, algo, where)
-    env_kwargs = dict(section["env_kwargs"])
-    set_random_seed(seed)
-    venv = VecMonitor(make_vec_env(env_id, int(section.get("n_envs", 1)), seed, env_kwargs))
-    if norm_kwargs is not None:
-        venv = VecNormalize(venv, **norm_kwargs)
+    exp = Experiment(settings["algo"], settings["env"], seed=seed, device=device, verbose=max(verbose - 1, 0))
+    exp.configure(section, f"trial {trial.number}")
+    env_kwargs = exp.env_kwargs
+    exp.make_env()
     try:
-        try:
-            model = ALGOS[algo](env=venv, seed=seed, verbose=max(verbose - 1, 0), device=device, **algo_kwargs)
-        except (TypeError, KeyError) as exc:
-            raise ConfigError(f"{where}: {algo} rejected the hyperparameters: {type(exc).__name__}: {exc}") from exc
-        zero_init_residual(model)
+        model = exp.setup()
         history: list[float] = []
         steps: list[int] = []
 
@@ -439,9 +211,8 @@ def run_trial(trial: optuna.Trial, section: Mapping[str, Any], settings: Mapping
 
         at = [max(1, round(k * n_timesteps / n_evaluations)) for k in range(1, n_evaluations)]
         callback = _TrialEvalCallback(trial, evaluate, at, stop)
-        t0 = time.perf_counter()
-        model.learn(n_timesteps, callback=callback)
-        trial.set_user_attr("train_time_s", round(time.perf_counter() - t0, 2))
+        exp.learn(n_timesteps, callback, interruptible=False)
+        trial.set_user_attr("train_time_s", round(exp.train_seconds, 2))
         if callback.pruned_at is not None:
             raise optuna.TrialPruned(f"validation RMSE {history[-1] * 1e3:.4f} mm at evaluation "
                                      f"{callback.pruned_at}/{n_evaluations} ({model.num_timesteps} timesteps)")
@@ -449,89 +220,7 @@ def run_trial(trial: optuna.Trial, section: Mapping[str, Any], settings: Mapping
         trial.report(value, n_evaluations)
         return value
     finally:
-        venv.close()
-
-
-# --------------------------------------------------------------------------- results
-def report_dir(log_folder: str | os.PathLike[str], algo: str, study_name: str) -> Path:
-    return Path(log_folder) / f"{algo}_{study_name}"
-
-
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)  # several workers may share the folder: readers never see half a file
-
-
-def export_best(study: optuna.Study, out: Path, storage_shown: str) -> Path | None:
-    """Write ``best_hyperparams.yml`` (zoo format) and ``trials.csv``; the YAML's path, or None if nothing completed."""
-    settings = study.user_attrs.get(_SETTINGS_ATTR)
-    out.mkdir(parents=True, exist_ok=True)
-    trials = study.get_trials(deepcopy=False)
-    names = sorted({p for t in trials for p in t.params})
-    lines = [["number", "state", "rmse_mm", *names, "worker", "datetime_start", "duration_s"]]
-    for t in trials:
-        duration = (t.datetime_complete - t.datetime_start).total_seconds() if t.datetime_complete and t.datetime_start else ""
-        lines.append([t.number, t.state.name, "" if t.value is None else f"{t.value * 1e3:.6f}",
-                      *(t.params.get(n, "") for n in names), t.user_attrs.get("worker", ""),
-                      t.datetime_start.isoformat(timespec="seconds") if t.datetime_start else "", duration])
-    import io
-
-    buf = io.StringIO()
-    csv.writer(buf).writerows(lines)
-    _atomic_write(out / "trials.csv", buf.getvalue())
-    complete = [t for t in trials if t.state == TrialState.COMPLETE]
-    if not complete or settings is None:
-        return None
-    best = study.best_trial
-    section = build_section(settings["base"], best.params, settings["space"], settings["algo"],
-                            settings["n_timesteps"], settings["cli_env_kwargs"], f"study {study.study_name!r}")
-    sampled = ", ".join(f"{k}={v}" for k, v in best.params.items())
-    header = (
-        f"# pdr-tune: best of {len(complete)} completed trials ({len(trials)} in all) of study "
-        f"{study.study_name!r} ({storage_shown}):\n"
-        f"# trial {best.number}, validation RMSE {best.value * 1e3:.4f} mm (mean over joints and "
-        f"{settings['eval_episodes']} validation trajectories) after {settings['n_timesteps']} timesteps, seed {settings['seed']}.\n"
-        f"# sampled: {sampled}\n"
-        f"# base: {settings['conf_file']}; search space: {settings['space_file']}\n"
-        f"# Train with it: pdr-train --algo {settings['algo']} -conf {out / BEST_FILE} [-n <more timesteps>]\n"
-    )
-    path = out / BEST_FILE
-    _atomic_write(path, header + yaml.safe_dump({settings["env"]: section}, sort_keys=False))
-    return path
-
-
-def export_plots(study: optuna.Study, out: Path) -> list[str]:
-    """``optimization_history.png`` and ``param_importances.png``; returns notes on what was skipped."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from optuna.visualization import matplotlib as ovm
-
-    notes = []
-    complete = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
-    out.mkdir(parents=True, exist_ok=True)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # optuna's ExperimentalWarning for the matplotlib backend
-        for name, plot, need in (("optimization_history.png", ovm.plot_optimization_history, 1),
-                                 ("param_importances.png", ovm.plot_param_importances, 2)):
-            varying = {n for n in {p for t in complete for p in t.params}
-                       if len({json.dumps(t.params.get(n), default=str) for t in complete}) > 1}
-            if len(complete) < need or (need == 2 and not varying):
-                notes.append(f"{name} skipped: needs {need} completed trial(s)"
-                             + (" whose parameters differ" if need == 2 else "") + f", the study has {len(complete)}")
-                continue
-            try:
-                ax = plot(study)
-                fig = ax.figure if hasattr(ax, "figure") else plt.gcf()
-                fig.tight_layout()
-                fig.savefig(out / name, dpi=110)
-            except (ValueError, RuntimeError, ZeroDivisionError) as exc:
-                notes.append(f"{name} skipped: {exc}")
-            finally:
-                plt.close("all")
-    return notes
+        exp.close()
 
 
 # --------------------------------------------------------------------------- command line
@@ -542,13 +231,10 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="Example: pdr-tune --algo ppo -n 200000 --n-trials 30 "
                "(several machines: the same --storage postgresql://... and --study-name on each)",
     )
-    p.add_argument("--algo", required=True, choices=sorted(ALGOS), help="RL algorithm")
-    p.add_argument("--env", default=ENV_ID, help="environment id (default: %(default)s, the only one with this objective)")
-    p.add_argument("--env-kwargs", nargs="+", action=StoreEnvKwargs, default={}, metavar="KEY:VALUE",
-                   help="environment keyword arguments over the base file's env_kwargs (as pdr-train); "
-                        "an option fixed here is not sampled")
-    p.add_argument("-n", "--n-timesteps", type=int, default=-1,
-                   help="timesteps per trial (default: the base file's n_timesteps)")
+    add_algo(p, required=True)
+    add_env(p, "the only one with this objective")
+    add_env_kwargs(p, "over the base file's env_kwargs (as pdr-train); an option fixed here is not sampled")
+    add_n_timesteps(p, "timesteps per trial (default: the base file's n_timesteps)", default=-1)
     p.add_argument("--n-trials", type=int, default=20,
                    help="trials run by this process (default: %(default)s; 0: only write the results files)")
     p.add_argument("--max-total-trials", type=int, default=None,
@@ -563,27 +249,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--n-evaluations", type=int, default=5,
                    help="validation evaluations per trial, the last at the end of training; the earlier ones are "
                         "reported for pruning (default: %(default)s)")
-    p.add_argument("--eval-episodes", type=int, default=10,
-                   help="validation random trajectories per evaluation (default: %(default)s)")
-    p.add_argument("--storage", default=None,
-                   help="SQLAlchemy database URL of the study (default: sqlite:///<log-folder>/<algo>_<study-name>.db); "
-                        "e.g. postgresql://user:password@host:5432/dbname for workers on several machines")
-    p.add_argument("--study-name", default=None, help="study name (default: pdr_<algo>)")
-    p.add_argument("--heartbeat", type=int, default=60,
-                   help="seconds between heartbeats of a running trial; a trial silent for twice this is marked "
-                        "FAIL (its worker died); 0 disables (default: %(default)s)")
-    p.add_argument("-conf", "--conf-file", default=None,
-                   help="base hyperparameter file, zoo format (default: configs/agents/<algo>.yaml)")
+    add_eval_episodes(p, 10, "validation random trajectories per evaluation")
+    add_storage(p, default_text="sqlite:///<log-folder>/<algo>_<study-name>.db", study_default="pdr_<algo>",
+                unit="trial", when_silent="is marked FAIL (its worker died); 0 disables")
+    add_conf_file(p, "base hyperparameter file, zoo format", "configs/agents/<algo>.yaml")
     p.add_argument("--search-space", default=None, help="search space file (default: configs/tune/<algo>.yaml)")
-    p.add_argument("--n-envs", type=int, default=None, help="training robots per trial (overrides the base file's n_envs)")
-    p.add_argument("-f", "--log-folder", default="logs", help="folder of the default SQLite study and of the results (default: %(default)s)")
-    p.add_argument("--seed", type=int, default=0, help="training seed of every trial (default: %(default)s)")
+    add_n_envs(p, "training robots per trial")
+    add_log_folder(p, "folder of the default SQLite study and of the results")
+    add_seed(p, "training seed of every trial")
     p.add_argument("--sampler-seed", type=int, default=None,
                    help="seed of the sampler (default: random, so that parallel workers draw different trials)")
-    p.add_argument("--device", default="auto", help="PyTorch device: auto, cpu, cuda (default: %(default)s)")
-    p.add_argument("--num-threads", type=int, default=1, help="PyTorch CPU threads, -1 = PyTorch's default (default: %(default)s)")
-    p.add_argument("--verbose", type=int, default=1, choices=(0, 1, 2),
-                   help="0 warnings only, 1 one line per trial (Optuna), 2 also SB3's training output (default: %(default)s)")
+    add_device(p)
+    add_num_threads(p)
+    add_verbose(p, "0 warnings only, 1 one line per trial (Optuna), 2 also SB3's training output")
     return p
 
 
@@ -686,15 +364,15 @@ class _NoInterruptTraceback(logging.Filter):
 
 def main(argv: list[str] | None = None) -> int:
     """Run the CLI; returns the exit status (argparse errors exit with status 2 as usual)."""
+    return run_cli(_main, argv, "pdr-tune")
+
+
+def _main(argv: list[str] | None) -> int:
     args = build_parser().parse_args(argv)
     optimize_logger = logging.getLogger("optuna.study._optimize")
     if not any(isinstance(f, _NoInterruptTraceback) for f in optimize_logger.filters):
         optimize_logger.addFilter(_NoInterruptTraceback())
-    try:
-        return tune(args)
-    except PDRError as exc:
-        print(f"pdr-tune: error: {exc}", file=sys.stderr)
-        return 2
+    return tune(args)
 
 
 def tune(args: argparse.Namespace) -> int:

@@ -250,7 +250,10 @@ def _wait_running(url: str, study: str, n: int, procs: list[subprocess.Popen], t
 def test_sigint_and_killed_worker_leave_failed_trials(tmp_path, files):
     """A real Ctrl-C (SIGINT) and a SIGKILL, each during a long trial of its own worker, on one study."""
     url, log = f"sqlite:///{tmp_path / 'k.db'}", tmp_path / "logs"
-    args = tune_args(files, log, url, "k", "--n-trials", "1", "-n", "10000000", "--heartbeat", "1")
+    # heartbeat 10 s: the Ctrl-C'd worker takes up to ~7 s to exit on a loaded 2-core machine and checks for
+    # stale trials as it exits; the killed worker's last beat (at most 10 s before the kill) must then still be
+    # within the grace period (2 x 10 s)
+    args = tune_args(files, log, url, "k", "--n-trials", "1", "-n", "10000000", "--heartbeat", "10")
     ctrl_c, killed = procs = [start_worker(args, tmp_path) for _ in range(2)]
     _wait_running(url, "k", 2, procs)
     time.sleep(1.0)  # inside learn()
@@ -264,8 +267,8 @@ def test_sigint_and_killed_worker_leave_failed_trials(tmp_path, files):
     name = socket.gethostname()
     assert by_worker[f"{name}:{ctrl_c.pid}"].state == TrialState.FAIL
     assert by_worker[f"{name}:{killed.pid}"].state == TrialState.RUNNING  # nobody has noticed yet
-    time.sleep(2.5)  # its heartbeat is now older than the grace period (2 x 1 s)
-    assert tune.main(tune_args(files, log, url, "k", "--n-trials", "0", "--heartbeat", "1")) == 0  # results only
+    time.sleep(max(0.0, 20.5 - (time.perf_counter() - t0)))  # its heartbeat is now older than the grace period (2 x 10 s)
+    assert tune.main(tune_args(files, log, url, "k", "--n-trials", "0", "--heartbeat", "10")) == 0  # results only
     states = [t.state for t in optuna.load_study(study_name="k", storage=url).trials]
     assert states == [TrialState.FAIL, TrialState.FAIL]
 
