@@ -1,7 +1,7 @@
-# Reproduce: pdr-train --algo ppo --env PDR-Track-v0 --seed 0 -conf logs/results/ppo/PDR-Track-v0_1/config.yml
+# Reproduce: pdr-train --algo ppo --env PDR-Track-v0 --seed 6 -conf /work/main/logs/protocol/residual/ppo/PDR-Track-v0_7/config.yml
 algo: ppo
 env: PDR-Track-v0
-seed: 0
+seed: 6
 n_timesteps: 2000000
 n_envs: 16
 env_kwargs:
@@ -29,11 +29,11 @@ PDR-Track-v0:
   env_kwargs:
     trajectory: random
   n_envs: 16
-  n_timesteps: 2000000
+  n_timesteps: 2000000.0
   policy: MlpPolicy
   normalize: '{''norm_obs'': True, ''norm_reward'': True}'
 run:
-  conf_file: /work/main/configs/agents/ppo.yaml
+  conf_file: /tmp/snap/pdr_gym/configs/agents/ppo.yaml
   trained_agent: null
   residual_init: zero
   command:
@@ -41,29 +41,32 @@ run:
   - --algo
   - ppo
   - --seed
+  - '6'
+  - --eval-freq
+  - '25000'
+  - --verbose
   - '0'
-  - -n
-  - '2000000'
   - -f
-  - logs/results
+  - /work/main/logs/protocol/residual
   cli_args:
     algo: ppo
     env: PDR-Track-v0
-    n_timesteps: 2000000
-    seed: 0
+    n_timesteps: null
+    seed: 6
     env_kwargs: {}
     conf_file: null
     eval_freq: 25000
-    eval_episodes: 10
+    eval_episodes: 20
     save_freq: -1
-    log_folder: logs/results
+    log_folder: /work/main/logs/protocol/residual
     tensorboard_log: ''
     n_envs: null
     progress: false
     device: auto
     num_threads: 1
     trained_agent: ''
-    verbose: 1
+    resume: ''
+    verbose: 0
     residual_init: zero
   versions:
     python: 3.11.7
@@ -73,4 +76,4 @@ run:
     gymnasium: 1.4.0
     numpy: 2.4.6
     platform: Linux-6.18.44-fc-v1782-x86_64-with-glibc2.36
-  started: 2026-12-14T17:09:17+0000
+  started: 2026-12-15T09:29:37+0000

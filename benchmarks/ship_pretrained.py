@@ -1,0 +1,50 @@
+"""Ship the validation-best run of a pdr-train sweep as a pretrained model (``pdr_gym/assets/pretrained/<name>/``).
+
+The run is chosen by its best validation RMSE (``evaluations.npz``, evaluations without a
+termination) and nothing else: the test trajectories play no part in the choice.
+
+    python benchmarks/ship_pretrained.py logs/protocol/residual/ppo --name ppo_residual
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from pdr_gym.agents.callbacks import load_evaluations
+from pdr_gym.pretrained import PRETRAINED_DIR, companion_paths
+
+
+def best_validation_rmse(run: Path) -> float:
+    ev = load_evaluations(run)
+    if ev is None or "rmse" not in ev:
+        return float("inf")
+    ok = np.asarray(ev["terminated"]) == 0
+    return float(np.asarray(ev["rmse"])[ok].mean(axis=1).min()) if ok.any() else float("inf")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("folder", help="folder of pdr-train runs of one configuration (<log>/<algo>)")
+    ap.add_argument("--name", default="ppo_residual", help="name of the shipped model")
+    args = ap.parse_args()
+    runs = sorted(p for p in Path(args.folder).iterdir() if (p / "best_model.zip").is_file() and (p / "PDR-Track-v0.zip").is_file())
+    scores = {run: best_validation_rmse(run) for run in runs}
+    for run, s in scores.items():
+        print(f"{run}: best validation RMSE {s * 1e3:.4f} mm")
+    best = min(scores, key=scores.get)
+    out = PRETRAINED_DIR / args.name
+    out.mkdir(parents=True, exist_ok=True)
+    shutil.copy(best / "best_model.zip", out / "model.zip")
+    stats = companion_paths(best / "best_model.zip")[0]
+    if stats.is_file():
+        shutil.copy(stats, out / "vecnormalize.pkl")
+    shutil.copy(best / "config.yml", out / "config.yml")
+    print(f"shipped {best} (validation RMSE {scores[best] * 1e3:.4f} mm) as {out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,20 @@
+algo: ppo
+conf_file: null
+device: auto
+env: PDR-Track-v0
+env_kwargs:
+  baseline: null
+eval_episodes: 20
+eval_freq: 25000
+log_folder: /work/main/logs/protocol/scratch
+n_envs: null
+n_timesteps: null
+num_threads: 1
+progress: false
+residual_init: zero
+resume: ''
+save_freq: -1
+seed: 1
+tensorboard_log: ''
+trained_agent: ''
+verbose: 0
