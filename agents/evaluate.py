@@ -19,13 +19,16 @@ import time
 from pathlib import Path
 from typing import Any
 
+from pdr_gym.agents.cli import add_algo, add_env_kwargs
 from pdr_gym.agents.evaluation import EpisodeBatch, load_agent, run_episodes, summarize
+from pdr_gym.controllers import CONTROLLER_NAMES
 from pdr_gym.envs.core import test_seeds
 from pdr_gym.errors import PDRError
 
 __all__ = ["main", "parse_env_kwargs"]
 
-CONTROLLER_CHOICES = ("fuzzy", "pd", "computed_torque")
+#: The baselines ``--controllers`` accepts: the controller registry's names.
+CONTROLLER_CHOICES = CONTROLLER_NAMES
 
 
 def parse_env_kwargs(items: list[str] | None) -> dict[str, Any]:
@@ -60,10 +63,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--controllers", nargs="+", default=None, choices=CONTROLLER_CHOICES,
                    help="baseline controllers to evaluate (default: fuzzy; with --model: all three)")
     p.add_argument("--model", nargs="+", default=[], help="trained agent(s) (.zip), evaluated beside the baselines")
-    p.add_argument("--algo", default=None, choices=["ppo", "sac", "td3"], help="algorithm of --model if its config.yml is missing")
+    add_algo(p, of="of --model, if its config.yml is missing")
     p.add_argument("--trajectory", default="paper", choices=["paper", "random", "both"])
     p.add_argument("--n-trajectories", type=int, default=50, help="number of test random trajectories")
-    p.add_argument("--env-kwargs", nargs="*", default=None, help="env options as key:value (rl-zoo style)")
+    add_env_kwargs(p, "of every controller and agent (--controllers and --trajectory choose baseline and trajectory)")
     p.add_argument("-o", "--output-dir", default="results/eval", help="where metrics.json and the figures go")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
@@ -83,7 +86,7 @@ def main(argv: list[str] | None = None) -> int:
 def _run(args: argparse.Namespace) -> int:
     if args.n_trajectories < 1:
         raise PDRError(f"--n-trajectories must be >= 1, got {args.n_trajectories}")
-    env_kwargs = parse_env_kwargs(args.env_kwargs)
+    env_kwargs = dict(args.env_kwargs)  # parsed by the shared --env-kwargs action
     for forbidden in ("baseline", "trajectory"):
         if forbidden in env_kwargs:
             raise PDRError(f"--env-kwargs {forbidden}: use --controllers / --trajectory instead")

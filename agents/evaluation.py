@@ -19,7 +19,6 @@ from numpy.typing import NDArray
 from pdr_gym.envs.config import EnvConfig
 from pdr_gym.envs.core import TrackingCore
 from pdr_gym.pretrained import ResidualPolicy, load_model
-from pdr_gym.servo import STATUS_NAMES
 
 __all__ = ["EpisodeBatch", "Policy", "run_episodes", "summarize", "load_agent"]
 
@@ -88,10 +87,9 @@ def run_episodes(
     d_hist = np.full((n, T + 1, 3), np.nan) if record else np.zeros((0, 0, 3))
     r_hist = np.full((n, T + 1, 3), np.nan) if record else np.zeros((0, 0, 3))
     f_hist = np.full((n, T, 3), np.nan) if record else np.zeros((0, 0, 3))
-    idx_all = np.arange(n)
     if record:
         d_hist[:, 0] = core.d
-        r_hist[:, 0] = core._ref_arrays(idx_all)[0]
+        r_hist[:, 0] = core.reference()[0]
     sq = np.zeros((n, 3))
     mx = np.zeros((n, 3))
     eff = np.zeros((n, 3))
@@ -119,10 +117,10 @@ def run_episodes(
         steps[stepping] += 1
         if record:
             d_hist[stepping, k + 1] = core.d[stepping]
-            r_hist[stepping, k + 1] = core._ref_arrays(idx_all)[0][stepping]
+            r_hist[stepping, k + 1] = core.reference()[0][stepping]
             f_hist[stepping, k] = core.applied[stepping]
         for i in np.flatnonzero(term):
-            reasons[i] = STATUS_NAMES[int(core.status[i])]
+            reasons[i] = core.termination_reason(i)
         done |= term | trunc
         k += 1
         if bar is not None:

@@ -1,10 +1,12 @@
 """Closed-loop rollouts of a controller on the plant, without the Gymnasium layer.
 
-:func:`rollout` is the reference servo loop: at every plant step (``1/sim_freq``
-s) the controller sees the measured state and the reference, its force command
-is held over the step, and the plant (rigid body, friction, saturation) is
-integrated with RK4. Batched: pass a trajectory per robot or share one.
-The environment runs the same loop; tests compare the two.
+:func:`rollout` runs the numpy reference servo loop, the generic path of
+:class:`~pdr_gym.envs.core.TrackingCore` (``generic=True``: the numpy model and the
+controller's ``compute``, never the compiled kernel), one plant step per agent step,
+and records every plant step: at each one the controller sees the measured state and
+the reference, its force command is held over the step, and the plant (rigid body,
+friction, saturation) is integrated with RK4. The environment's compiled kernel is
+tested against it.
 """
 
 from __future__ import annotations
@@ -15,12 +17,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pdr_gym.controllers.base import Controller
-from pdr_gym.dynamics import rk4_step, saturate, semi_implicit_euler_step
 from pdr_gym.errors import ConfigError
 from pdr_gym.params import RobotParams
 from pdr_gym.trajectory import ViaPointTrajectory
 
-__all__ = ["RolloutResult", "rollout", "tracking_metrics"]
+__all__ = ["RolloutResult", "rollout"]
 
 Array = NDArray[np.float64]
 
@@ -35,25 +36,12 @@ class RolloutResult:
     d_ref: Array  #: reference positions, m
     force: Array  #: applied (saturated) force held over each step, N; last row repeats
     P: Array | None = None  #: platform positions, m (filled on request)
+    termination: str = ""  #: why the loop stopped early ("" if it ran to the end; then the state repeats, frozen)
 
     @property
     def error(self) -> Array:
         """Tracking error ``d_ref - d``, m."""
         return self.d_ref - self.d
-
-
-def tracking_metrics(error: Array, force: Array, dt: float) -> dict[str, list[float] | float]:
-    """Per-joint RMSE and max |error| (m), and control effort (N^2 s) of one rollout.
-
-    ``error`` and ``force`` are (T, 3); effort is ``sum_t |Q_t|^2 dt`` per joint.
-    """
-    rmse = np.sqrt(np.mean(error**2, axis=0))
-    return {
-        "rmse": rmse.tolist(),
-        "rmse_mean": float(np.mean(rmse)),
-        "max_error": np.max(np.abs(error), axis=0).tolist(),
-        "effort": (np.sum(force**2, axis=0) * dt).tolist(),
-    }
 
 
 def rollout(
@@ -77,31 +65,40 @@ def rollout(
         substeps: integrator steps per plant (controller) step.
 
     Returns:
-        A :class:`RolloutResult` sampled at every plant step.
+        A :class:`RolloutResult` sampled at every plant step. The loop checks the state as the
+        environment does (travel limits, assembly; ``min_elevation = 0``): a robot that fails
+        stops there, frozen, and ``termination`` says why.
     """
+    from pdr_gym.envs.config import EnvConfig
+    from pdr_gym.envs.core import TrackingCore
+
     params = params or RobotParams()
     if not sim_freq > 0:
         raise ConfigError(f"sim_freq must be > 0 Hz, got {sim_freq}")
-    dt = 1.0 / sim_freq
+    if integrator not in ("rk4", "euler"):
+        raise ConfigError(f"integrator must be 'rk4' or 'euler', got {integrator!r}")
     T = int(round((trajectory.duration if duration is None else duration) * sim_freq))
-    t = np.arange(T + 1) * dt
-    ref, ref_v, ref_a = trajectory.evaluate(t)
+    cfg = EnvConfig(params=params, baseline=controller, sim_freq=sim_freq, control_freq=sim_freq, integrator=integrator,
+                    integrator_substeps=substeps, min_elevation=0.0)
+    core = TrackingCore(1, cfg, generic=True)
+    controller.reset()
+    core.reset_envs([0], [np.random.default_rng(0)], None, trajectory=trajectory)
+    t = np.empty(T + 1)
     d = np.empty((T + 1, 3))
     v = np.empty((T + 1, 3))
+    ref = np.empty((T + 1, 3))
     F = np.empty((T + 1, 3))
-    d[0] = ref[0]
-    v[0] = 0.0
-    step_fn = {"rk4": rk4_step, "euler": semi_implicit_euler_step}.get(integrator)
-    if step_fn is None:
-        raise ConfigError(f"integrator must be 'rk4' or 'euler', got {integrator!r}")
-    h = dt / substeps
-    controller.reset()
+    t[0], d[0], v[0], ref[0] = core.t[0], core.d[0], core.v[0], core.reference()[0][0]
+    zero, one = np.zeros((1, 3)), np.ones(1, dtype=bool)
+    reason = ""
     for k in range(T):
-        Q = saturate(controller(d[k], v[k], ref[k], ref_v[k], ref_a[k]), params)
-        F[k] = Q
-        x, y = d[k], v[k]
-        for _ in range(substeps):
-            x, y = step_fn(x, y, Q, h, params)
-        d[k + 1], v[k + 1] = x, y
-    F[T] = F[T - 1] if T > 0 else 0.0
-    return RolloutResult(t=t, d=d, d_dot=v, d_ref=ref, force=F)
+        core.advance(zero, one)
+        F[k] = core.applied[0]
+        t[k + 1], d[k + 1], v[k + 1], ref[k + 1] = core.t[0], core.d[0], core.v[0], core.reference()[0][0]
+        reason = core.termination_reason(0)
+        if reason:  # frozen from here on
+            t[k + 2:], d[k + 2:], v[k + 2:], ref[k + 2:], F[k + 1:] = t[k + 1], d[k + 1], v[k + 1], ref[k + 1], F[k]
+            break
+    else:
+        F[T] = F[T - 1] if T > 0 else 0.0
+    return RolloutResult(t=t, d=d, d_dot=v, d_ref=ref, force=F, termination=reason)

@@ -36,11 +36,19 @@ parallel (``prange``).
 Packed arrays
 -------------
 The batch lives in four arrays so that a call converts few arguments (this
-matters at N = 1): ``X`` (per-robot float64 state, columns ``X_*``), ``Z``
-(per-robot int64 counters, ``Z_*``), ``R`` (per-robot constants: plant and
-controller-model parameters, via points and knot times, see :func:`r_layout`)
+matters at N = 1): ``X`` (per-robot float64 state, :func:`x_layout`), ``Z``
+(per-robot int64 counters, :data:`Z_LAYOUT`), ``R`` (per-robot constants: plant and
+controller-model parameters, via points and knot times, :func:`r_layout`)
 and ``C`` (constants shared by the batch: controller, task, integrator,
-:func:`pack_constants`).
+:data:`C_LAYOUT`, :func:`pack_constants`). Each layout, and the block's scratch rows
+(:data:`W_LAYOUT`), is one table of ``(name, shape)`` (:class:`Layout`); the
+compile-time column constants (``X_*``, ``Z_*``, ``C_*``, ``W_*``) are looked up in
+it by name, and :class:`pdr_gym.envs.core.TrackingCore` reads and writes the
+batch only through the named views it makes of the same tables.
+
+The baseline's compiled form comes from the controller itself
+(:meth:`pdr_gym.controllers.Controller.kernel_form`): a law id (``CTRL_*``), its
+gains, tables and model parameters; this module imports no controller class.
 """
 
 from __future__ import annotations
@@ -58,6 +66,12 @@ from pdr_gym.units import CM
 _M_TO_CM = 1.0 / CM  # the fuzzy controller's universe is in cm (pdr_gym.units)
 
 __all__ = [
+    "Layout",
+    "PARAMS",
+    "x_layout",
+    "Z_LAYOUT",
+    "C_LAYOUT",
+    "W_LAYOUT",
     "N_PARAMS",
     "pack_params",
     "pack_controller",
@@ -76,13 +90,93 @@ __all__ = [
     "STATUS_NAMES",
 ]
 
-# --------------------------------------------------------------------- packing
-_RHO, _L, _LOFF, _MC, _MP, _G, _B, _FC, _VEPS, _FMAX, _DMIN, _DMAX = range(12)
-N_PARAMS = 12
+# --------------------------------------------------------------------- the layout tables
+class Layout:
+    """Named fields packed side by side along the last axis of an array, from one table of ``(name, shape)``.
+
+    Every offset of the packed arrays comes from such a table: a field of shape ``s`` takes
+    ``prod(s)`` consecutive columns after the previous field, ``()`` is one column. The module's
+    compile-time constants (``X_D``, ``Z_TERM``, ``C_GAINS``, ``W_QC`` ...) are looked up here by
+    name, and :meth:`views` gives the core every field of a batch array as a named view.
+
+    >>> L = Layout((("d", (3,)), ("t", ())))
+    >>> L.start("d", "t"), L.width
+    ((0, 3), 4)
+    """
+
+    def __init__(self, fields: tuple[tuple[str, tuple[int, ...]], ...]) -> None:
+        self.fields: tuple[tuple[str, tuple[int, ...]], ...] = tuple((str(n), tuple(int(k) for k in s)) for n, s in fields)
+        self.offset: dict[str, int] = {}
+        self.shape: dict[str, tuple[int, ...]] = {}
+        o = 0
+        for name, shape in self.fields:
+            if name in self.offset:
+                raise ValueError(f"Layout: field {name!r} appears twice")
+            self.offset[name] = o
+            self.shape[name] = shape
+            o += math.prod(shape)
+        #: Columns of the whole row.
+        self.width = o
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(n for n, _ in self.fields)
+
+    def start(self, *names: str) -> int | tuple[int, ...]:
+        """The first column of each named field (one int for one name)."""
+        out = tuple(self.offset[n] for n in names)
+        return out[0] if len(out) == 1 else out
+
+    def size(self, name: str) -> int:
+        """Number of columns of a field."""
+        return math.prod(self.shape[name])
+
+    def cols(self, name: str) -> slice:
+        """The columns of a field."""
+        o = self.offset[name]
+        return slice(o, o + self.size(name))
+
+    def span(self, first: str, last: str) -> slice:
+        """The columns from field ``first`` through field ``last`` (contiguous by construction)."""
+        lo, hi = self.offset[first], self.offset[last] + self.size(last)
+        if hi < lo:
+            raise ValueError(f"Layout.span: {last!r} comes before {first!r}")
+        return slice(lo, hi)
+
+    def pack(self, **values: object) -> NDArray[np.float64]:
+        """A float64 row (width,) with every field set from ``values`` (by name; all fields, nothing else)."""
+        if set(values) != set(self.offset):
+            raise ValueError(f"Layout.pack: expected the fields {self.names}, got {tuple(values)}")
+        row = np.empty(self.width)
+        for name, value in values.items():
+            row[self.cols(name)] = np.asarray(value, dtype=np.float64).reshape(-1)
+        return row
+
+    def views(self, A: NDArray) -> dict[str, NDArray]:
+        """Every field of a batch array ``A`` (N, width) as a view of shape ``(N, *shape)`` (``(N,)`` for ``()``)."""
+        if A.ndim != 2 or A.shape[1] != self.width:
+            raise ValueError(f"Layout.views: expected an array (N, {self.width}), got shape {A.shape}")
+        n = A.shape[0]
+        out = {}
+        for name, shape in self.fields:
+            o = self.offset[name]
+            v = A[:, o] if shape == () else A[:, o:o + math.prod(shape)].reshape((n, *shape))
+            if not np.may_share_memory(v, A):  # never a copy: the kernel must see what the view writes
+                raise ValueError(f"Layout.views: field {name!r} of an array of strides {A.strides} is not a view")
+            out[name] = v
+        return out
+
+
+#: The packed row of :class:`RobotParams` (:func:`pack_params`): attribute names of ``RobotParams``.
+PARAMS = Layout((("rho", ()), ("L", ()), ("l", ()), ("carriage_mass", ()), ("platform_mass", ()), ("g", ()),
+                 ("viscous_friction", ()), ("coulomb_friction", ()), ("coulomb_velocity_eps", ()),
+                 ("force_limit", ()), ("d_min", ()), ("d_max", ())))
+N_PARAMS = PARAMS.width
+_RHO, _L, _LOFF, _MC, _MP, _G, _B, _FC, _VEPS, _FMAX, _DMIN, _DMAX = PARAMS.start(*PARAMS.names)
 #: Column of the force limit, travel limits in a packed parameter row.
 IDX_FMAX, IDX_DMIN, IDX_DMAX = _FMAX, _DMIN, _DMAX
 
-CTRL_NONE, CTRL_FUZZY, CTRL_PD, CTRL_CT = 0, 1, 2, 3
+CTRL_NONE, CTRL_FUZZY, CTRL_PD, CTRL_CT = 0, 1, 2, 3  # the kernel's laws (a controller's kernel_form names one)
 STATUS_OK, STATUS_JOINT_LIMIT, STATUS_SINGULAR, STATUS_DIVERGED = 0, 1, 2, 3
 STATUS_NAMES = {
     STATUS_OK: "",
@@ -99,32 +193,83 @@ _SIN = np.sin(np.arange(3) * 2.0 * np.pi / 3.0)
 _C0, _C1, _C2 = float(_COS[0]), float(_COS[1]), float(_COS[2])
 _S0, _S1, _S2 = float(_SIN[0]), float(_SIN[1]), float(_SIN[2])
 
-#: Columns of the float64 batch state ``X`` (N, NX + ring buffers). The info entries
-#: (ERR .. SQF) are contiguous so that the single env copies them in one slice.
-X_D, X_V, X_T = 0, 3, 6
-X_ERR, X_BASE, X_APPL, X_RES, X_SQE, X_MAXE, X_SQF = 7, 10, 13, 16, 19, 22, 25
-X_PUSH, X_ACT, X_REW, X_DUR = 28, 31, 34, 35
-# servo-loop perturbations (robustness): noise std of the measured position (m), velocity (m/s)
-# and of the actuator force (N); first-order actuator lag (s); measurement low-pass coefficient
-# (0 = off); the lag's and the filter's states
-X_SIGP, X_SIGV, X_SIGA, X_LAG, X_FALPHA, X_QACT, X_FILT = 36, 37, 38, 39, 40, 41, 44
-NX = 50  # the ring buffers of measurement (H_m x 6) and command (H_c x 3) delays follow
-Z_STATUS, Z_STEPS, Z_MAXSTEPS, Z_NSEG, Z_TERM, Z_TRUNC, Z_MDELAY, Z_ADELAY, Z_HEAD, Z_SEG, Z_IDX = range(11)
-NZ = 11  # Z_IDX: scratch, the stepping robots' indices in order
+#: Width of one slot of the measurement delay ring (positions, velocities) and of the command ring (forces).
+MEAS_W, CMD_W = 6, 3
 
-# shared constants C
+
+def x_layout(meas_ring: int, cmd_ring: int) -> Layout:
+    """Columns of the float64 batch state ``X``: state, results, perturbations, then the two delay rings.
+
+    The info entries (``err_now`` .. ``sq_force``) are contiguous, so that an env copies them in one slice.
+    """
+    return Layout((
+        ("d", (3,)), ("v", (3,)), ("t", ()),  # carriage positions (m), velocities (m/s), time (s)
+        # at the step's end: tracking error (m), baseline force (N), applied force (N), residual (N);
+        # over the step: sums of e^2 (m^2), max |e| (m), sums of Q^2 (N^2)
+        ("err_now", (3,)), ("base_force", (3,)), ("applied", (3,)), ("residual", (3,)),
+        ("sq_err", (3,)), ("max_err", (3,)), ("sq_force", (3,)),
+        ("push", (3,)), ("action", (3,)), ("reward", ()), ("duration", ()),  # platform push (N), action taken, reward, trajectory duration (s)
+        # servo-loop perturbations: noise std of the measured position (m), velocity (m/s) and of the actuator
+        # force (N); first-order actuator lag (s); measurement low-pass coefficient (0 = off); the lag's and the
+        # filter's states
+        ("sigma_pos", ()), ("sigma_vel", ()), ("sigma_act", ()), ("lag", ()), ("filter_alpha", ()),
+        ("q_act", (3,)), ("filter_state", (MEAS_W,)),
+        ("hist_meas", (meas_ring, MEAS_W)), ("hist_cmd", (cmd_ring, CMD_W)),  # delay rings
+    ))
+
+
+(X_D, X_V, X_T, X_ERR, X_BASE, X_APPL, X_RES, X_SQE, X_MAXE, X_SQF, X_PUSH, X_ACT, X_REW, X_DUR,
+ X_SIGP, X_SIGV, X_SIGA, X_LAG, X_FALPHA, X_QACT, X_FILT) = x_layout(0, 0).start(
+    "d", "v", "t", "err_now", "base_force", "applied", "residual", "sq_err", "max_err", "sq_force", "push", "action",
+    "reward", "duration", "sigma_pos", "sigma_vel", "sigma_act", "lag", "filter_alpha", "q_act", "filter_state")
+NX = x_layout(0, 0).start("hist_meas")  # the ring buffers of measurement (H_m x 6) and command (H_c x 3) delays follow
+
+#: Columns of the int64 batch counters ``Z``.
+Z_LAYOUT = Layout((("status", ()), ("steps", ()), ("max_steps", ()), ("nseg", ()), ("term", ()), ("trunc", ()),
+                   ("meas_delay", ()), ("cmd_delay", ()), ("ring_head", ()), ("segment", ()),
+                   ("order", ())))  # order: scratch, the stepping robots' indices in order
+NZ = Z_LAYOUT.width
+(Z_STATUS, Z_STEPS, Z_MAXSTEPS, Z_NSEG, Z_TERM, Z_TRUNC, Z_MDELAY, Z_ADELAY, Z_HEAD, Z_SEG,
+ Z_IDX) = Z_LAYOUT.start(*Z_LAYOUT.names)
+
+
+def r_layout(k_max: int) -> Layout:
+    """Columns of a per-robot constant row ``R``: plant and controller-model parameters, via points, knot times."""
+    return Layout((("plant", (N_PARAMS,)), ("model", (N_PARAMS,)), ("via", (k_max, 3)), ("knots", (k_max,))))
+
+
+# the kernel finds k_max from R's width (R_WIDTH_0 + R_WIDTH_PER_POINT k_max): the offsets are linear in k_max
+R_VIA = r_layout(0).start("via")
+_R_KNOTS_0 = r_layout(0).start("knots")
+_R_KNOTS_PER_POINT = r_layout(1).start("knots") - _R_KNOTS_0
+_R_WIDTH_0 = r_layout(0).width
+_R_WIDTH_PER_POINT = r_layout(1).width - _R_WIDTH_0
+assert all(r_layout(k).start("via", "knots") == (R_VIA, _R_KNOTS_0 + _R_KNOTS_PER_POINT * k)
+           and r_layout(k).width == _R_WIDTH_0 + _R_WIDTH_PER_POINT * k for k in (2, 11, 100))
+
+#: The fuzzy law's rule table per joint and set (:func:`fuzzy_table`), and its sampled centroid's per sample.
+_FZW, _FZSW = 9, 6
+#: Gains of the fuzzy law, and of PD and computed torque (:meth:`Controller.kernel_form`), at ``C[C_GAINS:]``.
+FUZZY_GAINS = Layout((("output_gain", ()), ("u_min", ()), ("u_max", ()), ("sampled", ()), ("n_samples", ())))
+PD_GAINS = Layout((("kp", (3,)), ("kd", (3,)), ("compensation", ())))
+N_GAINS = max(FUZZY_GAINS.width, PD_GAINS.width)
+#: The task's constants (:func:`pack_task`), in this order.
+TASK = Layout((("error_scale", ()), ("action_cost", ()), ("max_step_cost", ()), ("termination_penalty", ()),
+               ("obs_clip", ()), ("pos_scale", ()), ("vel_scale", ()), ("acc_scale", ()), ("force_scale", ()),
+               ("method", ()), ("n_int", ())))
+#: The shared constants ``C`` of a batch (:func:`pack_constants`); the sampled centroid's table (3 joints x M
+#: samples x [x, mu_1 .. mu_5]) follows the fixed part: C has NC + 18 M entries then.
+C_LAYOUT = Layout((("ctrl", ()), ("dt", ()), ("n_sub", ()), ("min_elevation", ()), ("residual_scale", ()),
+                   ("own_residual", ()), ("meas_ring", ()), ("cmd_ring", ()), ("perturbed", ()),
+                   *TASK.fields, ("gains", (N_GAINS,)), ("fuzzy", (3, 5, _FZW))))
+NC = C_LAYOUT.width
 (C_CTRL, C_DT, C_NSUB, C_MINEL, C_RSCALE, C_OWNRES, C_HM, C_HC, C_PERTURB,
- C_ERR, C_ACTC, C_MAXC, C_PEN, C_CLIP, C_POS, C_VEL, C_ACC, C_FORCE, C_METHOD, C_NINT) = range(20)
-C_GAINS = C_NINT + 1  # 7 gains
-C_FZ = C_GAINS + 7  # fuzzy table (3 joints x 5 sets x 9)
-_FZW = 9
-NC = C_FZ + 3 * 5 * _FZW
-# fuzzy gains: C_GAINS + 0, 1, 2 = output_gain, universe lo, hi; + 3 = 1 for the sampled
-# centroid (output_samples), + 4 = its kept samples per joint M. The sampled centroid's
-# table (3 joints x M samples x [x, mu_1 .. mu_5]) follows the fixed part: C has NC + 18 M entries.
-C_FZSAMPLED, C_FZM = C_GAINS + 3, C_GAINS + 4
+ C_ERR, C_ACTC, C_MAXC, C_PEN, C_CLIP, C_POS, C_VEL, C_ACC, C_FORCE, C_METHOD, C_NINT,
+ C_GAINS, C_FZ) = C_LAYOUT.start(*C_LAYOUT.names)
+C_TASK = C_LAYOUT.span(TASK.names[0], TASK.names[-1])
+C_FZGAIN, C_FZLO, C_FZHI, C_FZSAMPLED, C_FZM = (C_GAINS + o for o in FUZZY_GAINS.start(*FUZZY_GAINS.names))
+C_KP, C_KD, C_COMP = (C_GAINS + o for o in PD_GAINS.start(*PD_GAINS.names))
 C_FZS = NC
-_FZSW = 6
 #: Robots per block (lanes of the vectorised loops).
 BLOCK = 64
 #: Batches up to this size run in the serial build.
@@ -132,63 +277,29 @@ SERIAL_MAX = 64
 
 
 def pack_params(params: RobotParams) -> NDArray[np.float64]:
-    """Pack :class:`RobotParams` into a float64 row of length :data:`N_PARAMS`."""
-    p = np.empty(N_PARAMS)
-    p[_RHO] = params.rho
-    p[_L] = params.L
-    p[_LOFF] = params.l
-    p[_MC] = params.carriage_mass
-    p[_MP] = params.platform_mass
-    p[_G] = params.g
-    p[_B] = params.viscous_friction
-    p[_FC] = params.coulomb_friction
-    p[_VEPS] = params.coulomb_velocity_eps
-    p[_FMAX] = params.force_limit
-    p[_DMIN] = params.d_min
-    p[_DMAX] = params.d_max
-    return p
+    """Pack :class:`RobotParams` into a float64 row of length :data:`N_PARAMS` (:data:`PARAMS`)."""
+    return PARAMS.pack(**{name: getattr(params, name) for name in PARAMS.names})
 
 
-def r_layout(k_max: int) -> tuple[int, int, int, int, int]:
-    """Column offsets of a per-robot constant row ``R``: plant, model, via (k_max x 3), knots, width."""
-    via = 2 * N_PARAMS
-    knots = via + 3 * k_max
-    return 0, N_PARAMS, via, knots, knots + k_max
+def pack_controller(controller: object | None) -> tuple[int, NDArray[np.float64], tuple[NDArray[np.float64], ...], NDArray[np.float64] | None]:
+    """``(ctrl_id, gains, tables, model_params_row)`` of a controller the kernel runs, from its ``kernel_form()``.
 
-
-def pack_controller(controller: object | None) -> tuple[int, NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64] | None]:
-    """``(ctrl_id, gains, fuzzy_in, fuzzy_out, model_params_row)`` of a built-in controller.
-
-    ``gains``: fuzzy ``[output_gain, u_min, u_max, sampled, M]`` (``sampled`` 1 for the
-    sampled centroid with ``M`` kept samples per joint, :func:`fuzzy_sample_table`);
-    PD ``[kp1..3, kd1..3, gravity_comp]``;
-    computed torque ``[kp1..3, kd1..3, friction_comp]``. ``fuzzy_in`` (3, 5, 4) are the
-    input sets as trapezoids (cm), ``fuzzy_out`` (3, 5, 3) the output triangles.
-    Raises ``TypeError`` for a controller the kernel does not know.
+    ``None`` is the zero baseline (``CTRL_NONE``). A controller describes its compiled form itself
+    (:meth:`pdr_gym.controllers.Controller.kernel_form`, a :class:`~pdr_gym.controllers.KernelForm`);
+    raises ``TypeError`` for one without (a user's controller: the core's generic Python path).
     """
-    from pdr_gym.controllers.classical import ComputedTorqueController, PDController
-    from pdr_gym.controllers.fuzzy import FuzzyController
-
-    fz_in = np.zeros((3, 5, 4))
-    fz_out = np.zeros((3, 5, 3))
     if controller is None:
-        return CTRL_NONE, np.zeros(7), fz_in, fz_out, None
-    if type(controller) is FuzzyController:
-        sx = controller.sample_x
-        gains = np.array([controller.output_gain, controller.universe[0], controller.universe[1],
-                          0.0 if sx is None else 1.0, 0.0 if sx is None else float(sx.shape[1])])
-        return CTRL_FUZZY, gains, controller.input_params.copy(), controller.output_params.copy(), None
-    if type(controller) is PDController:
-        gains = np.concatenate([controller.kp, controller.kd, [float(controller.gravity_compensation)]])
-        return CTRL_PD, gains, fz_in, fz_out, pack_params(controller.model_params)
-    if type(controller) is ComputedTorqueController:
-        gains = np.concatenate([controller.kp, controller.kd, [float(controller.friction_compensation)]])
-        return CTRL_CT, gains, fz_in, fz_out, pack_params(controller.model_params)
-    raise TypeError(f"no compiled kernel for controller {controller!r}")
+        return CTRL_NONE, np.zeros(N_GAINS), (), None
+    form_of = getattr(controller, "kernel_form", None)
+    form = form_of() if callable(form_of) else None
+    if form is None:
+        raise TypeError(f"no compiled kernel for controller {controller!r}")
+    model = None if form.model_params is None else pack_params(form.model_params)
+    return int(form.law), np.asarray(form.gains, dtype=np.float64), tuple(form.tables), model
 
 
 def fuzzy_table(fz_in: NDArray[np.float64], fz_out: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Per joint and rule the coefficients of :func:`_fuzzy_s`: (3, 5, 9).
+    """Per joint and rule the coefficients of the fuzzy law's set evaluation: (3, 5, 9).
 
     Input trapezoid ``[a, b, c, d]`` (cm): ``a, d`` and the left/right ramps
     ``L = (x - a) il + sl``, ``R = (d - x) ir + sr`` (a vertical edge has ``il = 0,
@@ -207,35 +318,32 @@ def fuzzy_table(fz_in: NDArray[np.float64], fz_out: NDArray[np.float64]) -> NDAr
     return t
 
 
-def fuzzy_sample_table(controller: object | None) -> NDArray[np.float64]:
+def fuzzy_sample_table(sample_x: NDArray[np.float64], sample_mu: NDArray[np.float64]) -> NDArray[np.float64]:
     """The sampled centroid's table (3, M, 6) ``[x, mu_1 .. mu_5]`` per joint and kept sample.
 
-    From :attr:`FuzzyController.sample_x` and ``sample_mu``
-    (:func:`pdr_gym.controllers.fuzzy.sample_coefficients`); shape (3, 0, 6) for any
-    other controller or the exact centroid.
+    From :attr:`FuzzyController.sample_x` (3, M) and ``sample_mu`` (3, 5, M)
+    (:func:`pdr_gym.controllers.fuzzy.sample_coefficients`).
     """
-    sx = getattr(controller, "sample_x", None)
-    if sx is None:
-        return np.zeros((3, 0, _FZSW))
-    mu = controller.sample_mu  # type: ignore[attr-defined]
-    return np.ascontiguousarray(np.concatenate([sx[:, :, None], np.transpose(mu, (0, 2, 1))], axis=2))
+    return np.ascontiguousarray(np.concatenate([sample_x[:, :, None], np.transpose(sample_mu, (0, 2, 1))], axis=2))
 
 
 def pack_task(error_scale: float, action_cost: float, max_step_cost: float, termination_penalty: float, obs_clip: float,
               pos_scale: float, vel_scale: float, acc_scale: float, force_scale: float,
               integrator: str = "rk4", integrator_substeps: int = 1) -> NDArray[np.float64]:
-    """The task's constants: reward and observation scales (SI), the integrator (C_ERR .. C_NINT)."""
-    return np.array([error_scale, action_cost, max_step_cost, termination_penalty, obs_clip, pos_scale, vel_scale, acc_scale,
-                     force_scale, float(METHODS[integrator]), float(integrator_substeps)])
+    """The task's constants (:data:`TASK`): reward and observation scales (SI), the integrator."""
+    return TASK.pack(error_scale=error_scale, action_cost=action_cost, max_step_cost=max_step_cost,
+                     termination_penalty=termination_penalty, obs_clip=obs_clip, pos_scale=pos_scale, vel_scale=vel_scale,
+                     acc_scale=acc_scale, force_scale=force_scale, method=float(METHODS[integrator]),
+                     n_int=float(integrator_substeps))
 
 
 def pack_constants(controller: object | None, task: NDArray[np.float64], dt: float, n_sub: int, min_elevation: float,
                    residual_scale: float, meas_ring: int = 1, cmd_ring: int = 1,
                    perturbed: bool = False) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
-    """The shared constant vector ``C`` of a batch and the controller's model row (or None).
+    """The shared constant vector ``C`` (:data:`C_LAYOUT`) of a batch and the controller's model row (or None).
 
     Args:
-        controller: a built-in controller or None (:func:`pack_controller`).
+        controller: a controller with a compiled form, or None (:func:`pack_controller`).
         task: :func:`pack_task`. dt: plant step (s); n_sub: plant steps per agent step.
         min_elevation: singularity threshold on the smallest leg elevation.
         residual_scale: N per action unit.
@@ -243,7 +351,7 @@ def pack_constants(controller: object | None, task: NDArray[np.float64], dt: flo
         perturbed: the servo loop has perturbations (noise, filter, delays, lag), so the
             measurement and actuation stages run.
     """
-    cid, gains, fz_in, fz_out, model_row = pack_controller(controller)
+    cid, gains, tables, model_row = pack_controller(controller)
     C = np.zeros(NC)
     C[C_CTRL] = cid
     C[C_DT] = dt
@@ -254,11 +362,12 @@ def pack_constants(controller: object | None, task: NDArray[np.float64], dt: flo
     C[C_HM] = meas_ring
     C[C_HC] = cmd_ring
     C[C_PERTURB] = float(perturbed)
-    C[C_ERR:C_NINT + 1] = task
+    C[C_TASK] = task
     C[C_GAINS:C_GAINS + len(gains)] = gains
-    C[C_FZ:NC] = fuzzy_table(fz_in, fz_out).ravel()
+    # the fuzzy law's tables: the rule table, then (sampled centroid) the samples after NC
+    C[C_LAYOUT.cols("fuzzy")] = (tables[0] if tables else fuzzy_table(np.zeros((3, 5, 4)), np.zeros((3, 5, 3)))).ravel()
     if cid == CTRL_FUZZY and C[C_FZSAMPLED] != 0.0:
-        C = np.concatenate([C, fuzzy_sample_table(controller).ravel()])
+        C = np.concatenate([C, tables[1].ravel()])
     return C, model_row
 
 
@@ -271,29 +380,33 @@ _inline = nb.njit(cache=True, fastmath=_FM, nogil=True, error_model="numpy", inl
 # --------------------------------------------------------------------- the block's scratch rows
 # A block of n robots lives in a scratch array W (NW, n): one row per quantity, one column
 # (lane) per robot, so that each loop below runs over contiguous rows and vectorises.
-W_D, W_V, W_T, W_U, W_F = 0, 3, 6, 7, 10  # state (m, m/s, s), residual (N), platform force (N)
-W_E, W_M, W_SF, W_Q, W_ALIVE, W_ST = 13, 16, 19, 22, 25, 26  # sums of e^2, max |e|, sums of Q^2, applied Q
-W_R, W_RV, W_RA = 27, 30, 33  # reference
-W_Y, W_YV = 36, 39  # measured state (perturbed loop)
-W_B, W_BOK, W_QC = 42, 45, 46  # baseline force and its validity, the command (saturated)
-W_SD, W_SV, W_KA, W_KS = 49, 52, 55, 58  # RK4 stage state, its acceleration, the sums of the k's (6)
-W_ND, W_NV, W_OK, W_EL, W_FR = 64, 67, 70, 71, 72  # new state, validity, elevation, Coulomb friction
-W_IV, W_IA = 75, 78  # inverse dynamics: velocity and acceleration
-W_P = 81  # plant parameters, then the controller's model parameters
-W_MP = W_P + N_PARAMS
-NW = W_MP + N_PARAMS
+W_LAYOUT = Layout((
+    ("d", (3,)), ("v", (3,)), ("t", ()), ("u", (3,)), ("f", (3,)),  # state (m, m/s, s), residual (N), platform force (N)
+    ("e", (3,)), ("m", (3,)), ("sf", (3,)), ("q", (3,)), ("alive", ()), ("st", ()),  # sums of e^2, max |e|, sums of Q^2, applied Q, status
+    ("r", (3,)), ("rv", (3,)), ("ra", (3,)),  # reference
+    ("y", (3,)), ("yv", (3,)),  # measured state (adjacent: the perturbed loop treats them as 6 rows)
+    ("b", (3,)), ("bok", ()), ("qc", (3,)),  # baseline force and its validity, the command (saturated)
+    ("sd", (3,)), ("sv", (3,)), ("ka", (3,)), ("ks", (6,)),  # RK4 stage state, its acceleration, the sums of the k's
+    ("nd", (3,)), ("nv", (3,)), ("ok", ()), ("el", ()), ("fr", (3,)),  # new state, validity, elevation, Coulomb friction
+    ("iv", (3,)), ("ia", (3,)),  # inverse dynamics: velocity and acceleration
+    ("p", (N_PARAMS,)), ("mp", (N_PARAMS,)),  # plant parameters, then the controller's model parameters
+))
+(W_D, W_V, W_T, W_U, W_F, W_E, W_M, W_SF, W_Q, W_ALIVE, W_ST, W_R, W_RV, W_RA, W_Y, W_YV, W_B, W_BOK, W_QC,
+ W_SD, W_SV, W_KA, W_KS, W_ND, W_NV, W_OK, W_EL, W_FR, W_IV, W_IA, W_P, W_MP) = W_LAYOUT.start(*W_LAYOUT.names)
+NW = W_LAYOUT.width
+assert W_YV == W_Y + 3
 
 
 @_inline
-def _pose_s(rho, Lk, loff, d0, d1, d2):
-    """Forward kinematics of one robot (eqs 8-14): ``ok``, ``Jp^{-1}`` (9, column-wise), leg z-components.
+def platform_s(rho, Lk, loff, d0, d1, d2):
+    """Forward kinematics of one robot (eqs 8-14): ``ok``, the platform centre ``P`` and the link-sphere centres.
 
     The line of the two radical planes, ``P = P0 + t n`` with ``n = (S_2 - S_1) x
     (S_3 - S_1)``, meets the first sphere at the lower root (platform below the
-    carriages); ``ok`` is False when the legs cannot close. The columns of
-    ``Jp^{-1}`` (rows of ``Jp`` are the leg vectors ``u_i = P - S_i``) are the
-    cross products ``u_1 x u_2``, ``u_2 x u_0``, ``u_0 x u_1`` over ``det Jp``.
-    Branch-free, inlined into the lane loops.
+    carriages); ``ok`` is False when the legs cannot close. Returns ``ok, Px, Py, Pz``
+    and the centres ``S_i = (c_ix, c_iy, z_i)``. Branch-free, inlined. The one compiled
+    forward kinematics: the kernel's pose (:func:`_pose_s`, :func:`elevation_s`) and the random
+    trajectories' acceptance test (:func:`pdr_gym.trajectory._admissible_compiled`) use it.
     """
     c0x, c0y = rho * _C0, rho * _S0
     c1x, c1y = rho * _C1, rho * _S1
@@ -320,7 +433,18 @@ def _pose_s(rho, Lk, loff, d0, d1, d2):
     disc = disc if ok else 0.0
     sg = 1.0 if nz > 0.0 else -1.0
     t = (-ne - sg * math.sqrt(disc)) * inv_nn
-    Px, Py, Pz = P0x + t * nx, P0y + t * ny, P0z + t * nz
+    return ok, P0x + t * nx, P0y + t * ny, P0z + t * nz, c0x, c0y, c1x, c1y, c2x, c2y, z0, z1, z2
+
+
+@_inline
+def _pose_s(rho, Lk, loff, d0, d1, d2):
+    """Forward kinematics of one robot (:func:`platform_s`): ``ok``, ``Jp^{-1}`` (9, column-wise), leg z-components.
+
+    The columns of ``Jp^{-1}`` (rows of ``Jp`` are the leg vectors ``u_i = P - S_i``) are the
+    cross products ``u_1 x u_2``, ``u_2 x u_0``, ``u_0 x u_1`` over ``det Jp``.
+    Branch-free, inlined into the lane loops.
+    """
+    ok, Px, Py, Pz, c0x, c0y, c1x, c1y, c2x, c2y, z0, z1, z2 = platform_s(rho, Lk, loff, d0, d1, d2)
     u0x, u0y, u0z = Px - c0x, Py - c0y, Pz - z0
     u1x, u1y, u1z = Px - c1x, Py - c1y, Pz - z1
     u2x, u2y, u2z = Px - c2x, Py - c2y, Pz - z2
@@ -336,6 +460,13 @@ def _pose_s(rho, Lk, loff, d0, d1, d2):
     inv = 1.0 / (u0x * k0x + u0y * k0y + u0z * k0z)
     return (ok, k0x * inv, k0y * inv, k0z * inv, k1x * inv, k1y * inv, k1z * inv, k2x * inv, k2y * inv, k2z * inv,
             u0z, u1z, u2z)
+
+
+@_inline
+def elevation_s(rho, Lk, loff, d0, d1, d2):
+    """``ok`` (the legs close) and the smallest leg elevation ``-max(uz_i) / L`` (sine of the link angle) of one pose."""
+    ok, _px, _py, Pz, _c0x, _c0y, _c1x, _c1y, _c2x, _c2y, z0, z1, z2 = platform_s(rho, Lk, loff, d0, d1, d2)
+    return ok, -max(Pz - z0, max(Pz - z1, Pz - z2)) / Lk
 
 
 @_inline
@@ -445,8 +576,8 @@ def _elevation_blk(W, n):
     for j in range(n):
         rho, Lk, loff = W[(P + _RHO) * BLOCK + j], W[(P + _L) * BLOCK + j], W[(P + _LOFF) * BLOCK + j]
         d0, d1, d2 = W[(sd) * BLOCK + j], W[(sd + 1) * BLOCK + j], W[(sd + 2) * BLOCK + j]
-        ok, _k0x, _k0y, _k0z, _k1x, _k1y, _k1z, _k2x, _k2y, _k2z, u0z, u1z, u2z = _pose_s(rho, Lk, loff, d0, d1, d2)
-        W[(W_EL) * BLOCK + j] = -max(u0z, max(u1z, u2z)) / Lk
+        ok, el = elevation_s(rho, Lk, loff, d0, d1, d2)
+        W[(W_EL) * BLOCK + j] = el
         W[(W_OK) * BLOCK + j] = W[(W_OK) * BLOCK + j] if ok else 0.0
 
 
@@ -523,7 +654,7 @@ def _fuzzy_sampled_blk(W, n, C):
     M kept output samples of :func:`fuzzy_sample_table`, ``mu_i = max_k min(h_k, mu_k(x_i))``;
     no sample firing gives 0.
     """
-    lo, hi, g0 = C[C_GAINS + 1], C[C_GAINS + 2], C[C_GAINS]
+    lo, hi, g0 = C[C_FZLO], C[C_FZHI], C[C_FZGAIN]
     m = int(C[C_FZM])
     for jj in range(3):
         base = C_FZ + jj * 5 * _FZW
@@ -561,7 +692,7 @@ def _fuzzy_blk(W, n, C):
     if C[C_FZSAMPLED] != 0.0:
         _fuzzy_sampled_blk(W, n, C)
         return
-    lo, hi, g0 = C[C_GAINS + 1], C[C_GAINS + 2], C[C_GAINS]
+    lo, hi, g0 = C[C_FZLO], C[C_FZHI], C[C_FZGAIN]
     sy = W_Y
     for jj in range(3):
         base = C_FZ + jj * 5 * _FZW
@@ -590,7 +721,6 @@ def _baseline_blk(W, n, C, ctrl):
     PD: ``kp e + kd e_dot`` (+ the model's gravity force); computed torque: the
     model's inverse dynamics at ``a_ref + kp e + kd e_dot`` (+ its friction).
     """
-    G = C_GAINS
     if ctrl == CTRL_FUZZY:
         _fuzzy_blk(W, n, C)
         return
@@ -601,7 +731,7 @@ def _baseline_blk(W, n, C, ctrl):
             W[(W_BOK) * BLOCK + j] = 1.0
         return
     if ctrl == CTRL_PD:
-        if C[G + 6] != 0.0:  # gravity compensation: the model's force at rest
+        if C[C_COMP] != 0.0:  # gravity compensation: the model's force at rest
             for k in range(3):
                 for j in range(n):
                     W[(W_IV + k) * BLOCK + j] = 0.0
@@ -614,16 +744,16 @@ def _baseline_blk(W, n, C, ctrl):
                 W[(W_BOK) * BLOCK + j] = 1.0
         for k in range(3):
             for j in range(n):
-                W[(W_B + k) * BLOCK + j] += C[G + k] * (W[(W_R + k) * BLOCK + j] - W[(W_Y + k) * BLOCK + j]) + C[G + 3 + k] * (W[(W_RV + k) * BLOCK + j] - W[(W_YV + k) * BLOCK + j])
+                W[(W_B + k) * BLOCK + j] += C[C_KP + k] * (W[(W_R + k) * BLOCK + j] - W[(W_Y + k) * BLOCK + j]) + C[C_KD + k] * (W[(W_RV + k) * BLOCK + j] - W[(W_YV + k) * BLOCK + j])
         return
     # computed torque
     for k in range(3):
         for j in range(n):
             W[(W_IV + k) * BLOCK + j] = W[(W_YV + k) * BLOCK + j]
-            W[(W_IA + k) * BLOCK + j] = (W[(W_RA + k) * BLOCK + j] + C[G + k] * (W[(W_R + k) * BLOCK + j] - W[(W_Y + k) * BLOCK + j])
-                              + C[G + 3 + k] * (W[(W_RV + k) * BLOCK + j] - W[(W_YV + k) * BLOCK + j]))
+            W[(W_IA + k) * BLOCK + j] = (W[(W_RA + k) * BLOCK + j] + C[C_KP + k] * (W[(W_R + k) * BLOCK + j] - W[(W_Y + k) * BLOCK + j])
+                              + C[C_KD + k] * (W[(W_RV + k) * BLOCK + j] - W[(W_YV + k) * BLOCK + j]))
     _invdyn_blk(W, n)
-    if C[G + 6] != 0.0:
+    if C[C_COMP] != 0.0:
         for j in range(n):
             b = W[(W_MP + _B) * BLOCK + j]
             for k in range(3):
@@ -715,10 +845,10 @@ def _measure_blk(W, n, lo_, X, Z, C, noise, kk):
         Z[i, Z_HEAD] = head
         md = Z[i, Z_MDELAY]
         if md > 0:
-            o = NX + 6 * (head % hm)
+            o = NX + MEAS_W * (head % hm)
             for k in range(6):
                 x[o + k] = W[(W_Y + k) * BLOCK + j]
-            o = NX + 6 * ((head - md) % hm)
+            o = NX + MEAS_W * ((head - md) % hm)
             for k in range(6):
                 W[(W_Y + k) * BLOCK + j] = x[o + k]
 
@@ -737,10 +867,10 @@ def _actuate_blk(W, n, lo_, X, Z, C, noise, kk):
         ad = Z[i, Z_ADELAY]
         head = Z[i, Z_HEAD]
         if ad > 0:  # the command reaches the actuator ad plant steps later
-            o = NX + 6 * hm + 3 * (head % hc)
+            o = NX + MEAS_W * hm + CMD_W * (head % hc)
             for k in range(3):
                 x[o + k] = W[(W_QC + k) * BLOCK + j]
-            o = NX + 6 * hm + 3 * ((head - ad) % hc)
+            o = NX + MEAS_W * hm + CMD_W * ((head - ad) % hc)
             for k in range(3):
                 W[(W_QC + k) * BLOCK + j] = x[o + k]
         if has_noise:
@@ -949,9 +1079,9 @@ def _take_actions(X, C, act, stepping):
 
 @_jit
 def _layout(R):
-    k_max = (R.shape[1] - 2 * N_PARAMS) // 4
-    vo = 2 * N_PARAMS
-    return vo, vo + 3 * k_max
+    """Offsets of the via points and the knot times in ``R`` (:func:`r_layout` of the k_max its width holds)."""
+    k_max = (R.shape[1] - _R_WIDTH_0) // _R_WIDTH_PER_POINT
+    return R_VIA, _R_KNOTS_0 + _R_KNOTS_PER_POINT * k_max
 
 
 @_jit
@@ -998,7 +1128,7 @@ def servo_steps(X, Z, R, C, obs, act, stepping, noise, work=None) -> int:
     """Take the agents' actions and advance the stepping robots by one agent step, in place.
 
     Args:
-        X: float64 (N, NX + 6 H_m + 3 H_c), columns ``X_*``: carriage positions
+        X: float64 (N, :func:`x_layout` width), columns ``X_*``: carriage positions
             ``d`` (m) and velocities (m/s), time (s), residual force (N; written
             from the action unless ``C[C_OWNRES] == 0``), external platform force
             (N), the action taken (clipped); written: tracking error at the final
@@ -1007,13 +1137,13 @@ def servo_steps(X, Z, R, C, obs, act, stepping, noise, work=None) -> int:
             (m^2), max |error| (m), sum of squared applied force (N^2), the reward;
             read: the trajectory duration (s, for the phase); then the servo-loop
             perturbation settings and states and the delay ring buffers.
-        Z: int64 (N, NZ), columns ``Z_*``: status (written, ``STATUS_*``), agent
+        Z: int64 (N, NZ), columns ``Z_*`` (:data:`Z_LAYOUT`): status (written, ``STATUS_*``), agent
             steps taken (incremented), episode length, number of segments,
             terminated and truncated flags (written), delays (plant steps), ring
             head, current segment.
         R: float64 (N, :func:`r_layout` width): plant and controller-model
             parameters (:func:`pack_params`), via points (m) and knot times (s).
-        C: float64 (NC,), :func:`pack_constants`.
+        C: float64 (NC,) (:data:`C_LAYOUT`), :func:`pack_constants`.
         obs: out (N, 22) float32 observation (layout in ``envs/core.py``).
         act: (N, 3) float32 or float64 normalised actions; robots not stepping are ignored.
         stepping: bool (N,), the robots to advance.
@@ -1080,7 +1210,7 @@ def fuzzy_errors(C, e_cm):
     m = e_cm.shape[0]
     out = np.empty_like(e_cm)
     W = np.zeros(NW * BLOCK)
-    g0 = C[C_GAINS]
+    g0 = C[C_FZGAIN]
     for lo_ in range(0, m, BLOCK):
         n = min(BLOCK, m - lo_)
         for j in range(n):

@@ -30,10 +30,13 @@ from pdr_gym.kinematics import (_fk_core, column_xy, forward_kinematics, inverse
                                 min_leg_elevation)
 from pdr_gym.paper_data import table1_task_points
 from pdr_gym.params import RobotParams
+from pdr_gym.servo import platform_s
 
 __all__ = [
     "DEFAULT_SEGMENT_TIME",
     "quintic_coefficients",
+    "quintic_segment",
+    "quintic_reference",
     "ViaPointTrajectory",
     "paper_trajectory",
     "random_via_points",
@@ -73,6 +76,43 @@ def quintic_coefficients(
     b = np.broadcast_arrays(*(np.asarray(x, dtype=np.float64) for x in (q0, v0, a0, qf, vf, af)))
     B = np.stack(b, axis=0).reshape(6, -1)
     return np.linalg.solve(A, B).reshape((6,) + b[0].shape)
+
+
+def quintic_segment(t: ArrayLike, t0: ArrayLike, T: ArrayLike, q0: Array, q1: Array) -> tuple[Array, Array, Array]:
+    """The rest-to-rest quintic from ``q0`` at ``t0`` to ``q1`` at ``t0 + T`` (eq 48 with zero boundary rates).
+
+    ``q = q0 + (q1 - q0) (10 s^3 - 15 s^4 + 6 s^5)`` with ``s = (t - t0) / T`` clipped to [0, 1]
+    (at rest before and after the segment); identical to solving eq (48) (checked in tests).
+    ``t``, ``t0``, ``T`` broadcast to a shape ``S`` (s), ``q0``, ``q1`` to ``S + (3,)`` (m). Returns
+    position (m), velocity (m/s) and acceleration (m/s^2), each ``S + (3,)``. The numpy form of
+    the reference; the compiled kernel's is :func:`pdr_gym.servo._reference_blk`.
+    """
+    T = np.asarray(T, dtype=np.float64)
+    s = np.clip((np.asarray(t, dtype=np.float64) - t0) / T, 0.0, 1.0)
+    dq = q1 - q0
+    s2 = s * s
+    s3 = s2 * s
+    pos = (10.0 * s3 - 15.0 * s3 * s + 6.0 * s3 * s2)[..., None]
+    vel = ((30.0 * s2 - 60.0 * s3 + 30.0 * s3 * s) / T)[..., None]
+    acc = ((60.0 * s - 180.0 * s2 + 120.0 * s3) / (T * T))[..., None]
+    return q0 + dq * pos, dq * vel, dq * acc
+
+
+def quintic_reference(t: Array, knots: Array, via_points: Array, n_segments: NDArray[np.integer],
+                      rows: NDArray[np.integer] | None = None) -> tuple[Array, Array, Array]:
+    """The quintic reference of a batch of trajectories, one time each: position, velocity, acceleration (B, 3).
+
+    Trajectory ``b`` is row ``rows[b]`` (default ``b``) of ``knots`` (N, K) (s) and ``via_points``
+    (N, K, 3) (m), with ``n_segments[b]`` segments; rows are padded after their last point with
+    that point (the layout of :class:`pdr_gym.envs.core.TrackingCore`). ``t`` (B,) s.
+    """
+    if rows is None:
+        rows = np.arange(len(t))
+    kn = knots[rows]
+    seg = np.clip(np.sum(kn[:, 1:] <= t[:, None], axis=1), 0, n_segments - 1)
+    b = np.arange(len(t))
+    t0 = kn[b, seg]
+    return quintic_segment(t, t0, kn[b, seg + 1] - t0, via_points[rows, seg], via_points[rows, seg + 1])
 
 
 @dataclass(frozen=True)
@@ -145,16 +185,7 @@ class ViaPointTrajectory:
         t = np.asarray(t, dtype=np.float64)
         knots = self._t_knots  # type: ignore[attr-defined]
         k = np.clip(np.searchsorted(knots, t, side="right") - 1, 0, len(self.segment_times) - 1)
-        T = self.segment_times[k]
-        s = np.clip((t - knots[k]) / T, 0.0, 1.0)
-        q0 = self.via_points[k]
-        dq = self.via_points[k + 1] - q0
-        s2 = s * s
-        s3 = s2 * s
-        pos = (10.0 * s3 - 15.0 * s3 * s + 6.0 * s3 * s2)[..., None]
-        vel = ((30.0 * s2 - 60.0 * s3 + 30.0 * s3 * s) / T)[..., None]
-        acc = ((60.0 * s - 180.0 * s2 + 120.0 * s3) / (T * T))[..., None]
-        return q0 + dq * pos, dq * vel, dq * acc
+        return quintic_segment(t, knots[k], self.segment_times[k], self.via_points[k], self.via_points[k + 1])
 
 
 def paper_trajectory(
@@ -212,9 +243,11 @@ def _admissible_reference(P: Array, prev_d: Array, params: RobotParams, ws: Rand
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
 def _admissible_compiled(px, py, pz, prev_d, c, L, loff, d_lo, d_hi, min_elev, seg_elev, d_out):
-    """The acceptance test of :func:`_admissible_reference` as scalar code (same formulas, same order).
+    """The acceptance test of :func:`_admissible_reference` as scalar code.
 
-    Writes the candidate's joint coordinates into ``d_out``; returns whether it is accepted.
+    The inverse kinematics in the same formulas and order as the numpy reference; the segment's
+    forward kinematics is the servo kernel's (:func:`pdr_gym.servo.platform_s`). Writes the
+    candidate's joint coordinates into ``d_out``; returns whether it is accepted.
     """
     for i in range(3):
         dx = px - c[i, 0]
@@ -225,33 +258,15 @@ def _admissible_compiled(px, py, pz, prev_d, c, L, loff, d_lo, d_hi, min_elev, s
         d_out[i] = pz - loff + math.sqrt(s)
         if d_out[i] < d_lo or d_out[i] > d_hi:
             return False
-    w0 = c[0, 0] * c[0, 0] + c[0, 1] * c[0, 1]
-    w1 = c[1, 0] * c[1, 0] + c[1, 1] * c[1, 1]
-    w2 = c[2, 0] * c[2, 0] + c[2, 1] * c[2, 1]
+    rho = c[0, 0]  # c_i = rho (cos beta_i, sin beta_i) with beta_0 = 0 (kinematics.column_xy)
     for k in range(_SEGMENT_SAMPLES):
         f = k / (_SEGMENT_SAMPLES - 1)
-        z0 = prev_d[0] + f * (d_out[0] - prev_d[0]) + loff
-        z1 = prev_d[1] + f * (d_out[1] - prev_d[1]) + loff
-        z2 = prev_d[2] + f * (d_out[2] - prev_d[2]) + loff
-        a2x, a2y, a2z = c[1, 0] - c[0, 0], c[1, 1] - c[0, 1], z1 - z0
-        a3x, a3y, a3z = c[2, 0] - c[0, 0], c[2, 1] - c[0, 1], z2 - z0
-        b2 = 0.5 * ((w1 + z1 * z1) - (w0 + z0 * z0))
-        b3 = 0.5 * ((w2 + z2 * z2) - (w0 + z0 * z0))
-        nx = a2y * a3z - a2z * a3y
-        ny = a2z * a3x - a2x * a3z
-        nz = a2x * a3y - a2y * a3x
-        nn = nx * nx + ny * ny + nz * nz
-        P0x = (b2 * (a3y * nz - a3z * ny) + b3 * (ny * a2z - nz * a2y)) / nn
-        P0y = (b2 * (a3z * nx - a3x * nz) + b3 * (nz * a2x - nx * a2z)) / nn
-        P0z = (b2 * (a3x * ny - a3y * nx) + b3 * (nx * a2y - ny * a2x)) / nn
-        ex, ey, ez = P0x - c[0, 0], P0y - c[0, 1], P0z - z0
-        ne = nx * ex + ny * ey + nz * ez
-        disc = ne * ne - nn * ((ex * ex + ey * ey + ez * ez) - L * L)
-        if not disc > 0.0:
+        ok, _px, _py, Pz, _c0x, _c0y, _c1x, _c1y, _c2x, _c2y, z0, z1, z2 = platform_s(
+            rho, L, loff, prev_d[0] + f * (d_out[0] - prev_d[0]), prev_d[1] + f * (d_out[1] - prev_d[1]),
+            prev_d[2] + f * (d_out[2] - prev_d[2]))
+        if not ok:
             return False
-        sg = 1.0 if nz > 0.0 else (-1.0 if nz < 0.0 else 0.0)
-        Pz = P0z + ((-ne - sg * math.sqrt(disc)) / nn) * nz
-        if min(z0 - Pz, min(z1 - Pz, z2 - Pz)) / L < seg_elev:
+        if min(z0 - Pz, min(z1 - Pz, z2 - Pz)) / L < seg_elev:  # the smallest leg elevation
             return False
     return True
 

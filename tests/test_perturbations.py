@@ -97,9 +97,11 @@ def test_bad_perturbation_options(kw, word):
         EnvConfig(**kw)
 
 
-def test_custom_controller_with_loop_perturbations_is_refused():
+def test_custom_controller_with_loop_perturbations_runs_the_generic_loop():
+    """Refused before issue #16 ("need a built-in baseline"); now the generic path models every servo-loop
+    perturbation (equal to the kernel: tests/test_structure.py)."""
     class Mine(FuzzyController):
         pass
 
-    with pytest.raises(ConfigError, match="built-in baseline"):
-        TrackingCore(1, EnvConfig(baseline=Mine(), meas_delay=0.01))
+    core = TrackingCore(1, EnvConfig(baseline=Mine(), meas_delay=0.01))
+    assert not core.compiled

@@ -1,7 +1,10 @@
 """Joint-space tracking controllers, kept apart from the model and the environment.
 
 Every controller implements :class:`Controller` (state and reference in, carriage
-force in N out, batched). ``make_controller(name)`` builds the built-in ones.
+force in N out, batched). :data:`CONTROLLERS` is the one registry of the built-in
+controllers by name (the env's ``baseline=`` names, ``pdr-eval --controllers``,
+``pdr-robustness``); ``make_controller(name)`` builds them. Each built-in also
+describes its compiled form (:meth:`Controller.kernel_form`) for the servo kernel.
 """
 
 from __future__ import annotations
@@ -9,7 +12,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from pdr_gym.controllers.base import Controller
+from pdr_gym.controllers.base import Controller, KernelForm
 from pdr_gym.controllers.classical import ComputedTorqueController, PDController
 from pdr_gym.controllers.fuzzy import FuzzyController
 from pdr_gym.errors import ConfigError
@@ -17,19 +20,19 @@ from pdr_gym.params import RobotParams
 
 __all__ = [
     "Controller",
+    "KernelForm",
     "FuzzyController",
     "PDController",
     "ComputedTorqueController",
     "CONTROLLERS",
+    "CONTROLLER_NAMES",
     "make_controller",
 ]
 
-#: Built-in controllers by name.
-CONTROLLERS: dict[str, type[Controller]] = {
-    "fuzzy": FuzzyController,
-    "pd": PDController,
-    "computed_torque": ComputedTorqueController,
-}
+#: Built-in controllers by name (each class's ``name``), in the order tables list them.
+CONTROLLERS: dict[str, type[Controller]] = {cls.name: cls for cls in (FuzzyController, PDController, ComputedTorqueController)}
+#: The names of :data:`CONTROLLERS`.
+CONTROLLER_NAMES: tuple[str, ...] = tuple(CONTROLLERS)
 
 
 def make_controller(
@@ -37,11 +40,8 @@ def make_controller(
 ) -> Controller:
     """Build a built-in controller by name; ``kwargs`` as in its YAML file under ``configs/controllers/``.
 
-    ``model_params`` is the controller's model of the robot (PD, computed torque).
+    ``model_params`` is the controller's model of the robot (PD, computed torque; the fuzzy law has none).
     """
     if name not in CONTROLLERS:
         raise ConfigError(f"unknown controller {name!r}; choose one of {sorted(CONTROLLERS)}")
-    cls = CONTROLLERS[name]
-    if cls is FuzzyController:
-        return FuzzyController.from_dict(dict(kwargs or {}))
-    return cls.from_dict(dict(kwargs or {}), model_params)  # type: ignore[attr-defined]
+    return CONTROLLERS[name].from_dict(dict(kwargs or {}), model_params)  # type: ignore[attr-defined]

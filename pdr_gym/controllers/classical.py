@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pdr_gym.config import check_keys, load_yaml
-from pdr_gym.controllers.base import Controller
+from pdr_gym.controllers.base import Controller, KernelForm
 from pdr_gym.dynamics import friction_force, gravity_force, inverse_dynamics
 from pdr_gym.errors import ConfigError
 from pdr_gym.params import RobotParams
@@ -92,6 +92,15 @@ class PDController(_YamlMixin, Controller):
             Q = Q + gravity_force(d, self.model_params)
         return Q
 
+    def kernel_form(self) -> KernelForm | None:
+        """The kernel's PD law (``CTRL_PD``): gains ``kp, kd, gravity_compensation``, the model's parameters."""
+        if type(self) is not PDController:  # a subclass may change compute()
+            return None
+        from pdr_gym import servo
+
+        gains = servo.PD_GAINS.pack(kp=self.kp, kd=self.kd, compensation=float(self.gravity_compensation))
+        return KernelForm(servo.CTRL_PD, gains, (), self.model_params)
+
     def __repr__(self) -> str:
         return f"PDController(kp={self.kp.tolist()}, kd={self.kd.tolist()})"
 
@@ -135,6 +144,15 @@ class ComputedTorqueController(_YamlMixin, Controller):
         if self.friction_compensation:
             Q = Q - friction_force(d_dot, self.model_params)
         return Q
+
+    def kernel_form(self) -> KernelForm | None:
+        """The kernel's computed-torque law (``CTRL_CT``): gains ``kp, kd, friction_compensation``, the model's parameters."""
+        if type(self) is not ComputedTorqueController:  # a subclass may change compute()
+            return None
+        from pdr_gym import servo
+
+        gains = servo.PD_GAINS.pack(kp=self.kp, kd=self.kd, compensation=float(self.friction_compensation))
+        return KernelForm(servo.CTRL_CT, gains, (), self.model_params)
 
     def __repr__(self) -> str:
         return f"ComputedTorqueController(kp={self.kp.tolist()}, kd={self.kd.tolist()})"

@@ -111,7 +111,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pdr_gym.config import check_keys, load_yaml
-from pdr_gym.controllers.base import Controller
+from pdr_gym.controllers.base import Controller, KernelForm
 from pdr_gym.errors import ConfigError
 from pdr_gym.units import m_to_cm
 
@@ -552,8 +552,12 @@ class FuzzyController(Controller):
             self.sample_x, self.sample_mu = sample_coefficients(op, self._lo, self._hi, self.output_samples)
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> FuzzyController:
-        """Build from a mapping with the constructor's keys (unknown keys: :class:`ConfigError`)."""
+    def from_dict(cls, data: Mapping[str, Any], model_params: object = None) -> FuzzyController:
+        """Build from a mapping with the constructor's keys (unknown keys: :class:`ConfigError`).
+
+        ``model_params`` is ignored (the fuzzy law uses no model of the robot); it is there so that every
+        registered controller builds the same way (:func:`pdr_gym.controllers.make_controller`).
+        """
         check_keys(data.keys(), cls._keys, cls.__name__)
         return cls(**dict(data))
 
@@ -574,6 +578,22 @@ class FuzzyController(Controller):
         if self.output_gain != 1.0:
             u *= self.output_gain
         return u
+
+    def kernel_form(self) -> KernelForm | None:
+        """The kernel's fuzzy law (``CTRL_FUZZY``): gains ``output_gain, u_min, u_max, sampled, n_samples``, the rule table
+        and, for the sampled centroid, the samples."""
+        if type(self) is not FuzzyController:  # a subclass may change compute()
+            return None
+        from pdr_gym import servo
+
+        sx = self.sample_x
+        gains = servo.FUZZY_GAINS.pack(output_gain=self.output_gain, u_min=self.universe[0], u_max=self.universe[1],
+                                       sampled=0.0 if sx is None else 1.0,
+                                       n_samples=0.0 if sx is None else float(sx.shape[1]))
+        tables: tuple[Array, ...] = (servo.fuzzy_table(self.input_params, self.output_params),)
+        if sx is not None:
+            tables += (servo.fuzzy_sample_table(sx, self.sample_mu),)  # type: ignore[arg-type]
+        return KernelForm(servo.CTRL_FUZZY, gains, tables)
 
     def __repr__(self) -> str:
         samples = "" if self.output_samples is None else f", output_samples={self.output_samples}"

@@ -31,7 +31,15 @@ def __getattr__(name: str):  # lazy: keep `import pdr_gym` light
         from pdr_gym.envs.pdr_track_vector import PDRTrackVectorEnv
 
         return PDRTrackVectorEnv
+    if name in ("TrackingCore", "STATUS_NAMES"):
+        from pdr_gym.envs import core
+
+        return getattr(core, name)
+    if name == "render_robot":
+        from pdr_gym.envs.rendering import render_robot
+
+        return render_robot
     raise AttributeError(name)
 
 
-__all__ = ["ENV_ID", "register_envs", "PDRTrackEnv", "PDRTrackVectorEnv"]
+__all__ = ["ENV_ID", "register_envs", "PDRTrackEnv", "PDRTrackVectorEnv", "TrackingCore", "STATUS_NAMES", "render_robot"]

@@ -12,14 +12,14 @@ from typing import Any
 import numpy as np
 
 from pdr_gym.config import check_keys, load_yaml
-from pdr_gym.controllers.base import Controller
+from pdr_gym.controllers import CONTROLLER_NAMES, Controller
 from pdr_gym.errors import ConfigError
 from pdr_gym.params import RobotParams
 
 __all__ = ["EnvConfig", "BASELINES", "RANDOMIZABLE"]
 
-#: Names accepted by ``baseline=`` (besides ``None`` and a :class:`Controller` instance).
-BASELINES = ("fuzzy", "pd", "computed_torque")
+#: Names accepted by ``baseline=`` (besides ``None`` and a :class:`Controller` instance): the controller registry's.
+BASELINES = CONTROLLER_NAMES
 #: RobotParams fields that ``randomize=`` may vary (fraction of the nominal value, uniform +-).
 RANDOMIZABLE = ("m_c", "m_L", "m_MP", "viscous_friction", "coulomb_friction", "g")
 

@@ -5,9 +5,17 @@ with one call of the compiled servo loop (:func:`pdr_gym.servo.servo_steps`).
 The single environment is a core with ``N = 1``, so the single and the vector
 environment share every line of the task's logic.
 
-A baseline that is not one of the built-in controllers (a user's
+A baseline without a compiled form (a user's
 :class:`~pdr_gym.controllers.Controller`) runs on the generic path: the same
-servo loop in Python with the numpy reference model, batched over the robots.
+servo loop in Python with the numpy reference model, batched over the robots,
+with the same servo-loop perturbations and random draws as the kernel.
+
+The core is the only code that knows the kernel's array layouts: it reads and
+writes the batch through :attr:`TrackingCore.state`, named views made from the
+layout tables of :mod:`pdr_gym.servo`, and offers the environments what they
+need as public methods (:meth:`TrackingCore.reference`,
+:meth:`TrackingCore.trajectory`, :meth:`TrackingCore.termination_reason`,
+:meth:`TrackingCore.info_rows`, :meth:`TrackingCore.info_arrays`).
 """
 
 from __future__ import annotations
@@ -28,10 +36,12 @@ from pdr_gym.errors import ConfigError, UnreachablePoseError
 from pdr_gym.kinematics import _fk_core, inverse_kinematics, min_leg_elevation
 from pdr_gym.params import RobotParams
 from pdr_gym import servo
-from pdr_gym.trajectory import paper_trajectory, random_trajectory, ViaPointTrajectory
+from pdr_gym.servo import STATUS_NAMES, STATUS_OK
+from pdr_gym.trajectory import paper_trajectory, quintic_reference, random_trajectory, ViaPointTrajectory
 
 __all__ = [
-    "TrackingCore", "make_baseline", "OBS_DIM", "OBS_NAMES",
+    "TrackingCore", "CoreState", "STATE_FIELDS", "INFO_FIELDS", "INFO_KEYS", "STATUS_NAMES",
+    "make_baseline", "OBS_DIM", "OBS_NAMES",
     "TRAINING_SEED_LIMIT", "TEST_SEED_BASE", "VALIDATION_SEED_BASE", "SET_SIZE_LIMIT",
     "training_seed", "validation_seeds", "test_seeds", "heldout_seeds", "trajectory_set",
 ]
@@ -136,15 +146,65 @@ def make_baseline(
         raise ConfigError(f"baseline_kwargs of baseline={baseline!r}: {exc}") from None
 
 
+class CoreState:
+    """Named views of a batch's packed arrays ``X``, ``Z``, ``R``: one attribute per field of their layout tables.
+
+    The fields are those of :func:`pdr_gym.servo.x_layout` (``d`` (N, 3) carriage positions, ``v``
+    velocities, ``t`` (N,) time, ``err_now``, ``base_force``, ``applied``, ``residual``, ``sq_err``,
+    ``max_err``, ``sq_force``, ``push``, ``action``, ``reward``, ``duration``, the servo-loop
+    perturbations' settings and states ``sigma_pos``, ``sigma_vel``, ``sigma_act``, ``lag``,
+    ``filter_alpha``, ``q_act``, ``filter_state`` and the delay rings ``hist_meas`` (N, H_m, 6),
+    ``hist_cmd`` (N, H_c, 3)), of :data:`pdr_gym.servo.Z_LAYOUT` (``status``, ``steps``, ``max_steps``,
+    ``nseg``, ``term``, ``trunc``, ``meas_delay``, ``cmd_delay``, ``ring_head``, ``segment``,
+    ``order``) and of :func:`pdr_gym.servo.r_layout` (``plant``, ``model``, ``via`` (N, k_max, 3),
+    ``knots``). Each is a view: reading it reads what the kernel wrote, writing it writes what
+    the kernel reads. ``names`` lists them.
+    """
+
+    def __init__(self, X: Array, Z: NDArray[np.int64], R: Array, x_layout: servo.Layout, r_layout: servo.Layout) -> None:
+        views = {**x_layout.views(X), **servo.Z_LAYOUT.views(Z), **r_layout.views(R)}
+        self.names: tuple[str, ...] = tuple(views)
+        self.__dict__.update(views)
+
+    def __repr__(self) -> str:
+        n = len(self.d)  # type: ignore[attr-defined]
+        return f"CoreState({n} robots: {', '.join(self.names)})"
+
+
+#: Names of the named state (:class:`CoreState`): every field of the layout tables.
+STATE_FIELDS: tuple[str, ...] = (*servo.x_layout(1, 1).names, *servo.Z_LAYOUT.names, *servo.r_layout(1).names)
+#: The per-step info entries and the state fields they are, in ``X``'s order (contiguous: one copy per step).
+INFO_FIELDS: tuple[tuple[str, str], ...] = (
+    ("tracking_error", "err_now"), ("baseline_force", "base_force"), ("applied_force", "applied"),
+    ("residual_force", "residual"), ("sq_error_sum", "sq_err"), ("max_error", "max_err"), ("sq_force_sum", "sq_force"),
+)
+INFO_KEYS: tuple[str, ...] = tuple(k for k, _ in INFO_FIELDS)
+#: The fields every reset robot starts from zero (contiguous in ``X``).
+_RESET_ZERO = ("err_now", "base_force", "applied", "residual", "sq_err", "max_err", "sq_force", "push")
+
+
+def _contiguous(layout: servo.Layout, names: Sequence[str]) -> slice:
+    """The columns of ``names``, which must be consecutive fields of ``layout`` in this order."""
+    span = layout.span(names[0], names[-1])
+    inside = tuple(n for n in layout.names if span.start <= layout.offset[n] < span.stop)
+    assert inside == tuple(names), (inside, names)
+    return span
+
+
 class TrackingCore:
     """``N`` robots tracking quintic references, stepped together.
 
     Args:
         num_envs: number of robots.
         config: the task's options.
+        generic: run the baseline on the generic numpy path even when it has a compiled form
+            (the reference the kernel is tested against; :func:`pdr_gym.rollout.rollout`).
+
+    The batch's state is :attr:`state` (a :class:`CoreState` of named views); each of its fields is
+    also an attribute of the core (``core.d`` is ``core.state.d``).
     """
 
-    def __init__(self, num_envs: int, config: EnvConfig) -> None:
+    def __init__(self, num_envs: int, config: EnvConfig, *, generic: bool = False) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ConfigError(f"num_envs must be a positive integer, got {num_envs!r}")
         self.n = int(num_envs)
@@ -158,11 +218,9 @@ class TrackingCore:
         task = S.pack_task(config.error_scale, config.action_cost, config.max_step_cost, config.termination_penalty,
                            OBS_CLIP, POS_SCALE, VEL_SCALE, ACC_SCALE, FORCE_SCALE, config.integrator,
                            config.integrator_substeps)
-        try:
-            S.pack_controller(self.baseline)
-            self.compiled = True
-        except TypeError:  # a user's Controller: the generic Python path
-            self.compiled = False
+        # the kernel runs the baseline if it describes its compiled form (the built-in controllers, None);
+        # a user's Controller runs on the generic Python path
+        self.compiled = not generic and (self.baseline is None or self.baseline.kernel_form() is not None)
         self.C, model_row = S.pack_constants(self.baseline if self.compiled else None, task, config.dt, config.n_sub,
                                              config.min_elevation, self.residual_scale, hm, hc, perturbed)
         if config.action_delay:
@@ -170,29 +228,29 @@ class TrackingCore:
         self.nominal_row = S.pack_params(p)
         n = self.n
         # the batch lives in packed arrays handed to the kernel: R (per-robot constants: plant and controller-model
-        # parameters, via points, knot times), X (float state), Z (int counters); the names below are views
+        # parameters, via points, knot times), X (float state), Z (int counters); self.state names their fields
         self.k_max = max(11, config.n_via_points + 1)
-        self.R = np.zeros((n, S.r_layout(self.k_max)[-1]))
-        self.X = np.zeros((n, S.NX + 6 * hm + 3 * hc))
+        self.R = np.zeros((n, S.r_layout(self.k_max).width))
+        self.X = np.zeros((n, S.x_layout(hm, hc).width))
         self.Z = np.zeros((n, S.NZ), dtype=np.int64)
         self._bind_views()
-        self.plant[:] = self.nominal_row
-        self.model[:] = model_row if model_row is not None else self.nominal_row
+        s = self.state
+        s.plant[:] = self.nominal_row
+        s.model[:] = model_row if model_row is not None else self.nominal_row
         self.plant_params: list[RobotParams] = [p] * n
-        X, Z = self.X, self.Z
-        self.duration[:] = 1.0
-        self.max_steps[:] = 1
-        self.nseg[:] = 1
+        s.duration[:] = 1.0
+        s.max_steps[:] = 1
+        s.nseg[:] = 1
         self.delay_buf = np.zeros((config.action_delay, n, 3))
         # servo-loop perturbations (see pdr_gym.servo.servo_steps)
-        X[:, S.X_SIGP] = config.meas_noise_position
-        X[:, S.X_SIGV] = config.meas_noise_velocity
-        X[:, S.X_SIGA] = config.actuator_noise
-        X[:, S.X_LAG] = config.actuator_lag
+        s.sigma_pos[:] = config.meas_noise_position
+        s.sigma_vel[:] = config.meas_noise_velocity
+        s.sigma_act[:] = config.actuator_noise
+        s.lag[:] = config.actuator_lag
         fc = config.meas_filter_cutoff
-        X[:, S.X_FALPHA] = 1.0 - np.exp(-2.0 * np.pi * fc * config.dt) if fc > 0 else 0.0
-        Z[:, S.Z_MDELAY] = config.meas_delay_steps
-        Z[:, S.Z_ADELAY] = config.command_delay_steps
+        s.filter_alpha[:] = 1.0 - np.exp(-2.0 * np.pi * fc * config.dt) if fc > 0 else 0.0
+        s.meas_delay[:] = config.meas_delay_steps
+        s.cmd_delay[:] = config.command_delay_steps
         self._no_noise = np.zeros((n, 0, 9))
         pu = dict(config.pushes or {})
         self.n_pushes = int(pu.get("count", 3)) if config.pushes is not None else 0
@@ -200,6 +258,7 @@ class TrackingCore:
         self.push_duration = float(pu.get("duration", 0.1))
         self.push_sched = np.zeros((n, max(self.n_pushes, 1), 5))  # start (s), end (s), Fx, Fy, Fz (N)
         self.obs = np.zeros((n, OBS_DIM), dtype=np.float32)
+        self._all = np.arange(n)
         # per-step decisions made once (the single env's step costs a few microseconds)
         self._kernel = servo.kernel_for(n)
         self._work = np.empty(servo.NW * servo.BLOCK)  # the serial kernel's scratch
@@ -215,59 +274,21 @@ class TrackingCore:
         self._paper: ViaPointTrajectory | None = None
         self._seed_cursor = 0
         self._fallback_rng = np.random.default_rng(0)
-        if perturbed and not self.compiled:
-            raise ConfigError(
-                "servo-loop perturbations (meas_noise_*, meas_filter_cutoff, meas_delay, command_delay, actuator_noise, "
-                "actuator_lag) need a built-in baseline (fuzzy, pd, computed_torque or None); a custom Controller "
-                "runs on the generic Python path, which does not model them"
-            )
 
     # ------------------------------------------------------------------ packed arrays, copies
-    #: attributes that are views into the packed arrays R, X, Z (rebuilt by :meth:`_bind_views`, never pickled:
-    #: a pickled view would come back as an independent copy that the kernel no longer writes)
-    _VIEWS = ("plant", "model", "via", "knots", "d", "v", "t", "residual", "push", "action", "sq_err", "max_err",
-              "sq_force", "base_force", "applied", "reward", "duration", "err_now", "status", "steps", "max_steps",
-              "nseg", "term", "trunc", "hist_meas", "hist_cmd")
-
     def _bind_views(self) -> None:
-        """(Re)create the named views into the packed arrays ``R``, ``X``, ``Z``."""
-        S = servo
-        n, R, X, Z = self.n, self.R, self.X, self.Z
-        o_plant, o_model, o_via, o_knots, width = S.r_layout(self.k_max)
-        assert R.shape == (n, width)
-        self.plant = R[:, o_plant:o_plant + S.N_PARAMS]
-        self.model = R[:, o_model:o_model + S.N_PARAMS]
-        self.via = R[:, o_via:o_knots].reshape(n, self.k_max, 3)
-        self.knots = R[:, o_knots:width]
-        self.d = X[:, S.X_D:S.X_D + 3]
-        self.v = X[:, S.X_V:S.X_V + 3]
-        self.t = X[:, S.X_T]
-        self.residual = X[:, S.X_RES:S.X_RES + 3]
-        self.push = X[:, S.X_PUSH:S.X_PUSH + 3]
-        self.action = X[:, S.X_ACT:S.X_ACT + 3]
-        self.sq_err = X[:, S.X_SQE:S.X_SQE + 3]
-        self.max_err = X[:, S.X_MAXE:S.X_MAXE + 3]
-        self.sq_force = X[:, S.X_SQF:S.X_SQF + 3]
-        self.base_force = X[:, S.X_BASE:S.X_BASE + 3]
-        self.applied = X[:, S.X_APPL:S.X_APPL + 3]
-        self.reward = X[:, S.X_REW]
-        self.duration = X[:, S.X_DUR]
-        self.err_now = X[:, S.X_ERR:S.X_ERR + 3]
-        self.status = Z[:, S.Z_STATUS]
-        self.steps = Z[:, S.Z_STEPS]
-        self.max_steps = Z[:, S.Z_MAXSTEPS]
-        self.nseg = Z[:, S.Z_NSEG]
-        self.term = Z[:, S.Z_TERM]
-        self.trunc = Z[:, S.Z_TRUNC]
-        hm = self.cfg.meas_delay_steps + 1
-        self.hist_meas = X[:, S.NX:S.NX + 6 * hm].reshape(n, hm, 6)
-        self.hist_cmd = X[:, S.NX + 6 * hm:].reshape(n, self.cfg.command_delay_steps + 1, 3)
-        assert np.shares_memory(self.via, R) and np.shares_memory(self.hist_cmd, X)
+        """(Re)create :attr:`state`, the named views into the packed arrays ``R``, ``X``, ``Z``."""
+        cfg = self.cfg
+        xl = servo.x_layout(cfg.meas_delay_steps + 1, cfg.command_delay_steps + 1)
+        self.state = CoreState(self.X, self.Z, self.R, xl, servo.r_layout(self.k_max))
+        self._info_cols = _contiguous(xl, [f for _, f in INFO_FIELDS])
+        self._reset_cols = _contiguous(xl, _RESET_ZERO)
 
     def __getstate__(self) -> dict[str, Any]:
-        # the packed arrays travel, their views and the kernel handle are rebuilt (see __setstate__)
+        # the packed arrays travel, their views and the kernel handle are rebuilt (see __setstate__): a pickled
+        # view would come back as an independent copy that the kernel no longer writes
         state = self.__dict__.copy()
-        for name in (*self._VIEWS, "_kernel", "_work"):
+        for name in ("state", "_kernel", "_work"):
             state.pop(name, None)
         return state
 
@@ -281,25 +302,42 @@ class TrackingCore:
         """Make room in ``R`` for trajectories of ``k`` via points (the kernel reads the width from ``R``)."""
         if k <= self.k_max:
             return
-        old_k, plant, model, via, knots = self.k_max, self.plant, self.model, self.via, self.knots
+        old_k, old = self.k_max, self.state
         self.k_max = int(k)
-        self.R = np.zeros((self.n, servo.r_layout(self.k_max)[-1]))
+        self.R = np.zeros((self.n, servo.r_layout(self.k_max).width))
         self._bind_views()
-        self.plant[:] = plant
-        self.model[:] = model
-        self.via[:, :old_k] = via
-        self.via[:, old_k:] = via[:, -1:]  # every robot rests at its last point, as before
-        self.knots[:, :old_k] = knots
-        self.knots[:, old_k:] = knots[:, -1:]
+        s = self.state
+        s.plant[:] = old.plant
+        s.model[:] = old.model
+        s.via[:, :old_k] = old.via
+        s.via[:, old_k:] = old.via[:, -1:]  # every robot rests at its last point, as before
+        s.knots[:, :old_k] = old.knots
+        s.knots[:, old_k:] = old.knots[:, -1:]
 
-    def show_robot(self, src: TrackingCore, i: int) -> None:
-        """Copy what a drawing needs of robot ``i`` of ``src`` (pose, time, trajectory) into robot 0 of this core."""
-        self.ensure_via_capacity(src.k_max)
-        k = src.k_max
-        for name in ("d", "v", "t", "nseg", "duration"):
-            getattr(self, name)[0] = getattr(src, name)[i]
-        self.via[0, :k] = src.via[i]
-        self.knots[0, :k] = src.knots[i]
+    # ------------------------------------------------------------------ public queries
+    def reference(self, idx: NDArray[np.integer] | Sequence[int] | None = None) -> tuple[Array, Array, Array]:
+        """The quintic reference of robots ``idx`` (default all) at their current time.
+
+        Returns position (m), velocity (m/s) and acceleration (m/s^2), each (len(idx), 3):
+        :func:`pdr_gym.trajectory.quintic_reference` on the robots' via points and knot times.
+        """
+        idx = self._all if idx is None else np.asarray(idx, dtype=np.int64)
+        s = self.state
+        return quintic_reference(s.t[idx], s.knots, s.via, s.nseg[idx], rows=idx)
+
+    def trajectory(self, i: int) -> ViaPointTrajectory:
+        """Robot ``i``'s current trajectory (joint space)."""
+        s = self.state
+        k = int(s.nseg[i]) + 1
+        return ViaPointTrajectory(s.via[i, :k], np.diff(s.knots[i, :k]))
+
+    def termination_reason(self, i: int) -> str:
+        """Why robot ``i`` stopped: ``"joint_limit"``, ``"near_singular"``, ``"diverged"``, or ``""`` (running)."""
+        return STATUS_NAMES[int(self.state.status[i])]
+
+    def info_rows(self, i: int) -> Array:
+        """Robot ``i``'s info entries (:data:`INFO_FIELDS`) as a (7, 3) view of its packed state (copy it to keep it)."""
+        return self.X[i, self._info_cols].reshape(len(INFO_FIELDS), 3)
 
     # ------------------------------------------------------------------ reset
     def _options_trajectory(self, options: Mapping[str, Any]) -> ViaPointTrajectory | None:
@@ -373,14 +411,24 @@ class TrackingCore:
         changes = {k: getattr(cfg.params, k) * (1.0 + rng.uniform(-f, f)) for k, f in cfg.randomize.items()}
         return cfg.params.replace(**changes)
 
-    def reset_envs(self, idx: Sequence[int] | NDArray[np.integer], rngs: Sequence[np.random.Generator], options: Mapping[str, Any] | None) -> None:
-        """Reset robots ``idx`` (each with its own generator) and write their observations."""
+    def reset_envs(self, idx: Sequence[int] | NDArray[np.integer], rngs: Sequence[np.random.Generator],
+                   options: Mapping[str, Any] | None, trajectory: ViaPointTrajectory | None = None) -> None:
+        """Reset robots ``idx`` (each with its own generator) and write their observations.
+
+        ``options`` are the env's reset options; ``trajectory`` (a joint-space trajectory, for
+        :func:`pdr_gym.rollout.rollout`) replaces the configured trajectories of every reset robot.
+        """
         options = dict(options or {})
         check_keys(options.keys(), _RESET_OPTIONS, "reset options")
         cfg = self.cfg
         given = self._options_trajectory(options)
+        if trajectory is not None:
+            if given is not None or "trajectory_seed" in options:
+                raise ConfigError("reset_envs: give either a trajectory or the reset options 'trajectory_seed' / 'via_points'")
+            given = trajectory
         if given is not None:
             self.ensure_via_capacity(given.via_points.shape[0])
+        s = self.state
         for i in idx:
             rng = rngs[i]
             params = self._sample_params(rng)
@@ -388,16 +436,16 @@ class TrackingCore:
             traj = given if given is not None else self._trajectory(rng, cfg.params, options)
             vp, kt = traj.via_points, traj.knot_times
             k = vp.shape[0]
-            self.via[i, k:] = vp[-1]
-            self.via[i, :k] = vp
-            self.knots[i, k:] = kt[-1]
-            self.knots[i, :k] = kt
-            self.nseg[i] = k - 1
-            self.duration[i] = kt[-1]
-            self.max_steps[i] = int(round(float(kt[-1]) * cfg.control_freq))
-            self.plant[i] = self.nominal_row if params is cfg.params else servo.pack_params(params)
+            s.via[i, k:] = vp[-1]
+            s.via[i, :k] = vp
+            s.knots[i, k:] = kt[-1]
+            s.knots[i, :k] = kt
+            s.nseg[i] = k - 1
+            s.duration[i] = kt[-1]
+            s.max_steps[i] = int(round(float(kt[-1]) * cfg.control_freq))
+            s.plant[i] = self.nominal_row if params is cfg.params else servo.pack_params(params)
             self.plant_params[i] = params
-            self.d[i] = vp[0]
+            s.d[i] = vp[0]
             if self.n_pushes:
                 starts = np.sort(rng.uniform(0.0, max(traj.duration - self.push_duration, 0.0), self.n_pushes))
                 direction = rng.standard_normal((self.n_pushes, 3))
@@ -406,51 +454,34 @@ class TrackingCore:
                 self.push_sched[i, :, 1] = starts + self.push_duration
                 self.push_sched[i, :, 2:] = self.push_force * direction
         # what every reset robot starts from, for all of them at once
-        S = servo
         idx = np.asarray(idx, dtype=np.int64)
-        X, Z = self.X, self.Z
-        X[idx, S.X_V:S.X_V + 3] = 0.0
-        X[idx, S.X_T] = 0.0
-        X[idx, S.X_ERR:S.X_PUSH + 3] = 0.0  # error, forces, sums, residual, push
-        X[idx, S.X_QACT:S.X_QACT + 3] = 0.0
-        X[idx, S.X_FILT:S.X_FILT + 3] = self.d[idx]
-        X[idx, S.X_FILT + 3:S.X_FILT + 6] = 0.0
-        self.hist_meas[idx, :, :3] = self.d[idx][:, None, :]
-        self.hist_meas[idx, :, 3:] = 0.0
-        self.hist_cmd[idx] = 0.0
-        Z[idx, S.Z_STATUS] = S.STATUS_OK
-        Z[idx, S.Z_STEPS] = 0
-        Z[idx, S.Z_HEAD] = 0
-        Z[idx, S.Z_SEG] = 0
+        s.v[idx] = 0.0
+        s.t[idx] = 0.0
+        self.X[idx, self._reset_cols] = 0.0  # _RESET_ZERO: error, forces, sums, residual, push
+        s.q_act[idx] = 0.0
+        d0 = s.d[idx]
+        s.filter_state[idx, :3] = d0  # the filter and the measurement ring start at the true state, at rest
+        s.filter_state[idx, 3:] = 0.0
+        s.hist_meas[idx, :, :3] = d0[:, None, :]
+        s.hist_meas[idx, :, 3:] = 0.0
+        s.hist_cmd[idx] = 0.0
+        s.status[idx] = STATUS_OK
+        s.steps[idx] = 0
+        s.ring_head[idx] = 0
+        s.segment[idx] = 0
         if self.delay_buf.shape[0]:
             self.delay_buf[:, idx] = 0.0
-        self.base_force[idx] = self._baseline_now(idx)
+        s.base_force[idx] = self._baseline_now(idx)
         self._write_obs(idx, rngs)
 
     # ------------------------------------------------------------------ step
-    def _ref_arrays(self, idx: NDArray[np.integer]) -> tuple[Array, Array, Array]:
-        """Vectorised quintic reference at the current time of robots ``idx``."""
-        t = self.t[idx]
-        kn = self.knots[idx]
-        ns = self.nseg[idx]
-        seg = np.clip(np.sum(kn[:, 1:] <= t[:, None], axis=1), 0, ns - 1)
-        rows = np.arange(len(idx))
-        t0 = kn[rows, seg]
-        T = kn[rows, seg + 1] - t0
-        s = np.clip((t - t0) / T, 0.0, 1.0)
-        q0 = self.via[idx, seg]
-        dq = self.via[idx, seg + 1] - q0
-        s2, s3 = s * s, s * s * s
-        pos = q0 + dq * (10 * s3 - 15 * s3 * s + 6 * s3 * s2)[:, None]
-        vel = dq * ((30 * s2 - 60 * s3 + 30 * s3 * s) / T)[:, None]
-        acc = dq * ((60 * s - 180 * s2 + 120 * s3) / (T * T))[:, None]
-        return pos, vel, acc
-
     def _baseline_now(self, idx: NDArray[np.integer]) -> Array:
+        """The baseline's force on the true state of robots ``idx`` now (N)."""
         if self.baseline is None:
             return np.zeros((len(idx), 3))
-        r, rv, ra = self._ref_arrays(idx)
-        return np.asarray(self.baseline(self.d[idx], self.v[idx], r, rv, ra), dtype=np.float64).reshape(len(idx), 3)
+        r, rv, ra = self.reference(idx)
+        s = self.state
+        return np.asarray(self.baseline(s.d[idx], s.v[idx], r, rv, ra), dtype=np.float64).reshape(len(idx), 3)
 
     def coerce_actions(self, action: Any) -> NDArray[np.floating]:
         """``action`` as a C-contiguous float32/float64 array (N, 3), or a ``ValueError`` naming what is wrong."""
@@ -497,18 +528,18 @@ class TrackingCore:
             if bad >= 0:
                 self._raise_non_finite(a, bad)
             return
-        cfg = self.cfg
+        s = self.state
         if self._delay:
             self._check_finite(a, stepping)
             res = np.clip(a, -1.0, 1.0) * self.residual_scale
             applied_res = self.delay_buf[0].copy()
             self.delay_buf[:-1] = self.delay_buf[1:]
             self.delay_buf[-1] = np.where(stepping[:, None], res, self.delay_buf[-1])
-            self.residual[stepping] = applied_res[stepping]
+            s.residual[stepping] = applied_res[stepping]
         if self.n_pushes:
             ps = self.push_sched
-            on = (self.t[:, None] >= ps[:, :, 0]) & (self.t[:, None] < ps[:, :, 1])
-            self.push[:] = np.einsum("np,npk->nk", on.astype(np.float64), ps[:, :, 2:])
+            on = (s.t[:, None] >= ps[:, :, 0]) & (s.t[:, None] < ps[:, :, 1])
+            s.push[:] = np.einsum("np,npk->nk", on.astype(np.float64), ps[:, :, 2:])
         noise, obs_nz = self._no_noise, None
         if self._loop_noise or self._obs_noise:
             if not np.isfinite(a).all():  # before any draw: a refused action changes nothing
@@ -522,17 +553,12 @@ class TrackingCore:
             self._check_finite(a, stepping)
             idx = np.flatnonzero(stepping)
             ac = np.clip(a[idx], -1.0, 1.0)
-            self.action[idx] = ac
+            s.action[idx] = ac
             if not self._delay:
-                self.residual[idx] = ac * self.residual_scale
-            self._step_generic(idx)
-            self.steps[idx] += 1
-            cost = np.minimum(np.mean(self.sq_err[idx], axis=1) / cfg.n_sub / cfg.error_scale**2, cfg.max_step_cost)
-            rew = -cost - cfg.action_cost * np.mean(ac**2, axis=1)
-            te = self.status[idx] != servo.STATUS_OK
-            self.reward[idx] = np.where(te, rew - cfg.termination_penalty, rew)
-            self.term[idx] = te
-            self.trunc[idx] = (self.steps[idx] >= self.max_steps[idx]) & ~te
+                s.residual[idx] = ac * self.residual_scale
+            self._step_generic(idx, noise)
+            s.steps[idx] += 1
+            self._reward_generic(idx, ac)
             if not self._obs_noise:
                 self._write_obs(idx)
         if self._obs_noise:
@@ -547,11 +573,12 @@ class TrackingCore:
     ) -> tuple[Array, NDArray[np.bool_], NDArray[np.bool_]]:
         """:meth:`advance`, returning ``(reward, terminated, truncated)``, each (N,), False/0 where not stepping."""
         self.advance(action, stepping, rngs, noise_rng)
-        term = self.term.astype(bool)
-        trunc = self.trunc.astype(bool)
+        s = self.state
+        term = s.term.astype(bool)
+        trunc = s.trunc.astype(bool)
         if stepping.all():
-            return self.reward.copy(), term, trunc
-        return np.where(stepping, self.reward, 0.0), term & stepping, trunc & stepping
+            return s.reward.copy(), term, trunc
+        return np.where(stepping, s.reward, 0.0), term & stepping, trunc & stepping
 
     def rewind_trajectory_seeds(self) -> None:
         """Start ``trajectory_seeds`` from its first seed again (on a seeded reset)."""
@@ -580,29 +607,42 @@ class TrackingCore:
             loop = loop.reshape(self.n, self.cfg.n_sub, 9)
         return loop, (buf[idx, n_loop:] if n_obs else None)
 
-    def _step_generic(self, idx: NDArray[np.integer]) -> None:
-        """Python servo loop with the numpy model, for user controllers."""
+    def _step_generic(self, idx: NDArray[np.integer], noise: Array) -> None:
+        """The servo loop in numpy with the numpy model, for user controllers (and the reference, ``generic=True``).
+
+        The kernel's loop stage for stage (:func:`pdr_gym.servo.servo_steps`): at each plant step the
+        reference, the error sums, the measurement (:meth:`_measure_generic`), the baseline on it plus
+        the residual, the command's way to the actuator (:meth:`_actuate_generic`), saturation, the
+        integrator and the checks; a robot that stops is frozen with its status. ``noise`` (N, n_sub, 9)
+        are the servo loop's standard normal draws (shape (N, 0, 9) without noise).
+        """
         cfg = self.cfg
+        s = self.state
         ctrl = self.baseline
         step_fn = rk4_step if cfg.integrator == "rk4" else semi_implicit_euler_step
         h = cfg.dt / cfg.integrator_substeps
-        self.sq_err[idx] = 0.0
-        self.max_err[idx] = 0.0
-        self.sq_force[idx] = 0.0
-        self.status[idx] = servo.STATUS_OK
+        perturbed = cfg.loop_perturbed
+        s.sq_err[idx] = 0.0
+        s.max_err[idx] = 0.0
+        s.sq_force[idx] = 0.0
+        s.status[idx] = STATUS_OK
         alive = idx.copy()
-        for _ in range(cfg.n_sub):
+        for kk in range(cfg.n_sub):
             if len(alive) == 0:
                 break
-            r, rv, ra = self._ref_arrays(alive)
-            d, v = self.d[alive], self.v[alive]
-            self.sq_err[alive] += (r - d) ** 2
-            self.max_err[alive] = np.maximum(self.max_err[alive], np.abs(r - d))
-            base = np.zeros_like(d) if ctrl is None else np.asarray(ctrl(d, v, r, rv, ra), dtype=np.float64).reshape(d.shape)
-            fmax = self.plant[alive, servo.IDX_FMAX][:, None]
-            Q = np.clip(base + self.residual[alive], -fmax, fmax)
-            self.sq_force[alive] += Q * Q
-            self.applied[alive] = Q
+            r, rv, ra = self.reference(alive)
+            d, v = s.d[alive], s.v[alive]
+            s.sq_err[alive] += (r - d) ** 2
+            s.max_err[alive] = np.maximum(s.max_err[alive], np.abs(r - d))
+            y, yv = self._measure_generic(alive, d, v, noise, kk) if perturbed else (d, v)
+            base = np.zeros_like(d) if ctrl is None else np.asarray(ctrl(y, yv, r, rv, ra), dtype=np.float64).reshape(d.shape)
+            fmax = s.plant[alive, servo.IDX_FMAX][:, None]
+            Q = base + s.residual[alive]
+            if perturbed:
+                Q = self._actuate_generic(alive, Q, noise, kk)
+            Q = np.clip(Q, -fmax, fmax)
+            s.sq_force[alive] += Q * Q
+            s.applied[alive] = Q
             nd = np.empty_like(d)
             nv = np.empty_like(v)
             ok_num = np.zeros(len(alive), dtype=bool)
@@ -611,37 +651,97 @@ class TrackingCore:
                 for g_params in {id(self.plant_params[i]): self.plant_params[i] for i in alive}.values():
                     sel = np.array([self.plant_params[i] is g_params for i in alive])
                     try:
-                        x, y = d[sel], v[sel]
+                        x, yy = d[sel], v[sel]
                         for _ in range(cfg.integrator_substeps):
-                            x, y = step_fn(x, y, Q[sel], h, g_params, self.push[alive][sel])
-                        nd[sel], nv[sel] = x, y
+                            x, yy = step_fn(x, yy, Q[sel], h, g_params, s.push[alive][sel])
+                        nd[sel], nv[sel] = x, yy
                     except UnreachablePoseError:
                         nd[sel], nv[sel] = np.nan, np.nan
                     P, disc = _fk_core(nd[sel], g_params)
                     ok_num[sel] = np.all(np.isfinite(nd[sel]) & np.isfinite(nv[sel]), axis=1) & (disc > 0)
                     elev_ok[sel] = min_leg_elevation(P, nd[sel], g_params) >= cfg.min_elevation
-            lo = self.plant[alive, servo.IDX_DMIN][:, None]
-            hi = self.plant[alive, servo.IDX_DMAX][:, None]
+            lo = s.plant[alive, servo.IDX_DMIN][:, None]
+            hi = s.plant[alive, servo.IDX_DMAX][:, None]
             in_lim = np.all((nd >= lo) & (nd <= hi), axis=1)
             st = np.where(~ok_num, servo.STATUS_DIVERGED, np.where(~in_lim, servo.STATUS_JOINT_LIMIT,
-                          np.where(~elev_ok, servo.STATUS_SINGULAR, servo.STATUS_OK)))
+                          np.where(~elev_ok, servo.STATUS_SINGULAR, STATUS_OK)))
             upd = ok_num
-            self.d[alive[upd]] = nd[upd]
-            self.v[alive[upd]] = nv[upd]
-            self.t[alive[upd]] += cfg.dt
-            self.status[alive] = st
-            alive = alive[st == servo.STATUS_OK]
-        self.base_force[idx] = self._baseline_now(idx)
+            s.d[alive[upd]] = nd[upd]
+            s.v[alive[upd]] = nv[upd]
+            s.t[alive[upd]] += cfg.dt
+            s.status[alive] = st
+            alive = alive[st == STATUS_OK]
+        s.base_force[idx] = self._baseline_now(idx)
+
+    def _measure_generic(self, alive: NDArray[np.integer], d: Array, v: Array, noise: Array, kk: int) -> tuple[Array, Array]:
+        """What the controller measures at plant step ``kk`` (the kernel's ``_measure_blk``): noise, low-pass, delay."""
+        s = self.state
+        y = np.concatenate([d, v], axis=1)  # positions, then velocities (the rings' slots)
+        if noise.shape[1]:
+            nz = noise[alive, kk]
+            y[:, :3] += s.sigma_pos[alive, None] * nz[:, :3]
+            y[:, 3:] += s.sigma_vel[alive, None] * nz[:, 3:6]
+        alpha = s.filter_alpha[alive]
+        on = alpha > 0.0
+        if on.any():
+            a = alive[on]
+            f = s.filter_state[a] + alpha[on, None] * (y[on] - s.filter_state[a])
+            s.filter_state[a] = f
+            y[on] = f
+        head = s.ring_head[alive] + 1
+        s.ring_head[alive] = head
+        md = s.meas_delay[alive]
+        on = md > 0
+        if on.any():
+            a, hd, ring = alive[on], head[on], s.hist_meas
+            hm = ring.shape[1]
+            ring[a, hd % hm] = y[on]
+            y[on] = ring[a, (hd - md[on]) % hm]
+        return y[:, :3], y[:, 3:]
+
+    def _actuate_generic(self, alive: NDArray[np.integer], Q: Array, noise: Array, kk: int) -> Array:
+        """The command on its way to the actuator (the kernel's ``_actuate_blk``, before saturation): delay, noise, lag."""
+        s = self.state
+        ad = s.cmd_delay[alive]
+        on = ad > 0
+        if on.any():
+            a, hd, ring = alive[on], s.ring_head[alive[on]], s.hist_cmd
+            hc = ring.shape[1]
+            ring[a, hd % hc] = Q[on]
+            Q[on] = ring[a, (hd - ad[on]) % hc]
+        if noise.shape[1]:
+            Q = Q + s.sigma_act[alive, None] * noise[alive, kk, 6:9]
+        lag = s.lag[alive]
+        on = lag > 0.0
+        if on.any():
+            a = alive[on]
+            c = 1.0 - np.exp(-self.cfg.dt / lag[on])
+            qa = s.q_act[a] + c[:, None] * (Q[on] - s.q_act[a])
+            s.q_act[a] = qa
+            Q[on] = qa
+        return Q
+
+    def _reward_generic(self, idx: NDArray[np.integer], action: Array) -> None:
+        """Reward and episode flags of robots ``idx`` after a generic step (the kernel's ``_finish``)."""
+        cfg = self.cfg
+        s = self.state
+        cost = np.minimum(np.mean(s.sq_err[idx], axis=1) / cfg.n_sub / cfg.error_scale**2, cfg.max_step_cost)
+        rew = -cost - cfg.action_cost * np.mean(action**2, axis=1)
+        te = s.status[idx] != STATUS_OK
+        s.reward[idx] = np.where(te, rew - cfg.termination_penalty, rew)
+        s.term[idx] = te
+        s.trunc[idx] = (s.steps[idx] >= s.max_steps[idx]) & ~te
 
     # ------------------------------------------------------------------ observation
     def _write_obs(self, idx: NDArray[np.integer], rngs: Sequence[np.random.Generator] | None = None,
                    noise_rng: np.random.Generator | None = None, nz: Array | None = None) -> None:
-        """Observations of robots ``idx``; observation noise ``nz`` (len(idx), 6), or drawn here."""
+        """Observations of robots ``idx`` (the numpy form of the kernel's); observation noise ``nz`` (len(idx), 6), or drawn here."""
         cfg = self.cfg
+        s = self.state
         idx = np.asarray(idx, dtype=np.int64)
-        r, rv, ra = self._ref_arrays(idx)
-        d = self.d[idx]
-        v = self.v[idx]
+        r, rv, ra = self.reference(idx)
+        d = s.d[idx]
+        v = s.v[idx]
         if cfg.obs_noise_position > 0 or cfg.obs_noise_velocity > 0:
             if nz is None and (noise_rng is not None or rngs is None):
                 nz = (noise_rng if noise_rng is not None else self._fallback_rng).standard_normal((len(idx), 6))
@@ -649,7 +749,7 @@ class TrackingCore:
                 nz = np.stack([rngs[i].standard_normal(6) for i in idx]) if len(idx) else np.zeros((0, 6))
             d = d + cfg.obs_noise_position * nz[:, :3]
             v = v + cfg.obs_noise_velocity * nz[:, 3:]
-        self.err_now[idx] = r - self.d[idx]
+        s.err_now[idx] = r - s.d[idx]
         o = self.obs
         o[idx, 0:3] = d / POS_SCALE
         o[idx, 3:6] = v / VEL_SCALE
@@ -657,22 +757,24 @@ class TrackingCore:
         o[idx, 9:12] = rv / VEL_SCALE
         o[idx, 12:15] = ra / ACC_SCALE
         o[idx, 15:18] = (r - d) / cfg.error_scale
-        o[idx, 18:21] = self.base_force[idx] / FORCE_SCALE
-        o[idx, 21] = np.clip(self.t[idx] / self.duration[idx], 0.0, 1.0)
+        o[idx, 18:21] = s.base_force[idx] / FORCE_SCALE
+        o[idx, 21] = np.clip(s.t[idx] / s.duration[idx], 0.0, 1.0)
         o[idx] = np.clip(o[idx], -OBS_CLIP, OBS_CLIP)
 
     def info_arrays(self, idx: NDArray[np.integer] | slice = slice(None)) -> dict[str, Any]:
         """The per-robot info entries (copies: later steps do not change them)."""
-        S = servo
-        block = self.X[idx, S.X_ERR:S.X_SQF + 3].copy()  # the seven 3-vectors are contiguous columns
-        return {
-            "tracking_error": block[:, 0:3],
-            "baseline_force": block[:, 3:6],
-            "applied_force": block[:, 6:9],
-            "residual_force": block[:, 9:12],
-            "sq_error_sum": block[:, 12:15],
-            "max_error": block[:, 15:18],
-            "sq_force_sum": block[:, 18:21],
-            "status": self.status[idx].copy(),
-            "time": self.t[idx].copy(),
-        }
+        block = self.X[idx, self._info_cols].copy()  # INFO_FIELDS: contiguous columns
+        out: dict[str, Any] = {key: block[:, 3 * k:3 * k + 3] for k, key in enumerate(INFO_KEYS)}
+        out["status"] = self.state.status[idx].copy()
+        out["time"] = self.state.t[idx].copy()
+        return out
+
+
+def _state_property(name: str) -> property:
+    return property(lambda self: getattr(self.state, name), doc=f"``state.{name}`` (a view; see :class:`CoreState`).")
+
+
+for _name in STATE_FIELDS:  # core.d is core.state.d, for every field of the layout tables
+    assert not hasattr(TrackingCore, _name), _name
+    setattr(TrackingCore, _name, _state_property(_name))
+del _name

@@ -10,11 +10,8 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from pdr_gym.envs.config import EnvConfig
-from pdr_gym.envs.core import OBS_CLIP, OBS_DIM, TrackingCore
+from pdr_gym.envs.core import INFO_KEYS, OBS_CLIP, OBS_DIM, TrackingCore
 from pdr_gym.errors import ConfigError
-from pdr_gym.kinematics import forward_kinematics
-from pdr_gym import servo
-from pdr_gym.servo import STATUS_NAMES
 
 __all__ = ["PDRTrackEnv", "check_action"]
 
@@ -116,33 +113,69 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
 
     ## Arguments
 
-    All keyword arguments of ``gym.make("PDR-Track-v0", ...)`` (defaults in
-    ``configs/env/default.yaml``): ``params`` (RobotParams, dict or YAML path),
-    ``baseline`` ("fuzzy", "pd", "computed_torque", None or a Controller),
-    ``baseline_kwargs``, ``trajectory`` ("paper" or "random"), ``n_via_points``
-    (5), ``segment_time`` (1.0 s), ``sim_freq`` (1000 Hz), ``control_freq``
-    (100 Hz), ``residual_scale`` (N), ``error_scale`` (m), ``action_cost``,
-    ``max_step_cost``, ``termination_penalty``, ``randomize`` (e.g. ``{"m_MP": 0.3, "viscous_friction":
-    0.2}``: uniform +-30 %, +-20 % per episode), ``obs_noise_position`` (m),
-    ``obs_noise_velocity`` (m/s), ``action_delay`` (agent steps),
-    ``min_elevation``, ``trajectory_seeds``, ``model_params`` (the baseline's
-    model of the robot, for model mismatch), ``integrator`` ("rk4" or "euler")
-    and ``integrator_substeps``, the servo-loop perturbations
-    ``meas_noise_position`` (m), ``meas_noise_velocity`` (m/s),
-    ``meas_filter_cutoff`` (Hz), ``meas_delay`` and ``command_delay`` (s),
-    ``actuator_noise`` (N), ``actuator_lag`` (s), ``pushes`` (``{count, force
-    (N), duration (s)}``), and ``render_mode``. :class:`~pdr_gym.envs.config.EnvConfig`
-    validates them all.
+    Keyword arguments of ``gym.make("PDR-Track-v0", ...)`` (and of ``gym.make_vec``),
+    validated by :class:`~pdr_gym.envs.config.EnvConfig`; the defaults are also in
+    ``configs/env/default.yaml``. SI units.
+
+    | Parameter               | Type                               | Default       | Description |
+    |-------------------------|------------------------------------|---------------|-------------|
+    | ``params``              | RobotParams, dict or YAML path     | paper robot   | the plant |
+    | ``model_params``        | RobotParams, dict or YAML path     | ``params``    | the baseline's model of the robot (PD, computed torque): model mismatch |
+    | ``baseline``            | str, Controller or None            | ``"fuzzy"``   | ``"fuzzy"``, ``"pd"``, ``"computed_torque"``, a ``Controller``, or None (plain RL on forces) |
+    | ``baseline_kwargs``     | dict or None                       | None          | the baseline's options, as in ``configs/controllers/<name>.yaml`` (e.g. ``{"output_samples": 101}``) |
+    | ``trajectory``          | str                                | ``"paper"``   | ``"paper"`` (Table 1, 10 s) or ``"random"`` (seeded random via points) |
+    | ``n_via_points``        | int                                | 5             | random via points after the home pose |
+    | ``trajectory_seeds``    | sequence of int or None            | None          | fixed trajectory seeds cycled at each reset (``validation_seeds(n)``, ``test_seeds(n)``) |
+    | ``segment_time``        | float (s)                          | 1.0           | duration of each quintic segment |
+    | ``sim_freq``            | float (Hz)                         | 1000.0        | plant and baseline rate |
+    | ``control_freq``        | float (Hz)                         | 100.0         | agent rate; ``sim_freq / control_freq`` an integer |
+    | ``integrator``          | str                                | ``"rk4"``     | ``"rk4"`` or ``"euler"`` (semi-implicit) |
+    | ``integrator_substeps`` | int                                | 1             | integrator steps per plant step |
+    | ``residual_scale``      | float (N) or None                  | None          | N per action unit; None: 10 N with a baseline, the force limit without |
+    | ``error_scale``         | float (m)                          | 0.005         | tracking error that costs 1 per step |
+    | ``action_cost``         | float                              | 0.01          | weight of ``mean(a^2)`` |
+    | ``max_step_cost``       | float                              | 10.0          | cap of the per-step tracking cost |
+    | ``termination_penalty`` | float                              | 500.0         | charged once on termination |
+    | ``randomize``           | dict or None                       | None          | e.g. ``{"m_MP": 0.3, "viscous_friction": 0.2}``: uniform +-30 %, +-20 % per episode |
+    | ``obs_noise_position``  | float (m)                          | 0.0           | std of the agent's position measurement noise |
+    | ``obs_noise_velocity``  | float (m/s)                        | 0.0           | std of the agent's velocity measurement noise |
+    | ``action_delay``        | int (agent steps)                  | 0             | steps between an action and its effect |
+    | ``min_elevation``       | float                              | 0.1           | singularity threshold on the smallest leg elevation |
+    | ``meas_noise_position`` | float (m)                          | 0.0           | servo loop: position measurement noise std, per plant step |
+    | ``meas_noise_velocity`` | float (m/s)                        | 0.0           | servo loop: velocity measurement noise std, per plant step |
+    | ``meas_filter_cutoff``  | float (Hz)                         | 0.0 (off)     | servo loop: first-order low-pass on the measurement |
+    | ``meas_delay``          | float (s)                          | 0.0           | servo loop: measurement delay (rounded to plant steps) |
+    | ``command_delay``       | float (s)                          | 0.0           | servo loop: actuator command delay (rounded to plant steps) |
+    | ``actuator_noise``      | float (N)                          | 0.0           | additive actuator force noise std, per plant step |
+    | ``actuator_lag``        | float (s)                          | 0.0           | first-order actuator time constant |
+    | ``pushes``              | dict or None                       | None          | ``{"count": 3, "force": 5.0, "duration": 0.1}``: seeded random platform pushes (N, s) |
+    | ``render_mode``         | str or None                        | None          | ``"rgb_array"`` or ``"human"`` |
+
+    Numbers may be Python or numpy scalars. A wrong name, type or value raises
+    :class:`~pdr_gym.errors.ConfigError` naming the parameter, its value and what is allowed.
 
     ``reset(options=...)`` accepts ``trajectory_seed`` (an integer: that random
-    trajectory, with ``trajectory="random"`` only; seeds from
-    :data:`~pdr_gym.envs.core.HELDOUT_SEED_BASE` on are the held-out evaluation
-    set) or ``via_points`` (task-space points (K, 3), m, any K >= 2, each
+    trajectory, with ``trajectory="random"`` only; training resets draw seeds
+    below :data:`~pdr_gym.envs.core.TRAINING_SEED_LIMIT`, the validation and test
+    sets are :func:`~pdr_gym.envs.core.validation_seeds` and
+    :func:`~pdr_gym.envs.core.test_seeds`) or ``via_points`` (task-space points (K, 3), m, any K >= 2, each
     reachable with every carriage inside its travel ``[d_min, d_max]``).
 
     ``metadata["render_fps"]`` is ``control_freq``: one frame is drawn per agent
     step, so recorded videos play in real time. ``copy.deepcopy`` and pickling
     give an env that continues exactly as the original would.
+
+    ## Version History
+
+    * v0 (pdr-gym 0.1): initial release. Later fixes that leave every output of
+      ``gym.make("PDR-Track-v0")`` unchanged for the same seed and actions kept the
+      version: clear errors for bad input (numpy scalars accepted, via-point paths of
+      any length, paths outside the carriage travel refused at reset), copies that
+      step like the original, ``render_fps`` equal to ``control_freq``, and the
+      vector env's noise drawn per robot from its own seed (so robot ``i`` of
+      ``make_vec(..., num_envs=N).reset(seed=s)`` equals this env reset with
+      ``seed=s+i`` under every option; before, the vector env's noise options drew
+      from one shared stream).
     """
 
     #: ``render_fps`` is that of the default ``control_freq``; each instance has its own (one frame per agent step)
@@ -167,12 +200,13 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self._bind_views()
 
     def _bind_views(self) -> None:
-        # views of robot 0's packed state, read at every step
-        S = servo
-        self._x0, self._z0, self._obs0 = self.core.X[0], self.core.Z[0], self.core.obs[0]
-        self._info_rows = self.core.X[0, S.X_ERR:S.X_SQF + 3].reshape(7, 3)
+        # the core's named views (robot 0 of a batch of one), read at every step
+        st = self.core.state
+        self._term, self._trunc, self._status, self._reward, self._time = st.term, st.trunc, st.status, st.reward, st.t
+        self._obs0 = self.core.obs[0]
+        self._info_rows = self.core.info_rows(0)
 
-    _VIEWS = ("_x0", "_z0", "_obs0", "_info_rows")
+    _VIEWS = ("_term", "_trunc", "_status", "_reward", "_time", "_obs0", "_info_rows")
 
     def __getstate__(self) -> dict[str, Any]:
         # views into the core's arrays are rebuilt after a copy (a copied view would no longer see the core);
@@ -207,58 +241,32 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         # is finite and clips it); anything else gets check_action's messages
         a = action[None] if type(action) is np.ndarray and action.shape == (3,) else check_action(action, (3,))[None]
         self.core.advance(a, self._stepping, self._rngs)
-        z = self._z0
-        terminated, truncated = z.item(servo.Z_TERM) == 1, z.item(servo.Z_TRUNC) == 1
-        reason = STATUS_NAMES[z.item(servo.Z_STATUS)] if terminated else ""
+        terminated, truncated = self._term.item(0) == 1, self._trunc.item(0) == 1
+        reason = self.core.termination_reason(0) if terminated else ""
         if terminated or truncated:
             self._needs_reset = True
         if self.render_mode == "human":
             self.render()
-        return self._obs0.copy(), self._x0.item(servo.X_REW), terminated, truncated, self._info(reason)
+        return self._obs0.copy(), self._reward.item(0), terminated, truncated, self._info(reason)
 
     def _info(self, reason: str) -> dict[str, Any]:
-        # one copy of the robot's info columns (contiguous in the packed state); the entries are views into it
-        err, base, applied, res, sq_err, max_err, sq_force = self._info_rows.copy()
-        return {
-            "tracking_error": err,
-            "baseline_force": base,
-            "applied_force": applied,
-            "residual_force": res,
-            "sq_error_sum": sq_err,
-            "max_error": max_err,
-            "sq_force_sum": sq_force,
-            "status": self._z0.item(servo.Z_STATUS),
-            "time": self._x0.item(servo.X_T),
-            "termination_reason": reason,
-        }
+        # one copy of the robot's info entries (contiguous in the core's state, core.info_rows); the entries are views into it
+        info = dict(zip(INFO_KEYS, self._info_rows.copy()))
+        info["status"] = self._status.item(0)
+        info["time"] = self._time.item(0)
+        info["termination_reason"] = reason
+        return info
 
     # ------------------------------------------------------------------ rendering
     def render(self) -> NDArray[np.uint8] | None:
         if self.render_mode is None:
             gym.logger.warn('PDRTrackEnv.render() called without render_mode; use gym.make(..., render_mode="rgb_array")')
             return None
-        from pdr_gym.envs.rendering import HumanWindow, RobotRenderer
+        from pdr_gym.envs.rendering import HumanWindow, RobotRenderer, render_robot
 
-        core = self.core
         if self._renderer is None:
             self._renderer = RobotRenderer(self.config.params)
-        d = core.d[0]
-        P = forward_kinematics(d, self.config.params)
-        self._trail.append(P)
-        self._trail = self._trail[-150:]
-        k = int(core.nseg[0]) + 1
-        via = core.via[0, :k]
-        ts = np.linspace(0.0, core.duration[0], 40 * k)
-        from pdr_gym.trajectory import ViaPointTrajectory
-
-        ref_path = forward_kinematics(ViaPointTrajectory(via, np.diff(core.knots[0, :k])).evaluate(ts)[0], self.config.params)
-        r, _, _ = core._ref_arrays(np.zeros(1, dtype=np.int64))
-        target = forward_kinematics(r[0], self.config.params)
-        err_mm = float(np.linalg.norm(r[0] - d)) * 1e3
-        frame = self._renderer.render(
-            d, P, reference_path=ref_path, target=target, trail=np.array(self._trail),
-            text=f"t = {core.t[0]:.2f} s\n|e| = {err_mm:.2f} mm",
-        )
+        frame = render_robot(self._renderer, self.core, 0, self._trail)
         if self.render_mode == "human":
             if self._window is None:
                 self._window = HumanWindow(title="PDR-Track-v0", fps=self.metadata["render_fps"])

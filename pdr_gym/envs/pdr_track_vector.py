@@ -14,9 +14,7 @@ from numpy.typing import NDArray
 
 from pdr_gym.envs.config import EnvConfig
 from pdr_gym.envs.core import OBS_CLIP, OBS_DIM, TrackingCore
-from pdr_gym.envs.pdr_track import PDRTrackEnv
 from pdr_gym.errors import ConfigError
-from pdr_gym.servo import STATUS_NAMES
 
 __all__ = ["PDRTrackVectorEnv"]
 
@@ -68,7 +66,8 @@ class PDRTrackVectorEnv(VectorEnv):
         self._prev_done = np.zeros(self.num_envs, dtype=bool)
         self._all = np.arange(self.num_envs)
         self._mask = np.ones(self.num_envs, dtype=bool)
-        self._renderer_env: PDRTrackEnv | None = None
+        self._renderer: Any = None  # a RobotRenderer, made on the first render()
+        self._trail: list[NDArray[np.float64]] = []  # robot 0's recent platform positions (drawn)
         self._reset_called = False
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None):  # type: ignore[override]
@@ -111,7 +110,7 @@ class PDRTrackVectorEnv(VectorEnv):
         reasons = np.full(self.num_envs, "", dtype=object)
         if np.any(terminated):
             for i in np.flatnonzero(terminated):
-                reasons[i] = STATUS_NAMES[int(self.core.status[i])]
+                reasons[i] = self.core.termination_reason(i)
         info["termination_reason"] = reasons
         for k in list(info):
             info["_" + k] = self._mask
@@ -122,21 +121,19 @@ class PDRTrackVectorEnv(VectorEnv):
         if self.render_mode is None:
             gym.logger.warn("PDRTrackVectorEnv.render() called without render_mode")
             return None
-        if self._renderer_env is None:
-            self._renderer_env = PDRTrackEnv(render_mode="rgb_array", **self._kwargs_for_render())
-        e = self._renderer_env
-        e.core.show_robot(self.core, 0)
-        return e.render()
+        from pdr_gym.envs.rendering import RobotRenderer, render_robot
 
-    def _kwargs_for_render(self) -> dict[str, Any]:
-        return {"params": self.config.params, "baseline": None}
+        if self._renderer is None:
+            self._renderer = RobotRenderer(self.config.params)
+        return render_robot(self._renderer, self.core, 0, self._trail)
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
-        state["_renderer_env"] = None  # a drawing helper (matplotlib), made again on demand
+        state["_renderer"] = None  # a drawing helper (matplotlib), made again on demand, with a new trail
+        state["_trail"] = []
         return state
 
     def close_extras(self, **kwargs: Any) -> None:
-        if self._renderer_env is not None:
-            self._renderer_env.close()
-            self._renderer_env = None
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

@@ -3,7 +3,9 @@
 :class:`RobotRenderer` draws a 3D view with matplotlib on an off-screen Agg canvas
 (``matplotlib.figure.Figure`` + ``FigureCanvasAgg``; ``matplotlib.pyplot`` is never
 imported), so it works headless whatever ``MPLBACKEND`` says. It returns RGB
-``uint8`` frames for ``render_mode="rgb_array"``.
+``uint8`` frames for ``render_mode="rgb_array"``. :func:`render_robot` draws
+robot ``i`` of a :class:`~pdr_gym.envs.core.TrackingCore` (what every env's
+``render`` shows).
 
 :class:`HumanWindow` shows such frames in a window for ``render_mode="human"``:
 with pygame when it is installed, else with an interactive matplotlib backend.
@@ -24,7 +26,7 @@ from __future__ import annotations
 import os
 import sys
 import warnings
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -37,7 +39,10 @@ from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 from pdr_gym.kinematics import BETA, forward_kinematics
 from pdr_gym.params import RobotParams
 
-__all__ = ["RobotRenderer", "HumanWindow", "display_available"]
+if TYPE_CHECKING:
+    from pdr_gym.envs.core import TrackingCore
+
+__all__ = ["RobotRenderer", "render_robot", "HumanWindow", "display_available"]
 
 _COS = np.cos(BETA)
 _SIN = np.sin(BETA)
@@ -300,6 +305,35 @@ class RobotRenderer:
 
     def __exit__(self, *exc: Any) -> None:
         self.close()
+
+
+#: Platform positions kept in a trail (:func:`render_robot`).
+TRAIL_LENGTH = 150
+
+
+def render_robot(renderer: RobotRenderer, core: TrackingCore, i: int = 0,
+                 trail: list[NDArray[np.float64]] | None = None) -> NDArray[np.uint8]:
+    """A frame of robot ``i`` of ``core``: its pose, its reference path, the reference point now, the trail, time and error.
+
+    Args:
+        renderer: draws the frame (its ``params`` map joints to the task space).
+        core: the batch; robot ``i`` is drawn from its public state and :meth:`~TrackingCore.reference`.
+        trail: the platform positions drawn so far; the current one is appended and the last
+            :data:`TRAIL_LENGTH` kept (in place). None: only the current one.
+    """
+    params = renderer.params
+    d = core.d[i]
+    P = forward_kinematics(d, params)
+    trail = [] if trail is None else trail
+    trail.append(P)
+    del trail[:-TRAIL_LENGTH]
+    k = int(core.nseg[i]) + 1
+    ts = np.linspace(0.0, core.duration[i], 40 * k)
+    ref_path = forward_kinematics(core.trajectory(i).evaluate(ts)[0], params)
+    r = core.reference([i])[0][0]
+    err_mm = float(np.linalg.norm(r - d)) * 1e3
+    return renderer.render(d, P, reference_path=ref_path, target=forward_kinematics(r, params), trail=np.array(trail),
+                           text=f"t = {core.t[i]:.2f} s\n|e| = {err_mm:.2f} mm")
 
 
 def _fixed_ticks(lo: float, hi: float, step: float):

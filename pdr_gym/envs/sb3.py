@@ -24,8 +24,6 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices,
 
 from pdr_gym.envs.config import EnvConfig
 from pdr_gym.envs.core import OBS_CLIP, OBS_DIM, TrackingCore
-from pdr_gym.envs.pdr_track import PDRTrackEnv
-from pdr_gym.servo import STATUS_NAMES
 
 __all__ = ["PDRTrackSB3VecEnv"]
 
@@ -79,7 +77,7 @@ class PDRTrackSB3VecEnv(VecEnv):
             for i in done_idx:
                 infos[i]["terminal_observation"] = self.core.obs[i].copy()
                 infos[i]["TimeLimit.truncated"] = bool(trunc[i] and not term[i])
-                infos[i]["termination_reason"] = STATUS_NAMES[int(self.core.status[i])] if term[i] else ""
+                infos[i]["termination_reason"] = self.core.termination_reason(i) if term[i] else ""
             self.core.reset_envs(done_idx, self._rngs, None)
         return self.core.obs.copy(), reward.astype(np.float32), dones, infos
 
@@ -115,8 +113,8 @@ class PDRTrackSB3VecEnv(VecEnv):
         return [False for _ in self._indices(indices)]
 
     def get_images(self) -> Sequence[np.ndarray | None]:
-        env = PDRTrackEnv(render_mode="rgb_array", params=self.config.params, baseline=None)
-        env.core.show_robot(self.core, 0)
-        frame = env.render()
-        env.close()
+        from pdr_gym.envs.rendering import RobotRenderer, render_robot
+
+        with RobotRenderer(self.config.params) as renderer:
+            frame = render_robot(renderer, self.core, 0)
         return [frame] + [None] * (self.num_envs - 1)
