@@ -1,5 +1,9 @@
 """Shared test fixtures.
 
+``fuzzy_paper_rmse`` / ``fuzzy_paper_max``: the fuzzy baseline's pinned per-joint RMSE and
+max |error| on the paper trajectory (m; exact centroid, the default plant).
+``random_states``: ``random_states(n, seed=0) -> (d, d_dot, d_ddot)``, reachable joint states.
+
 ``postgres_url``: a throw-away PostgreSQL server for the multi-machine tests of
 ``pdr-tune`` (test_tune.py) and ``pdr-sweep`` (test_sweep.py); skipped where the
 PostgreSQL server binaries (``/usr/lib/postgresql/*/bin``, or ``initdb`` and
@@ -18,7 +22,39 @@ import subprocess
 import tempfile
 from pathlib import Path
 
+import numpy as np
 import pytest
+
+from pdr_gym.kinematics import inverse_kinematics, is_reachable
+from pdr_gym.params import RobotParams
+
+#: The fuzzy baseline on the paper trajectory (exact centroid, viscous friction 20 N s/m), m.
+FUZZY_PAPER_RMSE = np.array([1.0302e-3, 1.0483e-3, 1.3400e-3])
+FUZZY_PAPER_MAX = np.array([1.923e-3, 1.980e-3, 2.836e-3])
+
+
+@pytest.fixture
+def fuzzy_paper_rmse() -> np.ndarray:
+    return FUZZY_PAPER_RMSE.copy()
+
+
+@pytest.fixture
+def fuzzy_paper_max() -> np.ndarray:
+    return FUZZY_PAPER_MAX.copy()
+
+
+def _random_states(n, seed=0):
+    rng = np.random.default_rng(seed)
+    r = 0.13 * np.sqrt(rng.uniform(size=4 * n))
+    th = rng.uniform(0, 2 * np.pi, 4 * n)
+    P = np.stack([r * np.cos(th), r * np.sin(th), rng.uniform(-0.66, -0.37, 4 * n)], -1)
+    P = P[is_reachable(P, RobotParams(), 0.2)][:n]
+    return inverse_kinematics(P), rng.normal(0, 0.5, (len(P), 3)), rng.normal(0, 5, (len(P), 3))
+
+
+@pytest.fixture
+def random_states():
+    return _random_states
 
 
 def _postgres_bin() -> Path | None:

@@ -18,8 +18,6 @@ from pdr_gym.envs.config import EnvConfig
 
 #: Fuzzy baseline on the paper trajectory (default plant, 1 kHz RK4, 1 s segments):
 #: per-joint RMSE in m, measured with `pdr-eval` / `paper_metrics("fuzzy")` below.
-FUZZY_PAPER_RMSE = np.array([1.0302e-3, 1.0483e-3, 1.3400e-3])
-FUZZY_PAPER_MAX = np.array([1.923e-3, 1.980e-3, 2.836e-3])
 
 
 def paper_metrics(baseline, **kw):
@@ -41,20 +39,20 @@ def paper_metrics(baseline, **kw):
     return np.sqrt(sq / n), mx
 
 
-def test_fuzzy_baseline_rmse_is_pinned():
+def test_fuzzy_baseline_rmse_is_pinned(fuzzy_paper_max, fuzzy_paper_rmse):
     """Changes to the plant or the controller must not shift the baseline unnoticed (0.5 %)."""
     rmse, mx = paper_metrics("fuzzy")
-    np.testing.assert_allclose(rmse, FUZZY_PAPER_RMSE, rtol=5e-3)
-    np.testing.assert_allclose(mx, FUZZY_PAPER_MAX, rtol=5e-3)
+    np.testing.assert_allclose(rmse, fuzzy_paper_rmse, rtol=5e-3)
+    np.testing.assert_allclose(mx, fuzzy_paper_max, rtol=5e-3)
     assert np.all(rmse < 1.5e-3)  # "tracks the paper's trajectory to about a millimetre"
 
 
-def test_classical_baselines_track_the_paper_trajectory():
+def test_classical_baselines_track_the_paper_trajectory(fuzzy_paper_rmse):
     rmse_pd, _ = paper_metrics("pd")
     rmse_ct, _ = paper_metrics("computed_torque")
     assert np.all(rmse_pd < 3e-3)
     assert np.all(rmse_ct < 5e-5)  # exact model: the error dynamics are e'' + kd e' + kp e = 0
-    assert np.all(rmse_ct < 0.1 * FUZZY_PAPER_RMSE)
+    assert np.all(rmse_ct < 0.1 * fuzzy_paper_rmse)
 
 
 def test_computed_torque_with_wrong_model_is_worse():

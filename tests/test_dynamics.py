@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from pdr_gym import RobotParams, UnreachablePoseError, forward_dynamics, inverse_dynamics, inverse_kinematics
+from pdr_gym import RobotParams, UnreachablePoseError, forward_dynamics, inverse_dynamics
 from pdr_gym.dynamics import (
     energy,
     friction_force,
@@ -13,19 +13,9 @@ from pdr_gym.dynamics import (
     rk4_step,
     saturate,
 )
-from pdr_gym.kinematics import is_reachable
 
 
-def random_states(n, seed=0):
-    rng = np.random.default_rng(seed)
-    r = 0.13 * np.sqrt(rng.uniform(size=4 * n))
-    th = rng.uniform(0, 2 * np.pi, 4 * n)
-    P = np.stack([r * np.cos(th), r * np.sin(th), rng.uniform(-0.66, -0.37, 4 * n)], -1)
-    P = P[is_reachable(P, RobotParams(), 0.2)][:n]
-    return inverse_kinematics(P), rng.normal(0, 0.5, (len(P), 3)), rng.normal(0, 5, (len(P), 3))
-
-
-def test_forward_and_inverse_dynamics_are_inverses():
+def test_forward_and_inverse_dynamics_are_inverses(random_states):
     d, v, a = random_states(500)
     Q = inverse_dynamics(d, v, a)
     a2 = forward_dynamics(d, v, Q)
@@ -43,14 +33,14 @@ def test_static_holding_force_at_home_matches_hand_calculation():
     np.testing.assert_allclose(forward_dynamics(np.zeros(3), np.zeros(3), np.full(3, expected), p), 0, atol=1e-12)
 
 
-def test_mass_matrix_is_symmetric_positive_definite():
+def test_mass_matrix_is_symmetric_positive_definite(random_states):
     d, _, _ = random_states(200, seed=3)
     A = mass_matrix(d)
     np.testing.assert_allclose(A, np.swapaxes(A, -1, -2), atol=1e-12)
     assert np.all(np.linalg.eigvalsh(A) > 0)
 
 
-def test_kinetic_energy_equals_quadratic_form():
+def test_kinetic_energy_equals_quadratic_form(random_states):
     d, v, _ = random_states(100, seed=4)
     K, _ = energy(d, v)
     np.testing.assert_allclose(K, 0.5 * np.einsum("ni,nij,nj->n", v, mass_matrix(d), v), rtol=1e-12)
@@ -97,7 +87,7 @@ def test_friction_and_saturation_terms():
     np.testing.assert_allclose(a_big, a_lim)
 
 
-def test_platform_force_is_virtual_work():
+def test_platform_force_is_virtual_work(random_states):
     """An external platform force F acts on the joints as J^T F."""
     from pdr_gym import jacobian
 

@@ -13,7 +13,6 @@ from pdr_gym.envs.core import heldout_seeds
 from pdr_gym.envs.pdr_track_vector import PDRTrackVectorEnv
 from pdr_gym.rollout import rollout
 from pdr_gym.trajectory import paper_trajectory
-from test_controllers import FUZZY_PAPER_RMSE
 
 
 @pytest.mark.parametrize(
@@ -46,12 +45,12 @@ def run_episode(env, actions=None, seed=0):
             return np.array(traj), np.sqrt(sq / n), info, term
 
 
-def test_zero_residual_reproduces_the_baseline_closed_loop():
+def test_zero_residual_reproduces_the_baseline_closed_loop(fuzzy_paper_rmse):
     """The env with zero action is the reference rollout of the fuzzy controller, step for step."""
     env = gym.make("PDR-Track-v0")
     _, rmse, _, term = run_episode(env)
     assert not term
-    np.testing.assert_allclose(rmse, FUZZY_PAPER_RMSE, rtol=5e-3)
+    np.testing.assert_allclose(rmse, fuzzy_paper_rmse, rtol=5e-3)
     # and the plant trajectory equals the numpy reference for the first 2 s
     tr = paper_trajectory()
     ref = rollout(FuzzyController(), tr, duration=2.0)

@@ -7,14 +7,13 @@ import pytest
 
 from pdr_gym.agents.evaluate import main, parse_env_kwargs
 from pdr_gym import PDRError
-from test_controllers import FUZZY_PAPER_RMSE
 
 
-def test_default_run_reproduces_the_pinned_baseline_and_writes_figures(tmp_path, capsys):
+def test_default_run_reproduces_the_pinned_baseline_and_writes_figures(tmp_path, capsys, fuzzy_paper_rmse):
     assert main(["-o", str(tmp_path), "--no-progress"]) == 0
     m = json.loads((tmp_path / "metrics.json").read_text())
     fuzzy = m["suites"]["paper"]["results"]["fuzzy"]
-    np.testing.assert_allclose(fuzzy["rmse"], FUZZY_PAPER_RMSE, rtol=5e-3)
+    np.testing.assert_allclose(fuzzy["rmse"], fuzzy_paper_rmse, rtol=5e-3)
     for f in ("paper_joint_tracking.png", "paper_tracking_errors.png", "paper_path_3d.png"):
         assert (tmp_path / f).stat().st_size > 10_000
     out = capsys.readouterr().out

@@ -48,11 +48,9 @@ def test_enough_friction_tracks_to_a_millimetre(rows, b: float) -> None:
     assert np.all(np.array(r["max_error"]) < 3e-3)
 
 
-def test_default_friction_row_is_the_pinned_baseline(rows) -> None:
-    from test_controllers import FUZZY_PAPER_MAX, FUZZY_PAPER_RMSE
-
-    np.testing.assert_allclose(rows[20.0]["rmse"], FUZZY_PAPER_RMSE, rtol=5e-3)
-    np.testing.assert_allclose(rows[20.0]["max_error"], FUZZY_PAPER_MAX, rtol=5e-3)
+def test_default_friction_row_is_the_pinned_baseline(rows, fuzzy_paper_max, fuzzy_paper_rmse) -> None:
+    np.testing.assert_allclose(rows[20.0]["rmse"], fuzzy_paper_rmse, rtol=5e-3)
+    np.testing.assert_allclose(rows[20.0]["max_error"], fuzzy_paper_max, rtol=5e-3)
 
 
 def test_script_writes_json_png_and_table(fs, tmp_path, capsys) -> None:

@@ -8,16 +8,15 @@ import pdr_gym  # noqa: F401
 from pdr_gym.agents.evaluation import run_episodes
 from pdr_gym import ConfigError
 from pdr_gym.pretrained import available, load, load_model
-from test_controllers import FUZZY_PAPER_RMSE
 
 
-def test_shipped_model_beats_the_fuzzy_baseline_on_the_paper_trajectory():
+def test_shipped_model_beats_the_fuzzy_baseline_on_the_paper_trajectory(fuzzy_paper_rmse):
     assert "ppo_residual" in available()
     policy = load()
     batch = run_episodes(policy.env_kwargs, policy, None, "ppo_residual", record=False)
     assert not batch.termination[0]
-    assert np.all(batch.rmse[0] < FUZZY_PAPER_RMSE)
-    assert batch.rmse[0].mean() < 0.6 * FUZZY_PAPER_RMSE.mean()  # measured: -69 %
+    assert np.all(batch.rmse[0] < fuzzy_paper_rmse)
+    assert batch.rmse[0].mean() < 0.6 * fuzzy_paper_rmse.mean()  # measured: -69 %
 
 
 def test_shipped_model_drives_the_gymnasium_env():

@@ -11,12 +11,11 @@ from pdr_gym.envs.config import EnvConfig
 from pdr_gym.envs.core import TrackingCore
 from pdr_gym.rollout import rollout
 from pdr_gym.trajectory import paper_trajectory
-from test_dynamics import random_states
 
 P = RobotParams(coulomb_friction=1.5, coulomb_velocity_eps=0.05)  # exercise every friction term
 
 
-def test_accel_and_inverse_dynamics_match_numpy_model():
+def test_accel_and_inverse_dynamics_match_numpy_model(random_states):
     pk = S.pack_params(P)
     d, v, a = random_states(200, seed=11)
     rng = np.random.default_rng(0)
