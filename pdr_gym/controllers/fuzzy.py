@@ -398,6 +398,27 @@ DEFAULT_IN_COEF: Array = input_coefficients(DEFAULT_INPUT_PARAMS)
 DEFAULT_OUT_COEF: Array = output_coefficients(DEFAULT_OUTPUT_PARAMS)
 
 
+def _cut_levels(error_cm: ArrayLike, in_coef: Array, lo: float, hi: float) -> tuple[Array, Array]:
+    """Cut level of each rule (the membership of the clipped error, cm, in its input set), ``(..., 3, 5)``.
+
+    Returns ``(h, t)``: the cut levels and a scratch array of the same shape (reused by the caller).
+    """
+    e = np.asarray(error_cm, dtype=np.float64)
+    if e.ndim == 0 or e.shape[-1] != 3:
+        raise ValueError(f"error_cm must have shape (..., 3) (one error per joint, cm), got shape {e.shape}")
+    x = np.clip(e, lo, hi)[..., None]  # (..., 3, 1)
+    bl, kl, cr, kr = in_coef
+    h = x - bl
+    h *= kl
+    h += 1.0
+    t = np.subtract(cr, x)
+    t *= kr
+    t += 1.0
+    np.minimum(h, t, out=h)
+    np.clip(h, 0.0, 1.0, out=h)
+    return h, t
+
+
 def mamdani_output(
     error_cm: ArrayLike,
     in_coef: Array = DEFAULT_IN_COEF,
@@ -419,20 +440,7 @@ def mamdani_output(
         Defuzzified output, output units (multiply by the gain for newtons), shape
         ``(..., 3)``; 0 where no rule fires; NaN where the error is NaN.
     """
-    e = np.asarray(error_cm, dtype=np.float64)
-    if e.ndim == 0 or e.shape[-1] != 3:
-        raise ValueError(f"error_cm must have shape (..., 3) (one error per joint, cm), got shape {e.shape}")
-    x = np.clip(e, lo, hi)[..., None]  # (..., 3, 1)
-    bl, kl, cr, kr = in_coef
-    # Cut level of each rule = membership of x in its input set, (..., 3, 5).
-    h = x - bl
-    h *= kl
-    h += 1.0
-    t = np.subtract(cr, x)
-    t *= kr
-    t += 1.0
-    np.minimum(h, t, out=h)
-    np.clip(h, 0.0, 1.0, out=h)
+    h, t = _cut_levels(error_cm, in_coef, lo, hi)
     area, m_b, m_s = out_coef
     # Centroid = sum_k moment_k / sum_k area_k with (module docstring)
     # area_k = A0 g, moment_k = A0 b g + A0 (R - L)/3 q, g = h (2 - h), q = h (3 - 3h + h^2).
@@ -471,19 +479,7 @@ def mamdani_output_sampled(
         ``sum_i x_i mu_i / sum_i mu_i`` with ``mu_i = max_k min(h_k, mu_k(x_i))``,
         shape ``(..., 3)``; 0 where no sample has membership; NaN where the error is NaN.
     """
-    e = np.asarray(error_cm, dtype=np.float64)
-    if e.ndim == 0 or e.shape[-1] != 3:
-        raise ValueError(f"error_cm must have shape (..., 3) (one error per joint, cm), got shape {e.shape}")
-    x = np.clip(e, lo, hi)[..., None]  # (..., 3, 1)
-    bl, kl, cr, kr = in_coef
-    h = x - bl
-    h *= kl
-    h += 1.0
-    t = np.subtract(cr, x)
-    t *= kr
-    t += 1.0
-    np.minimum(h, t, out=h)
-    np.clip(h, 0.0, 1.0, out=h)  # cut levels (..., 3, 5)
+    h, _ = _cut_levels(error_cm, in_coef, lo, hi)
     mu = np.minimum(h[..., 0, None], sample_mu[:, 0])  # (..., 3, M)
     for k in range(1, sample_mu.shape[1]):
         np.maximum(mu, np.minimum(h[..., k, None], sample_mu[:, k]), out=mu)
