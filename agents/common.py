@@ -39,7 +39,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 import pdr_gym  # noqa: F401  (registers PDR-Track-v0)
 from pdr_gym.config import check_keys, load_yaml
-from pdr_gym.envs import ENV_ID
+from pdr_gym.envs import ENV_VERSIONS, resolve_env_kwargs
 from pdr_gym.envs.core import validation_seeds
 from pdr_gym.errors import ConfigError
 from pdr_gym.pretrained import companion_paths
@@ -241,10 +241,10 @@ def make_vec_env(env_id: str, n_envs: int, seed: int | None, env_kwargs: Mapping
     in one compiled call); any other Gymnasium id a ``DummyVecEnv`` of ``gym.make``.
     Bad keyword arguments raise the environment's :class:`ConfigError`.
     """
-    if env_id == ENV_ID:
+    if env_id in ENV_VERSIONS:
         from pdr_gym.envs.sb3 import PDRTrackSB3VecEnv
 
-        return PDRTrackSB3VecEnv(num_envs=n_envs, seed=seed, **env_kwargs)
+        return PDRTrackSB3VecEnv(num_envs=n_envs, seed=seed, **resolve_env_kwargs(env_id, env_kwargs))
 
     def factory(i: int):
         def _make():
@@ -275,7 +275,7 @@ def make_eval_env(env_id: str, seed: int | None, env_kwargs: Mapping[str, Any], 
     The validation set is for choosing (best model, early stopping, tuning); the
     test set (:func:`pdr_gym.envs.core.test_seeds`) only for reporting.
     """
-    if env_id == ENV_ID:
+    if env_id in ENV_VERSIONS:
         kwargs = dict(env_kwargs, trajectory="random", trajectory_seeds=validation_seeds(n_eval_episodes))
         return make_vec_env(env_id, n_eval_episodes, seed, kwargs)
     return make_vec_env(env_id, 1, seed, env_kwargs)

@@ -56,7 +56,7 @@ from pdr_gym.agents.common import (
 )
 from pdr_gym.agents.residual import zero_init_residual
 from pdr_gym.config import config_file
-from pdr_gym.envs import ENV_ID
+from pdr_gym.envs import ENV_ID, ENV_VERSIONS, resolve_env_kwargs
 from pdr_gym.envs.core import validation_seeds
 from pdr_gym.errors import ConfigError
 from pdr_gym.pretrained import saved_algorithm
@@ -274,6 +274,8 @@ class Experiment:
         if not isinstance(file_env_kwargs, dict):
             raise ConfigError(f"{where}: env_kwargs must be a mapping, got {file_env_kwargs!r}")
         self.env_kwargs = {**file_env_kwargs, **dict(env_kwargs or {})}
+        if self.env_id in ENV_VERSIONS:  # the version's defaults made explicit: the run's record says what it trained on
+            self.env_kwargs = resolve_env_kwargs(self.env_id, self.env_kwargs)
         hp["env_kwargs"] = self.env_kwargs
         self.algo_kwargs, self.norm_kwargs = resolve_hyperparams(hp, self.algo, where)
         self.hyperparams, self.where, self.n_timesteps, self.n_envs = hp, where, total, envs
@@ -312,7 +314,7 @@ class Experiment:
             th.set_num_threads(self.num_threads)
         set_random_seed(self.seed)
         self.env = make_vec_env(self.env_id, self.n_envs, self.seed, self.env_kwargs)
-        if eval_freq > 0 and self.env_id != ENV_ID:  # other envs: SB3's EvalCallback on gym.make
+        if eval_freq > 0 and self.env_id not in ENV_VERSIONS:  # other envs: SB3's EvalCallback on gym.make
             self.eval_env = make_eval_env(self.env_id, EVAL_SEED, self.env_kwargs, eval_episodes)
         return self.env
 
@@ -380,7 +382,7 @@ class Experiment:
                 save_freq=max(save_freq // self.n_envs, 1), save_path=str(self.run_dir), name_prefix="rl_model",
                 save_replay_buffer=True, save_vecnormalize=True, verbose=self.verbose,
             ))
-        if eval_freq > 0 and self.env_id == ENV_ID:
+        if eval_freq > 0 and self.env_id in ENV_VERSIONS:
             out.append(ValidationCallback(self.env_kwargs, validation_seeds(eval_episodes), eval_freq, self.run_dir,
                                           eval_seed=EVAL_SEED, resume=self.append, verbose=self.verbose))
         elif self.eval_env is not None:

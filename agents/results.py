@@ -409,24 +409,25 @@ def render_markdown(summary: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _readme_block(path: str | Path) -> tuple[str, int, int]:
+def _readme_block(path: str | Path, begin: str = README_BEGIN, end: str = README_END) -> tuple[str, int, int]:
     """The text of ``path`` and the span between its markers; :class:`PDRError` unless it has them once each, in order."""
     f = Path(path)
     if not f.is_file():
         raise PDRError(f"--readme: {str(f)!r} does not exist")
     text = f.read_text()
-    if text.count(README_BEGIN) != 1 or text.count(README_END) != 1 or text.index(README_END) < text.index(README_BEGIN):
-        raise PDRError(f"--readme: {str(f)!r} must contain {README_BEGIN} and then {README_END}, once each")
-    return text, text.index(README_BEGIN) + len(README_BEGIN), text.index(README_END)
+    if text.count(begin) != 1 or text.count(end) != 1 or text.index(end) < text.index(begin):
+        raise PDRError(f"--readme: {str(f)!r} must contain {begin} and then {end}, once each")
+    return text, text.index(begin) + len(begin), text.index(end)
 
 
-def update_readme(path: str | Path, markdown: str) -> bool:
-    """Replace the text between :data:`README_BEGIN` and :data:`README_END` in ``path``; True if it changed.
+def update_readme(path: str | Path, markdown: str, begin: str = README_BEGIN, end: str = README_END) -> bool:
+    """Replace the text between the markers (default :data:`README_BEGIN`, :data:`README_END`) in ``path``;
+    True if it changed.
 
     Everything outside the markers is kept as it is; the block becomes a newline,
     the markdown, and a newline.
     """
-    text, i, j = _readme_block(path)
+    text, i, j = _readme_block(path, begin, end)
     f = Path(path)
     new = text[:i] + "\n" + markdown.rstrip("\n") + "\n" + text[j:]
     if new == text:

@@ -92,7 +92,7 @@ from pdr_gym.agents.sweep_jobs import _alive_training, _Jobs  # noqa: F401  (swe
 from pdr_gym.agents.sweep_queue import SETTINGS_ATTR, _open_study, _prepare, _study_names
 from pdr_gym.agents.sweep_table import _report, gather
 from pdr_gym.agents.train import build_parser as train_parser
-from pdr_gym.envs import ENV_ID
+from pdr_gym.envs import ENV_VERSIONS
 from pdr_gym.errors import ConfigError
 
 __all__ = ["main", "build_parser", "gather", "SETTINGS_ATTR"]
@@ -172,8 +172,8 @@ def _main(argv: list[str] | None) -> int:
     else:
         require_algo(parser, args, "--gather")
     train_ns = None if args.gather else _check_train_args(args, rest)
-    if args.env != ENV_ID:
-        raise ConfigError(f"--env: the evaluation is of {ENV_ID}, got {args.env!r}")
+    if args.env not in ENV_VERSIONS:
+        raise ConfigError(f"--env: the evaluation is of a PDR-Track version {sorted(ENV_VERSIONS)}, got {args.env!r}")
     for flag, value in (("--workers", args.workers), ("--n-trajectories", args.n_trajectories),
                         ("--heartbeat", args.heartbeat)):
         if value is not None and value < 1:

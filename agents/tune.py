@@ -103,7 +103,7 @@ from pdr_gym.agents.storage import CONNECT_TIMEOUT, StorageError, open_storage, 
 from pdr_gym.agents.tune_report import BEST_FILE, SETTINGS_ATTR, export_best, export_plots, report_dir
 from pdr_gym.agents.tune_space import build_section, load_search_space, sample
 from pdr_gym.config import check_keys, configs_dir
-from pdr_gym.envs import ENV_ID
+from pdr_gym.envs import ENV_VERSIONS
 from pdr_gym.envs.config import EnvConfig
 from pdr_gym.envs.core import validation_seeds
 from pdr_gym.errors import ConfigError
@@ -266,8 +266,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _check_args(args: argparse.Namespace) -> None:
-    if args.env != ENV_ID:
-        raise ConfigError(f"--env: the objective is the validation tracking RMSE of {ENV_ID}; got {args.env!r}")
+    if args.env not in ENV_VERSIONS:
+        raise ConfigError(f"--env: the objective is the validation tracking RMSE of a PDR-Track version "
+                          f"{sorted(ENV_VERSIONS)}; got {args.env!r}")
     for flag, value, low in (("--n-trials", args.n_trials, 0), ("--n-jobs", args.n_jobs, 1),
                              ("--n-evaluations", args.n_evaluations, 1), ("--eval-episodes", args.eval_episodes, 1),
                              ("--n-startup-trials", args.n_startup_trials, 0), ("--heartbeat", args.heartbeat, 0),

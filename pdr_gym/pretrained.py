@@ -116,7 +116,9 @@ def load_model(path: str | os.PathLike[str], algo: str | None = None, device: st
     import yaml
     from stable_baselines3 import PPO, SAC, TD3
 
-    from pdr_gym.envs.core import OBS_DIM
+    from pdr_gym.envs import ENV_ID, resolve_env_kwargs
+    from pdr_gym.envs.config import EnvConfig
+    from pdr_gym.envs.core import obs_names
 
     p = Path(path)
     if not p.is_file():
@@ -134,12 +136,14 @@ def load_model(path: str | os.PathLike[str], algo: str | None = None, device: st
         model = algos[algo].load(str(p), device=device)
     except Exception as exc:  # not an SB3 file, or another algorithm's
         raise ConfigError(f"model {str(p)!r} could not be loaded as {algo.upper()}: {exc}") from None
-    if tuple(model.observation_space.shape) != (OBS_DIM,) or tuple(model.action_space.shape) != (3,):
+    env_kwargs = {k: v for k, v in dict(conf.get("env_kwargs") or {}).items() if k not in ("trajectory", "trajectory_seeds")}
+    env_kwargs = resolve_env_kwargs(conf.get("env") or ENV_ID, env_kwargs)
+    obs_dim = len(obs_names(EnvConfig.from_kwargs(**env_kwargs)))
+    if tuple(model.observation_space.shape) != (obs_dim,) or tuple(model.action_space.shape) != (3,):
         raise ConfigError(
             f"model {str(p)!r} was trained for observation shape {model.observation_space.shape} and action "
-            f"shape {model.action_space.shape}; PDR-Track-v0 has ({OBS_DIM},) and (3,)"
+            f"shape {model.action_space.shape}; its task ({conf.get('env') or ENV_ID}) has ({obs_dim},) and (3,)"
         )
-    env_kwargs = {k: v for k, v in dict(conf.get("env_kwargs") or {}).items() if k not in ("trajectory", "trajectory_seeds")}
     obs_rms, clip_obs = None, 10.0
     stats = _stats_path(p)
     if stats.is_file():

@@ -209,6 +209,7 @@ def x_layout(meas_ring: int, cmd_ring: int) -> Layout:
         ("err_now", (3,)), ("base_force", (3,)), ("applied", (3,)), ("residual", (3,)),
         ("sq_err", (3,)), ("max_err", (3,)), ("sq_force", (3,)),
         ("push", (3,)), ("action", (3,)), ("reward", ()), ("duration", ()),  # platform push (N), action taken, reward, trajectory duration (s)
+        ("prev_action", (3,)),  # the action of the step before (for the action-rate cost; 0 after a reset)
         # servo-loop perturbations: noise std of the measured position (m), velocity (m/s) and of the actuator
         # force (N); first-order actuator lag (s); measurement low-pass coefficient (0 = off); the lag's and the
         # filter's states
@@ -218,10 +219,11 @@ def x_layout(meas_ring: int, cmd_ring: int) -> Layout:
     ))
 
 
-(X_D, X_V, X_T, X_ERR, X_BASE, X_APPL, X_RES, X_SQE, X_MAXE, X_SQF, X_PUSH, X_ACT, X_REW, X_DUR,
+(X_D, X_V, X_T, X_ERR, X_BASE, X_APPL, X_RES, X_SQE, X_MAXE, X_SQF, X_PUSH, X_ACT, X_REW, X_DUR, X_PREV,
  X_SIGP, X_SIGV, X_SIGA, X_LAG, X_FALPHA, X_QACT, X_FILT) = x_layout(0, 0).start(
     "d", "v", "t", "err_now", "base_force", "applied", "residual", "sq_err", "max_err", "sq_force", "push", "action",
-    "reward", "duration", "sigma_pos", "sigma_vel", "sigma_act", "lag", "filter_alpha", "q_act", "filter_state")
+    "reward", "duration", "prev_action", "sigma_pos", "sigma_vel", "sigma_act", "lag", "filter_alpha", "q_act",
+    "filter_state")
 NX = x_layout(0, 0).start("hist_meas")  # the ring buffers of measurement (H_m x 6) and command (H_c x 3) delays follow
 
 #: Columns of the int64 batch counters ``Z``.
@@ -256,7 +258,9 @@ N_GAINS = max(FUZZY_GAINS.width, PD_GAINS.width)
 #: The task's constants (:func:`pack_task`), in this order.
 TASK = Layout((("error_scale", ()), ("action_cost", ()), ("max_step_cost", ()), ("termination_penalty", ()),
                ("obs_clip", ()), ("pos_scale", ()), ("vel_scale", ()), ("acc_scale", ()), ("force_scale", ()),
-               ("method", ()), ("n_int", ())))
+               ("method", ()), ("n_int", ()), ("action_rate_cost", ()), ("cost_shape", ())))
+#: Shapes of the per-step tracking cost, of ``m = mean(e^2) / error_scale^2`` (:func:`pack_task`).
+COST_SHAPES = {"quadratic": 0, "log": 1, "huber": 2}
 #: The shared constants ``C`` of a batch (:func:`pack_constants`); the sampled centroid's table (3 joints x M
 #: samples x [x, mu_1 .. mu_5]) follows the fixed part: C has NC + 18 M entries then.
 C_LAYOUT = Layout((("ctrl", ()), ("dt", ()), ("n_sub", ()), ("min_elevation", ()), ("residual_scale", ()),
@@ -264,7 +268,7 @@ C_LAYOUT = Layout((("ctrl", ()), ("dt", ()), ("n_sub", ()), ("min_elevation", ()
                    *TASK.fields, ("gains", (N_GAINS,)), ("fuzzy", (3, 5, _FZW))))
 NC = C_LAYOUT.width
 (C_CTRL, C_DT, C_NSUB, C_MINEL, C_RSCALE, C_OWNRES, C_HM, C_HC, C_PERTURB,
- C_ERR, C_ACTC, C_MAXC, C_PEN, C_CLIP, C_POS, C_VEL, C_ACC, C_FORCE, C_METHOD, C_NINT,
+ C_ERR, C_ACTC, C_MAXC, C_PEN, C_CLIP, C_POS, C_VEL, C_ACC, C_FORCE, C_METHOD, C_NINT, C_RATEC, C_SHAPE,
  C_GAINS, C_FZ) = C_LAYOUT.start(*C_LAYOUT.names)
 C_TASK = C_LAYOUT.span(TASK.names[0], TASK.names[-1])
 C_FZGAIN, C_FZLO, C_FZHI, C_FZSAMPLED, C_FZM = (C_GAINS + o for o in FUZZY_GAINS.start(*FUZZY_GAINS.names))
@@ -329,12 +333,14 @@ def fuzzy_sample_table(sample_x: NDArray[np.float64], sample_mu: NDArray[np.floa
 
 def pack_task(error_scale: float, action_cost: float, max_step_cost: float, termination_penalty: float, obs_clip: float,
               pos_scale: float, vel_scale: float, acc_scale: float, force_scale: float,
-              integrator: str = "rk4", integrator_substeps: int = 1) -> NDArray[np.float64]:
-    """The task's constants (:data:`TASK`): reward and observation scales (SI), the integrator."""
+              integrator: str = "rk4", integrator_substeps: int = 1, action_rate_cost: float = 0.0,
+              cost_shape: str = "quadratic") -> NDArray[np.float64]:
+    """The task's constants (:data:`TASK`): reward and observation scales (SI), the integrator, the cost's form."""
     return TASK.pack(error_scale=error_scale, action_cost=action_cost, max_step_cost=max_step_cost,
                      termination_penalty=termination_penalty, obs_clip=obs_clip, pos_scale=pos_scale, vel_scale=vel_scale,
                      acc_scale=acc_scale, force_scale=force_scale, method=float(METHODS[integrator]),
-                     n_int=float(integrator_substeps))
+                     n_int=float(integrator_substeps), action_rate_cost=action_rate_cost,
+                     cost_shape=float(COST_SHAPES[cost_shape]))
 
 
 def pack_constants(controller: object | None, task: NDArray[np.float64], dt: float, n_sub: int, min_elevation: float,
@@ -995,6 +1001,8 @@ def _finish(W, n, lo_, X, Z, R, C, obs, vo, ko, ctrl):
     _baseline_blk(W, n, C, ctrl)
     es, clip = C[C_ERR], C[C_CLIP]
     ps, vs, acs, fs = C[C_POS], C[C_VEL], C[C_ACC], C[C_FORCE]
+    shape, ratec = int(C[C_SHAPE]), C[C_RATEC]
+    prev_obs = obs.shape[1] > 22  # the observation carries the previous action (obs_previous_action)
     for j in range(n):
         i = Z[lo_ + j, Z_IDX]
         x = X[i]
@@ -1025,9 +1033,19 @@ def _finish(W, n, lo_, X, Z, R, C, obs, vo, ko, ctrl):
         z[Z_STATUS] = st
         nst = z[Z_STEPS] + 1
         z[Z_STEPS] = nst
-        cost = min((x[X_SQE] + x[X_SQE + 1] + x[X_SQE + 2]) / (3.0 * n_sub) / (es * es), C[C_MAXC])
+        msq = (x[X_SQE] + x[X_SQE + 1] + x[X_SQE + 2]) / (3.0 * n_sub) / (es * es)
+        if shape == 1:
+            msq = math.log1p(msq)
+        elif shape == 2:
+            msq = math.sqrt(1.0 + msq) - 1.0
+        cost = min(msq, C[C_MAXC])
         a0, a1, a2 = x[X_ACT], x[X_ACT + 1], x[X_ACT + 2]
         rew = -cost - C[C_ACTC] * (a0 * a0 + a1 * a1 + a2 * a2) / 3.0
+        if ratec != 0.0:
+            d0, d1, d2 = a0 - x[X_PREV], a1 - x[X_PREV + 1], a2 - x[X_PREV + 2]
+            rew -= ratec * (d0 * d0 + d1 * d1 + d2 * d2) / 3.0
+        if prev_obs:
+            o[22], o[23], o[24] = a0, a1, a2
         te = st != STATUS_OK
         x[X_REW] = rew - C[C_PEN] if te else rew
         z[Z_TERM] = 1 if te else 0
@@ -1071,6 +1089,7 @@ def _take_actions(X, C, act, stepping):
         if stepping[i]:
             for k in range(3):
                 a = min(max(float(act[i, k]), -1.0), 1.0)
+                X[i, X_PREV + k] = X[i, X_ACT + k]
                 X[i, X_ACT + k] = a
                 if own:
                     X[i, X_RES + k] = sc * a

@@ -34,7 +34,7 @@ def test_accel_and_inverse_dynamics_match_numpy_model(random_states):
 
 def test_fuzzy_kernel_matches_numpy_evaluator():
     c = FuzzyController()
-    C, _ = S.pack_constants(c, np.zeros(11), 1e-3, 10, 0.1, 10.0)
+    C, _ = S.pack_constants(c, np.zeros(S.TASK.width), 1e-3, 10, 0.1, 10.0)
     rng = np.random.default_rng(1)
     # breakpoints of every set, and around them
     bp = np.unique(np.concatenate([c.input_params.ravel(), c.output_params.ravel()]))
@@ -48,7 +48,7 @@ def test_fuzzy_kernel_matches_numpy_evaluator():
 def test_fuzzy_kernel_with_gaps_gives_zero():
     """User sets that leave a gap: no rule fires there, the output is 0 (as the numpy evaluator)."""
     c = FuzzyController(input_sets={"NSI": [-2.0, -1.0, -0.5], "IZ": [-0.1, 0.0, 0.1]})
-    C, _ = S.pack_constants(c, np.zeros(11), 1e-3, 10, 0.1, 10.0)
+    C, _ = S.pack_constants(c, np.zeros(S.TASK.width), 1e-3, 10, 0.1, 10.0)
     e = np.array([[-0.3, -0.2, 0.5], [0.0, 0.05, -0.7]])
     out = S.fuzzy_errors(C, e)
     np.testing.assert_allclose(out, c.evaluate(e), rtol=0, atol=1e-9)

@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parent.parent
 # the kernel's column constant of every field (the kernel reads and writes these columns)
 X_CONST = {"d": S.X_D, "v": S.X_V, "t": S.X_T, "err_now": S.X_ERR, "base_force": S.X_BASE, "applied": S.X_APPL,
            "residual": S.X_RES, "sq_err": S.X_SQE, "max_err": S.X_MAXE, "sq_force": S.X_SQF, "push": S.X_PUSH,
-           "action": S.X_ACT, "reward": S.X_REW, "duration": S.X_DUR, "sigma_pos": S.X_SIGP, "sigma_vel": S.X_SIGV,
+           "action": S.X_ACT, "reward": S.X_REW, "duration": S.X_DUR, "prev_action": S.X_PREV, "sigma_pos": S.X_SIGP, "sigma_vel": S.X_SIGV,
            "sigma_act": S.X_SIGA, "lag": S.X_LAG, "filter_alpha": S.X_FALPHA, "q_act": S.X_QACT,
            "filter_state": S.X_FILT, "hist_meas": S.NX}
 Z_CONST = {"status": S.Z_STATUS, "steps": S.Z_STEPS, "max_steps": S.Z_MAXSTEPS, "nseg": S.Z_NSEG, "term": S.Z_TERM,
@@ -53,7 +53,7 @@ def test_every_constant_is_its_tables_offset():
         vo, ko = S._layout(np.zeros((1, rl.width)))
         assert (vo, ko) == rl.start("via", "knots") and rl.start("plant", "model") == (0, S.N_PARAMS)
     assert S.C_LAYOUT.width == S.NC and S.C_LAYOUT.cols("gains").start == S.C_GAINS
-    assert S.C_TASK == slice(S.C_ERR, S.C_NINT + 1) and S.C_FZSAMPLED == S.C_GAINS + 3 and S.C_FZM == S.C_GAINS + 4
+    assert S.C_TASK == slice(S.C_ERR, S.C_SHAPE + 1) and S.C_RATEC == S.C_NINT + 1 and S.C_FZSAMPLED == S.C_GAINS + 3 and S.C_FZM == S.C_GAINS + 4
     assert S.W_LAYOUT.width == S.NW and S.W_YV == S.W_Y + 3
     assert S.PARAMS.names == ("rho", "L", "l", "carriage_mass", "platform_mass", "g", "viscous_friction",
                               "coulomb_friction", "coulomb_velocity_eps", "force_limit", "d_min", "d_max")

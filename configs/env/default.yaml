@@ -31,3 +31,7 @@ command_delay: 0.0           # s, actuator command delay (rounded to plant steps
 actuator_noise: 0.0          # N, std of additive actuator force noise (per plant step)
 actuator_lag: 0.0            # s, first-order actuator response time constant; 0 = ideal
 pushes: null                 # e.g. {count: 3, force: 5.0, duration: 0.1}: random platform pushes (N, s) per episode
+# reward and observation options (PDR-Track-v1 sets them; see pdr_gym.envs.ENV_VERSIONS)
+action_rate_cost: 0.0        # weight of mean((action - previous action)^2)
+cost_shape: quadratic        # quadratic | log | huber: the tracking cost f(m), m = mean(e^2) / error_scale^2
+obs_previous_action: false   # append the previous action (3 entries) to the observation

@@ -16,12 +16,20 @@ from pdr_gym.controllers import CONTROLLER_NAMES, Controller
 from pdr_gym.errors import ConfigError
 from pdr_gym.params import RobotParams
 
-__all__ = ["EnvConfig", "BASELINES", "RANDOMIZABLE"]
+__all__ = ["EnvConfig", "BASELINES", "RANDOMIZABLE", "SERVO_RANDOMIZABLE", "COST_SHAPES"]
 
 #: Names accepted by ``baseline=`` (besides ``None`` and a :class:`Controller` instance): the controller registry's.
 BASELINES = CONTROLLER_NAMES
 #: RobotParams fields that ``randomize=`` may vary (fraction of the nominal value, uniform +-).
 RANDOMIZABLE = ("m_c", "m_L", "m_MP", "viscous_friction", "coulomb_friction", "g")
+#: Servo-loop perturbations that ``randomize=`` may draw per episode and per robot, uniform in ``[low, high]``
+#: (SI units, as the option of the same name): lags and delays in s, noise stds in m, m/s and N, the push force
+#: in N (with ``pushes``). Their values replace the fixed option for the episode.
+SERVO_RANDOMIZABLE = {"actuator_lag": "s", "meas_delay": "s", "command_delay": "s", "meas_noise_position": "m",
+                      "meas_noise_velocity": "m/s", "actuator_noise": "N", "push_force": "N"}
+#: Shapes of the per-step tracking cost ``f(m)``, ``m = mean(e^2) / error_scale^2``: ``m``, ``log(1 + m)``,
+#: ``sqrt(1 + m) - 1`` (pseudo-Huber).
+COST_SHAPES = ("quadratic", "log", "huber")
 
 
 @dataclass(frozen=True)
@@ -61,6 +69,9 @@ class EnvConfig:
     actuator_noise: float = 0.0
     actuator_lag: float = 0.0
     pushes: Mapping[str, float] | None = None
+    action_rate_cost: float = 0.0
+    cost_shape: str = "quadratic"
+    obs_previous_action: bool = False
 
     def __post_init__(self) -> None:
         # a numpy scalar (np.int64(5), np.float32(1000), in pushes or randomize too) is the Python number it holds
@@ -113,6 +124,12 @@ class EnvConfig:
             self._positive("residual_scale", "N")
         self._positive("error_scale", "m")
         self._nonneg("action_cost")
+        self._nonneg("action_rate_cost")
+        if self.cost_shape not in COST_SHAPES:
+            raise ConfigError(f"cost_shape must be one of {COST_SHAPES}, got {self.cost_shape!r}")
+        if not isinstance(self.obs_previous_action, (bool, np.bool_)):
+            raise ConfigError(f"obs_previous_action must be true or false, got {self.obs_previous_action!r}")
+        object.__setattr__(self, "obs_previous_action", bool(self.obs_previous_action))
         self._positive("max_step_cost", "")
         self._nonneg("termination_penalty")
         self._nonneg("obs_noise_position")
@@ -142,15 +159,37 @@ class EnvConfig:
         if self.randomize is not None:
             if not isinstance(self.randomize, Mapping):
                 raise ConfigError(f"randomize must map parameter names to fractions, got {self.randomize!r}")
-            check_keys(self.randomize.keys(), RANDOMIZABLE, "randomize")
+            check_keys(self.randomize.keys(), (*RANDOMIZABLE, *SERVO_RANDOMIZABLE), "randomize")
+            ranges = {}
             for k, v in self.randomize.items():
-                if isinstance(v, bool) or not (isinstance(v, (int, float)) and 0.0 <= v < 1.0):
+                if k in SERVO_RANDOMIZABLE:
+                    ranges[k] = self._range(k, v)
+                elif isinstance(v, bool) or not (isinstance(v, (int, float)) and 0.0 <= v < 1.0):
                     raise ConfigError(f"randomize[{k!r}] must be a fraction in [0, 1), got {v!r}")
+            if "push_force" in ranges and self.pushes is None:
+                raise ConfigError("randomize['push_force'] needs pushes (e.g. pushes={count: 3, duration: 0.1})")
+            object.__setattr__(self, "randomize", {**self.randomize, **ranges})
 
     def _positive(self, name: str, unit: str) -> None:
         v = getattr(self, name)
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
             raise ConfigError(f"{name} must be a finite number > 0 {unit}, got {v!r}".rstrip())
+
+    @staticmethod
+    def _range(key: str, v: Any) -> tuple[float, float]:
+        unit = SERVO_RANDOMIZABLE[key]
+        ok = (isinstance(v, (list, tuple)) and len(v) == 2
+              and all(not isinstance(x, bool) and isinstance(x, (int, float, np.number)) and math.isfinite(x) for x in v))
+        if not ok or not 0.0 <= float(v[0]) <= float(v[1]) or (key.endswith("delay") and float(v[1]) > 1.0):
+            limit = ", at most 1 s" if key.endswith("delay") else ""
+            raise ConfigError(f"randomize[{key!r}] must be a range [low, high] in {unit} with 0 <= low <= high{limit}, "
+                              f"got {v!r}")
+        return float(v[0]), float(v[1])
+
+    @property
+    def servo_ranges(self) -> dict[str, tuple[float, float]]:
+        """The servo-loop perturbations drawn per episode (:data:`SERVO_RANDOMIZABLE`), ``{name: (low, high)}``."""
+        return {k: v for k, v in (self.randomize or {}).items() if k in SERVO_RANDOMIZABLE}  # type: ignore[misc]
 
     def _nonneg(self, name: str) -> None:
         v = getattr(self, name)
@@ -202,16 +241,31 @@ class EnvConfig:
         """Command (actuator) delay in plant steps."""
         return int(round(self.command_delay * self.sim_freq))
 
+    def _most(self, name: str) -> float:
+        """The largest value option ``name`` takes: its own, or the top of its randomised range."""
+        r = self.servo_ranges.get(name)
+        return max(float(getattr(self, name)), r[1] if r else 0.0)
+
+    @property
+    def meas_ring(self) -> int:
+        """Length of the measurement delay ring: the longest delay in plant steps, plus one."""
+        return int(round(self._most("meas_delay") * self.sim_freq)) + 1
+
+    @property
+    def command_ring(self) -> int:
+        """Length of the command delay ring: the longest delay in plant steps, plus one."""
+        return int(round(self._most("command_delay") * self.sim_freq)) + 1
+
     @property
     def loop_noise(self) -> bool:
         """Whether the servo loop draws noise (measurement or actuator)."""
-        return self.meas_noise_position > 0 or self.meas_noise_velocity > 0 or self.actuator_noise > 0
+        return any(self._most(k) > 0 for k in ("meas_noise_position", "meas_noise_velocity", "actuator_noise"))
 
     @property
     def loop_perturbed(self) -> bool:
-        """Whether any servo-loop perturbation is on (noise, filter, delays, lag)."""
-        return bool(self.loop_noise or self.meas_filter_cutoff > 0 or self.meas_delay_steps > 0
-                    or self.command_delay_steps > 0 or self.actuator_lag > 0)
+        """Whether any servo-loop perturbation is on (noise, filter, delays, lag), fixed or randomised."""
+        return bool(self.loop_noise or self.meas_filter_cutoff > 0 or self.meas_ring > 1
+                    or self.command_ring > 1 or self._most("actuator_lag") > 0)
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:

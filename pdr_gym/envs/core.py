@@ -31,7 +31,7 @@ from pdr_gym.config import check_keys
 from pdr_gym.controllers.base import Controller
 from pdr_gym.controllers import make_controller
 from pdr_gym.dynamics import rk4_step, semi_implicit_euler_step
-from pdr_gym.envs.config import EnvConfig
+from pdr_gym.envs.config import SERVO_RANDOMIZABLE, EnvConfig
 from pdr_gym.errors import ConfigError, UnreachablePoseError
 from pdr_gym.kinematics import _fk_core, inverse_kinematics, min_leg_elevation
 from pdr_gym.params import RobotParams
@@ -41,7 +41,7 @@ from pdr_gym.trajectory import paper_trajectory, quintic_reference, random_traje
 
 __all__ = [
     "TrackingCore", "CoreState", "STATE_FIELDS", "INFO_FIELDS", "INFO_KEYS", "STATUS_NAMES",
-    "make_baseline", "OBS_DIM", "OBS_NAMES",
+    "make_baseline", "OBS_DIM", "OBS_NAMES", "PREV_ACTION_NAMES", "obs_names",
     "TRAINING_SEED_LIMIT", "TEST_SEED_BASE", "VALIDATION_SEED_BASE", "SET_SIZE_LIMIT",
     "training_seed", "validation_seeds", "test_seeds", "heldout_seeds", "trajectory_set",
 ]
@@ -65,6 +65,13 @@ OBS_NAMES: tuple[str, ...] = (
     "phase",
 )
 OBS_DIM = len(OBS_NAMES)
+#: The optional observation block ``obs_previous_action=True`` appends (the action of the step before, in [-1, 1]).
+PREV_ACTION_NAMES: tuple[str, ...] = tuple(f"prev_action{i}" for i in (1, 2, 3))
+
+
+def obs_names(config: EnvConfig) -> tuple[str, ...]:
+    """The observation's entries under ``config``: :data:`OBS_NAMES`, then the optional blocks."""
+    return OBS_NAMES + (PREV_ACTION_NAMES if config.obs_previous_action else ())
 #: Observations are clipped to +-OBS_CLIP (only reached far outside normal operation,
 #: e.g. a tracking error beyond 10 cm), so the observation space is bounded.
 OBS_CLIP = 20.0
@@ -214,10 +221,10 @@ class TrackingCore:
         self.residual_scale = config.effective_residual_scale
         S = servo
         perturbed = config.loop_perturbed
-        hm, hc = config.meas_delay_steps + 1, config.command_delay_steps + 1
+        hm, hc = config.meas_ring, config.command_ring
         task = S.pack_task(config.error_scale, config.action_cost, config.max_step_cost, config.termination_penalty,
                            OBS_CLIP, POS_SCALE, VEL_SCALE, ACC_SCALE, FORCE_SCALE, config.integrator,
-                           config.integrator_substeps)
+                           config.integrator_substeps, config.action_rate_cost, config.cost_shape)
         # the kernel runs the baseline if it describes its compiled form (the built-in controllers, None);
         # a user's Controller runs on the generic Python path
         self.compiled = not generic and (self.baseline is None or self.baseline.kernel_form() is not None)
@@ -252,12 +259,13 @@ class TrackingCore:
         s.meas_delay[:] = config.meas_delay_steps
         s.cmd_delay[:] = config.command_delay_steps
         self._no_noise = np.zeros((n, 0, 9))
+        self._servo_ranges = config.servo_ranges
         pu = dict(config.pushes or {})
         self.n_pushes = int(pu.get("count", 3)) if config.pushes is not None else 0
         self.push_force = float(pu.get("force", 5.0))
         self.push_duration = float(pu.get("duration", 0.1))
         self.push_sched = np.zeros((n, max(self.n_pushes, 1), 5))  # start (s), end (s), Fx, Fy, Fz (N)
-        self.obs = np.zeros((n, OBS_DIM), dtype=np.float32)
+        self.obs = np.zeros((n, len(obs_names(config))), dtype=np.float32)
         self._all = np.arange(n)
         # per-step decisions made once (the single env's step costs a few microseconds)
         self._kernel = servo.kernel_for(n)
@@ -279,7 +287,7 @@ class TrackingCore:
     def _bind_views(self) -> None:
         """(Re)create :attr:`state`, the named views into the packed arrays ``R``, ``X``, ``Z``."""
         cfg = self.cfg
-        xl = servo.x_layout(cfg.meas_delay_steps + 1, cfg.command_delay_steps + 1)
+        xl = servo.x_layout(cfg.meas_ring, cfg.command_ring)
         self.state = CoreState(self.X, self.Z, self.R, xl, servo.r_layout(self.k_max))
         self._info_cols = _contiguous(xl, [f for _, f in INFO_FIELDS])
         self._reset_cols = _contiguous(xl, _RESET_ZERO)
@@ -406,10 +414,32 @@ class TrackingCore:
 
     def _sample_params(self, rng: np.random.Generator) -> RobotParams:
         cfg = self.cfg
-        if not cfg.randomize:
+        fractions = {k: f for k, f in (cfg.randomize or {}).items() if k not in SERVO_RANDOMIZABLE}
+        if not fractions:
             return cfg.params
-        changes = {k: getattr(cfg.params, k) * (1.0 + rng.uniform(-f, f)) for k, f in cfg.randomize.items()}
+        changes = {k: getattr(cfg.params, k) * (1.0 + rng.uniform(-f, f)) for k, f in fractions.items()}
         return cfg.params.replace(**changes)
+
+    def _draw_servo(self, i: int, rng: np.random.Generator) -> None:
+        """Robot ``i``'s servo-loop perturbations for this episode, uniform in their ``randomize`` ranges (SI)."""
+        s = self.state
+        fs = self.cfg.sim_freq
+        for key, (lo, hi) in self._servo_ranges.items():
+            if key == "push_force":
+                continue
+            v = rng.uniform(lo, hi)
+            if key == "actuator_lag":
+                s.lag[i] = v
+            elif key == "meas_delay":
+                s.meas_delay[i] = int(round(v * fs))
+            elif key == "command_delay":
+                s.cmd_delay[i] = int(round(v * fs))
+            elif key == "meas_noise_position":
+                s.sigma_pos[i] = v
+            elif key == "meas_noise_velocity":
+                s.sigma_vel[i] = v
+            else:  # actuator_noise
+                s.sigma_act[i] = v
 
     def reset_envs(self, idx: Sequence[int] | NDArray[np.integer], rngs: Sequence[np.random.Generator],
                    options: Mapping[str, Any] | None, trajectory: ViaPointTrajectory | None = None) -> None:
@@ -452,13 +482,20 @@ class TrackingCore:
                 direction /= np.linalg.norm(direction, axis=1, keepdims=True)
                 self.push_sched[i, :, 0] = starts
                 self.push_sched[i, :, 1] = starts + self.push_duration
-                self.push_sched[i, :, 2:] = self.push_force * direction
+                force = self.push_force
+                if "push_force" in self._servo_ranges:  # drawn after the directions: other draws keep their order
+                    force = rng.uniform(*self._servo_ranges["push_force"])
+                self.push_sched[i, :, 2:] = force * direction
+            if self._servo_ranges:
+                self._draw_servo(i, rng)
         # what every reset robot starts from, for all of them at once
         idx = np.asarray(idx, dtype=np.int64)
         s.v[idx] = 0.0
         s.t[idx] = 0.0
         self.X[idx, self._reset_cols] = 0.0  # _RESET_ZERO: error, forces, sums, residual, push
         s.q_act[idx] = 0.0
+        s.action[idx] = 0.0  # the residual starts at zero: the first step's "previous action"
+        s.prev_action[idx] = 0.0
         d0 = s.d[idx]
         s.filter_state[idx, :3] = d0  # the filter and the measurement ring start at the true state, at rest
         s.filter_state[idx, 3:] = 0.0
@@ -553,6 +590,7 @@ class TrackingCore:
             self._check_finite(a, stepping)
             idx = np.flatnonzero(stepping)
             ac = np.clip(a[idx], -1.0, 1.0)
+            s.prev_action[idx] = s.action[idx]
             s.action[idx] = ac
             if not self._delay:
                 s.residual[idx] = ac * self.residual_scale
@@ -725,8 +763,15 @@ class TrackingCore:
         """Reward and episode flags of robots ``idx`` after a generic step (the kernel's ``_finish``)."""
         cfg = self.cfg
         s = self.state
-        cost = np.minimum(np.mean(s.sq_err[idx], axis=1) / cfg.n_sub / cfg.error_scale**2, cfg.max_step_cost)
+        m = np.mean(s.sq_err[idx], axis=1) / cfg.n_sub / cfg.error_scale**2
+        if cfg.cost_shape == "log":
+            m = np.log1p(m)
+        elif cfg.cost_shape == "huber":
+            m = np.sqrt(1.0 + m) - 1.0
+        cost = np.minimum(m, cfg.max_step_cost)
         rew = -cost - cfg.action_cost * np.mean(action**2, axis=1)
+        if cfg.action_rate_cost:
+            rew = rew - cfg.action_rate_cost * np.mean((action - s.prev_action[idx]) ** 2, axis=1)
         te = s.status[idx] != STATUS_OK
         s.reward[idx] = np.where(te, rew - cfg.termination_penalty, rew)
         s.term[idx] = te
@@ -759,6 +804,8 @@ class TrackingCore:
         o[idx, 15:18] = (r - d) / cfg.error_scale
         o[idx, 18:21] = s.base_force[idx] / FORCE_SCALE
         o[idx, 21] = np.clip(s.t[idx] / s.duration[idx], 0.0, 1.0)
+        if cfg.obs_previous_action:
+            o[idx, 22:25] = s.action[idx]
         o[idx] = np.clip(o[idx], -OBS_CLIP, OBS_CLIP)
 
     def info_arrays(self, idx: NDArray[np.integer] | slice = slice(None)) -> dict[str, Any]:

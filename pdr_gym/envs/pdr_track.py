@@ -10,7 +10,7 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from pdr_gym.envs.config import EnvConfig
-from pdr_gym.envs.core import INFO_KEYS, OBS_CLIP, OBS_DIM, TrackingCore
+from pdr_gym.envs.core import INFO_KEYS, OBS_CLIP, TrackingCore
 from pdr_gym.errors import ConfigError
 
 __all__ = ["PDRTrackEnv", "check_action"]
@@ -190,7 +190,7 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self.metadata = {**type(self).metadata, "render_fps": self.config.render_fps}
         self.render_mode = render_mode
         self.action_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
-        self.observation_space = spaces.Box(-OBS_CLIP, OBS_CLIP, (OBS_DIM,), np.float32)
+        self.observation_space = spaces.Box(-OBS_CLIP, OBS_CLIP, (self.core.obs.shape[1],), np.float32)
         self._stepping = np.ones(1, dtype=bool)
         self._renderer: Any = None
         self._window: Any = None

@@ -13,7 +13,7 @@ from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
 from pdr_gym.envs.config import EnvConfig
-from pdr_gym.envs.core import OBS_CLIP, OBS_DIM, TrackingCore
+from pdr_gym.envs.core import OBS_CLIP, TrackingCore
 from pdr_gym.errors import ConfigError
 
 __all__ = ["PDRTrackVectorEnv"]
@@ -59,7 +59,7 @@ class PDRTrackVectorEnv(VectorEnv):
         self.num_envs = self.core.n
         self.render_mode = render_mode
         self.single_action_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
-        self.single_observation_space = spaces.Box(-OBS_CLIP, OBS_CLIP, (OBS_DIM,), np.float32)
+        self.single_observation_space = spaces.Box(-OBS_CLIP, OBS_CLIP, (self.core.obs.shape[1],), np.float32)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self._rngs: list[np.random.Generator] = []

@@ -23,7 +23,7 @@ from gymnasium.utils import seeding
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
 from pdr_gym.envs.config import EnvConfig
-from pdr_gym.envs.core import OBS_CLIP, OBS_DIM, TrackingCore
+from pdr_gym.envs.core import OBS_CLIP, TrackingCore
 
 __all__ = ["PDRTrackSB3VecEnv"]
 
@@ -42,7 +42,7 @@ class PDRTrackSB3VecEnv(VecEnv):
         seed = int(seed) if isinstance(seed, np.integer) else seed
         self.config = EnvConfig.from_kwargs(**kwargs)
         self.core = TrackingCore(num_envs, self.config)
-        obs_space = spaces.Box(-OBS_CLIP, OBS_CLIP, (OBS_DIM,), np.float32)
+        obs_space = spaces.Box(-OBS_CLIP, OBS_CLIP, (self.core.obs.shape[1],), np.float32)
         act_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
         super().__init__(self.core.n, obs_space, act_space)
         self.metadata["render_fps"] = self.config.render_fps  # one frame per step (get_images)
