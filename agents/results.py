@@ -119,10 +119,12 @@ def find_runs(folders: list[str]) -> tuple[list[Path], list[dict[str, str]]]:
 def _group(conf: dict[str, Any]) -> tuple[str, str, str | None]:
     """(group name, "residual" or "scratch", baseline) of a run."""
     kw = conf.get("env_kwargs") or {}
+    env = conf.get("env") or ENV_ID
+    task = "" if env == ENV_ID else f" ({env})"  # the v0 groups keep their names
     if "baseline" in kw and kw["baseline"] is None:
-        return f"{conf['algo'].upper()} from scratch", "scratch", None
+        return f"{conf['algo'].upper()} from scratch{task}", "scratch", None
     base = str(kw.get("baseline", "fuzzy"))
-    return f"{conf['algo'].upper()} residual on {base}", "residual", base
+    return f"{conf['algo'].upper()} residual on {base}{task}", "residual", base
 
 
 def _reference_kwargs(kw: dict[str, Any]) -> dict[str, Any]:

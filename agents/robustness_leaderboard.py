@@ -8,7 +8,7 @@ from typing import Any
 
 from pdr_gym.agents.robustness_grid import CATEGORIES, TITLES
 
-__all__ = ["leaderboard_table", "suite_description", "write_markdown"]
+__all__ = ["leaderboard_table", "graded_table", "suite_description", "write_markdown"]
 
 
 def leaderboard_table(results: Mapping[str, Mapping[str, Any]], group: str) -> str:
@@ -20,6 +20,20 @@ def leaderboard_table(results: Mapping[str, Mapping[str, Any]], group: str) -> s
         nom = results[name]["nominal"][group]
         cells = [name, *(f"{s[c]:.3f}" for c in CATEGORIES), f"**{s['overall']:.3f}**",
                  f"{nom['rmse'] * 1e3:.3f}", f"{nom['max_error'] * 1e3:.3f}"]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def graded_table(results: Mapping[str, Mapping[str, Any]], group: str) -> str:
+    """Graded scores: per category the geometric-mean RMSE / max |error| over the swept range (mm), lower is better."""
+    head = ["controller", *(TITLES[c] for c in CATEGORIES), "overall"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    have = [n for n in results if "graded" in results[n]]
+    order = sorted(have, key=lambda n: (results[n]["graded"][group]["overall"]["rmse"], n))
+    for name in order:
+        g = results[name]["graded"][group]
+        cells = [name, *(f"{g[c]['rmse'] * 1e3:.3g} / {g[c]['max_error'] * 1e3:.3g}" for c in CATEGORIES),
+                 f"**{g['overall']['rmse'] * 1e3:.3g}** / {g['overall']['max_error'] * 1e3:.3g}"]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -50,6 +64,12 @@ def write_markdown(path: Path, report: Mapping[str, Any]) -> str:
         "Model mismatch varies the plant only (the controller's model stays nominal); Coulomb friction is added "
         "to the nominal 0 N. Nominal: the unperturbed robot.", "",
         table, "",
+        "### Graded scores", "",
+        "Per category: the area under log RMSE (and log max |error|) against the perturbation magnitude, normalised "
+        "to [0, 1], as the geometric-mean RMSE / max |error| over the swept range in mm (geometric mean over the "
+        "category's sweeps; overall: over the six categories). A terminated episode counts as 100 mm. Lower is "
+        "better; unlike the success rate it moves between grid points.", "",
+        graded_table(results, main_group), "",
         f"Run time: {run['wall_time_s']:.1f} s wall ({run['computed']} grid points computed, {run['cached']} "
         f"from the cache); compute time of all {run['computed'] + run['cached']} grid points: "
         f"{run['compute_time_s']:.1f} s. Config: `{report['config']}`.",
