@@ -18,12 +18,15 @@ from __future__ import annotations
 import os
 import pickle
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from pdr_gym.errors import ConfigError
+
+if TYPE_CHECKING:
+    from stable_baselines3.common.base_class import BaseAlgorithm
 
 __all__ = ["ResidualPolicy", "load", "load_model", "PRETRAINED_DIR", "available", "companion_paths", "saved_algorithm"]
 
@@ -129,7 +132,7 @@ def load_model(path: str | os.PathLike[str], algo: str | None = None, device: st
             conf = yaml.safe_load(c.read_text()) or {}
             break
     algo = (algo or conf.get("algo") or saved_algorithm(p) or "").lower()
-    algos = {"ppo": PPO, "sac": SAC, "td3": TD3}
+    algos: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC, "td3": TD3}
     if algo not in algos:
         raise ConfigError(f"cannot tell the algorithm of {str(p)!r}: give algo= one of {sorted(algos)}")
     try:
@@ -139,7 +142,7 @@ def load_model(path: str | os.PathLike[str], algo: str | None = None, device: st
     env_kwargs = {k: v for k, v in dict(conf.get("env_kwargs") or {}).items() if k not in ("trajectory", "trajectory_seeds")}
     env_kwargs = resolve_env_kwargs(conf.get("env") or ENV_ID, env_kwargs)
     obs_dim = len(obs_names(EnvConfig.from_kwargs(**env_kwargs)))
-    if tuple(model.observation_space.shape) != (obs_dim,) or tuple(model.action_space.shape) != (3,):
+    if tuple(model.observation_space.shape or ()) != (obs_dim,) or tuple(model.action_space.shape or ()) != (3,):
         raise ConfigError(
             f"model {str(p)!r} was trained for observation shape {model.observation_space.shape} and action "
             f"shape {model.action_space.shape}; its task ({conf.get('env') or ENV_ID}) has ({obs_dim},) and (3,)"

@@ -16,11 +16,11 @@ drive (+-100 N, 20 N s/m friction) follows comfortably. Pass
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import functools
 import math
 
-import numba as nb
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -30,7 +30,7 @@ from pdr_gym.kinematics import (_fk_core, column_xy, forward_kinematics, inverse
                                 min_leg_elevation)
 from pdr_gym.paper_data import table1_task_points
 from pdr_gym.params import RobotParams
-from pdr_gym.servo import platform_s
+from pdr_gym.servo import cached_njit, platform_s
 
 __all__ = [
     "DEFAULT_SEGMENT_TIME",
@@ -88,7 +88,7 @@ def quintic_segment(t: ArrayLike, t0: ArrayLike, T: ArrayLike, q0: Array, q1: Ar
     the reference; the compiled kernel's is :func:`pdr_gym.servo._reference_blk`.
     """
     T = np.asarray(T, dtype=np.float64)
-    s = np.clip((np.asarray(t, dtype=np.float64) - t0) / T, 0.0, 1.0)
+    s = np.clip((np.asarray(t, dtype=np.float64) - np.asarray(t0, dtype=np.float64)) / T, 0.0, 1.0)
     dq = q1 - q0
     s2 = s * s
     s3 = s2 * s
@@ -126,6 +126,9 @@ class ViaPointTrajectory:
 
     via_points: Array
     segment_times: Array
+
+    if TYPE_CHECKING:  # the constructor takes array-likes (a scalar segment time); __post_init__ stores float64 arrays
+        def __init__(self, via_points: ArrayLike, segment_times: ArrayLike) -> None: ...
 
     def __post_init__(self) -> None:
         vp = np.asarray(self.via_points, dtype=np.float64)
@@ -241,7 +244,8 @@ def _admissible_reference(P: Array, prev_d: Array, params: RobotParams, ws: Rand
     return d
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
+# numba.njit(cache=True), the cache keyed also on the servo modules (platform_s is compiled into this function)
+@cached_njit(nogil=True, error_model="numpy")
 def _admissible_compiled(px, py, pz, prev_d, c, L, loff, d_lo, d_hi, min_elev, seg_elev, d_out):
     """The acceptance test of :func:`_admissible_reference` as scalar code.
 
@@ -348,6 +352,7 @@ def random_trajectory(
     params = params or RobotParams()
     _, d = _draw_via_points(rng, n_points, params, workspace or RandomWorkspace(), _home(params)[1])
     via = np.concatenate([np.zeros((1, 3)), d], axis=0)
-    if np.ndim(segment_time) == 0 and np.isfinite(segment_time) and segment_time > 0:
-        return ViaPointTrajectory._trusted(via, float(segment_time))
+    st = np.asarray(segment_time)
+    if st.ndim == 0 and np.isfinite(st) and st > 0:
+        return ViaPointTrajectory._trusted(via, float(st))
     return ViaPointTrajectory(via, segment_time)

@@ -184,9 +184,9 @@ def test_default_is_exact_and_unchanged() -> None:
     assert EXACT.output_samples is None and EXACT.sample_x is None
     e = np.random.default_rng(2).uniform(-50.0, 50.0, (1000, 3))
     np.testing.assert_array_equal(FuzzyController(output_samples=None).evaluate(e), EXACT.evaluate(e))
-    C, _ = S.pack_constants(EXACT, np.zeros(11), 1e-3, 10, 0.1, 10.0)
+    C, _ = S.pack_constants(EXACT, np.zeros(S.TASK.width), 1e-3, 10, 0.1, 10.0)
     assert C.shape == (S.NC,) and C[S.C_FZSAMPLED] == 0.0
-    C101, _ = S.pack_constants(M101, np.zeros(11), 1e-3, 10, 0.1, 10.0)
+    C101, _ = S.pack_constants(M101, np.zeros(S.TASK.width), 1e-3, 10, 0.1, 10.0)
     assert C101[S.C_FZSAMPLED] == 1.0 and C101.shape == (S.NC + 3 * int(C101[S.C_FZM]) * 6,)
     np.testing.assert_array_equal(C101[: S.C_FZSAMPLED], C[: S.C_FZSAMPLED])
     np.testing.assert_array_equal(C101[S.C_FZ:S.NC], C[S.C_FZ:S.NC])
@@ -218,7 +218,7 @@ def test_bad_output_samples(bad) -> None:
                                                   output_samples=101)],
                          ids=["101", "7", "custom64", "gaps101"])
 def test_kernel_sampled_matches_numpy(ctrl: FuzzyController) -> None:
-    C, _ = S.pack_constants(ctrl, np.zeros(11), 1e-3, 10, 0.1, 10.0)
+    C, _ = S.pack_constants(ctrl, np.zeros(S.TASK.width), 1e-3, 10, 0.1, 10.0)
     rng = np.random.default_rng(1)
     bp = np.unique(np.concatenate([ctrl.input_params.ravel(), ctrl.output_params.ravel()]))
     near = np.concatenate([bp, bp + 1e-9, bp - 1e-9, bp + 1e-6, bp - 1e-6])

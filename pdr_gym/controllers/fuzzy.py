@@ -564,7 +564,7 @@ class FuzzyController(Controller):
 
     def evaluate(self, error_cm: ArrayLike) -> Array:
         """Mamdani output in output units for errors in cm, shape ``(..., 3)``."""
-        if self.sample_x is not None:
+        if self.sample_x is not None and self.sample_mu is not None:  # set together (sampled centroid)
             return mamdani_output_sampled(error_cm, self.in_coef, self.sample_x, self.sample_mu, self._lo, self._hi)
         return mamdani_output(error_cm, self.in_coef, self.out_coef, self._lo, self._hi)
 

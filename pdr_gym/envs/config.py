@@ -7,7 +7,7 @@ import math
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -222,7 +222,7 @@ class EnvConfig:
         if self.residual_scale is not None:
             return float(self.residual_scale)
         if self.baseline is None:
-            return float(min(self.params.force_limit, 100.0))
+            return float(min(cast(RobotParams, self.params).force_limit, 100.0))
         return 10.0
 
     @property

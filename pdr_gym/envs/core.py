@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import Any, SupportsIndex, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -32,6 +32,10 @@ from pdr_gym.controllers.base import Controller
 from pdr_gym.controllers import make_controller
 from pdr_gym.dynamics import rk4_step, semi_implicit_euler_step
 from pdr_gym.envs.config import SERVO_RANDOMIZABLE, EnvConfig
+from pdr_gym.envs.splits import (  # noqa: F401  (the trajectory sets, re-exported: core was their home)
+    HELDOUT_SEED_BASE, SET_SIZE_LIMIT, TEST_SEED_BASE, TRAINING_SEED_LIMIT, VALIDATION_SEED_BASE, heldout_seeds,
+    test_seeds, training_seed, trajectory_set, validation_seeds,
+)
 from pdr_gym.errors import ConfigError, UnreachablePoseError
 from pdr_gym.kinematics import _fk_core, inverse_kinematics, min_leg_elevation
 from pdr_gym.params import RobotParams
@@ -72,23 +76,11 @@ PREV_ACTION_NAMES: tuple[str, ...] = tuple(f"prev_action{i}" for i in (1, 2, 3))
 def obs_names(config: EnvConfig) -> tuple[str, ...]:
     """The observation's entries under ``config``: :data:`OBS_NAMES`, then the optional blocks."""
     return OBS_NAMES + (PREV_ACTION_NAMES if config.obs_previous_action else ())
+
+
 #: Observations are clipped to +-OBS_CLIP (only reached far outside normal operation,
 #: e.g. a tracking error beyond 10 cm), so the observation space is bounded.
 OBS_CLIP = 20.0
-
-# ---- the three trajectory sets (seeds of ``random_trajectory``), disjoint by construction:
-#: training resets draw their trajectory seed uniformly from ``[0, TRAINING_SEED_LIMIT)``;
-TRAINING_SEED_LIMIT = 1_000_000
-#: the test set, ``test_seeds(n)``: ``TEST_SEED_BASE + k`` (the former "held-out" set, kept so
-#: that published numbers stay comparable); only for reporting;
-TEST_SEED_BASE = 1_000_000
-#: the validation set, ``validation_seeds(n)``: ``VALIDATION_SEED_BASE + k``; for every choice
-#: (best-model selection, early stopping, tuning);
-VALIDATION_SEED_BASE = 2_000_000
-#: at most this many seeds in each of the validation and test sets (so they never overlap).
-SET_SIZE_LIMIT = 1_000_000
-#: Old name of :data:`TEST_SEED_BASE`.
-HELDOUT_SEED_BASE = TEST_SEED_BASE
 
 _RESET_OPTIONS = ("trajectory_seed", "via_points")
 
@@ -97,44 +89,6 @@ _RESET_OPTIONS = ("trajectory_seed", "via_points")
 def _seeded_trajectory(seed: int, n_via_points: int, params: RobotParams, segment_time: float) -> ViaPointTrajectory:
     """The random trajectory of ``seed`` (cached: evaluation sets reuse their seeds)."""
     return random_trajectory(np.random.default_rng(seed), n_via_points, params, segment_time)
-
-
-def _set_size(n: Any, name: str) -> int:
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 0 <= n <= SET_SIZE_LIMIT:
-        raise ConfigError(f"{name}: n must be an integer in [0, {SET_SIZE_LIMIT}], got {n!r}")
-    return int(n)
-
-
-def training_seed(rng: np.random.Generator) -> int:
-    """The trajectory seed of a training reset: uniform on ``[0, TRAINING_SEED_LIMIT)``, never a validation or test seed."""
-    return int(rng.integers(0, TRAINING_SEED_LIMIT))
-
-
-def validation_seeds(n: int = 50) -> list[int]:
-    """The first ``n`` trajectory seeds of the validation set: for model selection, early stopping and tuning."""
-    return list(range(VALIDATION_SEED_BASE, VALIDATION_SEED_BASE + _set_size(n, "validation_seeds")))
-
-
-def test_seeds(n: int = 50) -> list[int]:
-    """The first ``n`` trajectory seeds of the test set: for reported results only."""
-    return list(range(TEST_SEED_BASE, TEST_SEED_BASE + _set_size(n, "test_seeds")))
-
-
-test_seeds.__test__ = False  # type: ignore[attr-defined]  # not a pytest test when imported into a test module
-
-#: Old name of :func:`test_seeds` (the held-out set is the test set).
-heldout_seeds = test_seeds
-
-
-def trajectory_set(seed: int) -> str:
-    """Which set a trajectory seed belongs to: ``"training"``, ``"test"``, ``"validation"`` or ``"none"``."""
-    if 0 <= seed < TRAINING_SEED_LIMIT:
-        return "training"
-    if TEST_SEED_BASE <= seed < TEST_SEED_BASE + SET_SIZE_LIMIT:
-        return "test"
-    if VALIDATION_SEED_BASE <= seed < VALIDATION_SEED_BASE + SET_SIZE_LIMIT:
-        return "validation"
-    return "none"
 
 
 def make_baseline(
@@ -153,7 +107,7 @@ def make_baseline(
         raise ConfigError(f"baseline_kwargs of baseline={baseline!r}: {exc}") from None
 
 
-class CoreState:
+class CoreState(servo.LayoutFields):
     """Named views of a batch's packed arrays ``X``, ``Z``, ``R``: one attribute per field of their layout tables.
 
     The fields are those of :func:`pdr_gym.servo.x_layout` (``d`` (N, 3) carriage positions, ``v``
@@ -174,7 +128,7 @@ class CoreState:
         self.__dict__.update(views)
 
     def __repr__(self) -> str:
-        n = len(self.d)  # type: ignore[attr-defined]
+        n = len(self.d)
         return f"CoreState({n} robots: {', '.join(self.names)})"
 
 
@@ -198,7 +152,7 @@ def _contiguous(layout: servo.Layout, names: Sequence[str]) -> slice:
     return span
 
 
-class TrackingCore:
+class TrackingCore(servo.LayoutFields):
     """``N`` robots tracking quintic references, stepped together.
 
     Args:
@@ -216,7 +170,7 @@ class TrackingCore:
             raise ConfigError(f"num_envs must be a positive integer, got {num_envs!r}")
         self.n = int(num_envs)
         self.cfg = config
-        p = config.params
+        p = cast(RobotParams, config.params)  # EnvConfig's __post_init__ made it one
         self.baseline = make_baseline(config.baseline, config.baseline_kwargs, config.controller_model)
         self.residual_scale = config.effective_residual_scale
         S = servo
@@ -339,7 +293,7 @@ class TrackingCore:
         k = int(s.nseg[i]) + 1
         return ViaPointTrajectory(s.via[i, :k], np.diff(s.knots[i, :k]))
 
-    def termination_reason(self, i: int) -> str:
+    def termination_reason(self, i: SupportsIndex) -> str:
         """Why robot ``i`` stopped: ``"joint_limit"``, ``"near_singular"``, ``"diverged"``, or ``""`` (running)."""
         return STATUS_NAMES[int(self.state.status[i])]
 
@@ -380,7 +334,7 @@ class TrackingCore:
         if not np.all(np.isfinite(P)):
             k = int(np.flatnonzero(~np.all(np.isfinite(P), axis=1))[0])
             raise ConfigError(f"{what} and finite, but point {k} is {P[k].tolist()}")
-        params = cfg.params  # planned on the configured robot, as every trajectory
+        params = cast(RobotParams, cfg.params)  # planned on the configured robot, as every trajectory
         try:
             d = inverse_kinematics(P, params)
         except UnreachablePoseError as exc:
@@ -416,9 +370,9 @@ class TrackingCore:
         cfg = self.cfg
         fractions = {k: f for k, f in (cfg.randomize or {}).items() if k not in SERVO_RANDOMIZABLE}
         if not fractions:
-            return cfg.params
+            return cast(RobotParams, cfg.params)
         changes = {k: getattr(cfg.params, k) * (1.0 + rng.uniform(-f, f)) for k, f in fractions.items()}
-        return cfg.params.replace(**changes)
+        return cast(RobotParams, cfg.params).replace(**changes)
 
     def _draw_servo(self, i: int, rng: np.random.Generator) -> None:
         """Robot ``i``'s servo-loop perturbations for this episode, uniform in their ``randomize`` ranges (SI)."""
@@ -463,7 +417,7 @@ class TrackingCore:
             rng = rngs[i]
             params = self._sample_params(rng)
             # planned on the configured robot, before randomisation (only geometry and travel matter)
-            traj = given if given is not None else self._trajectory(rng, cfg.params, options)
+            traj = given if given is not None else self._trajectory(rng, cast(RobotParams, cfg.params), options)
             vp, kt = traj.via_points, traj.knot_times
             k = vp.shape[0]
             s.via[i, k:] = vp[-1]
@@ -788,10 +742,11 @@ class TrackingCore:
         d = s.d[idx]
         v = s.v[idx]
         if cfg.obs_noise_position > 0 or cfg.obs_noise_velocity > 0:
-            if nz is None and (noise_rng is not None or rngs is None):
-                nz = (noise_rng if noise_rng is not None else self._fallback_rng).standard_normal((len(idx), 6))
-            elif nz is None:
-                nz = np.stack([rngs[i].standard_normal(6) for i in idx]) if len(idx) else np.zeros((0, 6))
+            if nz is None:
+                if noise_rng is not None or rngs is None:
+                    nz = (noise_rng if noise_rng is not None else self._fallback_rng).standard_normal((len(idx), 6))
+                else:
+                    nz = np.stack([rngs[i].standard_normal(6) for i in idx]) if len(idx) else np.zeros((0, 6))
             d = d + cfg.obs_noise_position * nz[:, :3]
             v = v + cfg.obs_noise_velocity * nz[:, 3:]
         s.err_now[idx] = r - s.d[idx]

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
@@ -12,6 +12,7 @@ from numpy.typing import NDArray
 from pdr_gym.envs.config import EnvConfig
 from pdr_gym.envs.core import INFO_KEYS, OBS_CLIP, TrackingCore
 from pdr_gym.errors import ConfigError
+from pdr_gym.params import RobotParams
 
 __all__ = ["PDRTrackEnv", "check_action"]
 
@@ -265,7 +266,7 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         from pdr_gym.envs.rendering import HumanWindow, RobotRenderer, render_robot
 
         if self._renderer is None:
-            self._renderer = RobotRenderer(self.config.params)
+            self._renderer = RobotRenderer(cast(RobotParams, self.config.params))
         frame = render_robot(self._renderer, self.core, 0, self._trail)
         if self.render_mode == "human":
             if self._window is None:

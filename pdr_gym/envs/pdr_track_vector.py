@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
@@ -15,6 +15,7 @@ from numpy.typing import NDArray
 from pdr_gym.envs.config import EnvConfig
 from pdr_gym.envs.core import OBS_CLIP, TrackingCore
 from pdr_gym.errors import ConfigError
+from pdr_gym.params import RobotParams
 
 __all__ = ["PDRTrackVectorEnv"]
 
@@ -116,7 +117,7 @@ class PDRTrackVectorEnv(VectorEnv):
             info["_" + k] = self._mask
         return info
 
-    def render(self) -> NDArray[np.uint8] | None:
+    def render(self) -> NDArray[np.uint8] | None:  # type: ignore[override]  # one frame (robot 0), not a tuple per env
         """An RGB frame of robot 0."""
         if self.render_mode is None:
             gym.logger.warn("PDRTrackVectorEnv.render() called without render_mode")
@@ -124,7 +125,7 @@ class PDRTrackVectorEnv(VectorEnv):
         from pdr_gym.envs.rendering import RobotRenderer, render_robot
 
         if self._renderer is None:
-            self._renderer = RobotRenderer(self.config.params)
+            self._renderer = RobotRenderer(cast(RobotParams, self.config.params))
         return render_robot(self._renderer, self.core, 0, self._trail)
 
     def __getstate__(self) -> dict[str, Any]:

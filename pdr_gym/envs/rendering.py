@@ -26,6 +26,7 @@ from __future__ import annotations
 import os
 import sys
 import warnings
+from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -33,7 +34,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
-from mpl_toolkits.mplot3d import Axes3D  # noqa: F401 - registers the "3d" projection
+from mpl_toolkits.mplot3d import Axes3D  # registers the "3d" projection (and is its axes' type)
 from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 
 from pdr_gym.kinematics import BETA, forward_kinematics
@@ -126,7 +127,7 @@ class RobotRenderer:
 
         self._fig = Figure(figsize=(width / dpi, height / dpi), dpi=dpi, facecolor=_C_BG)
         self._canvas = FigureCanvasAgg(self._fig)
-        ax = self._fig.add_axes((0.0, 0.0, 1.0, 1.0), projection="3d")
+        ax: Axes3D = self._fig.add_axes((0.0, 0.0, 1.0, 1.0), projection="3d")  # matplotlib's stubs say Axes
         self._ax = ax
 
         # ---- fixed workspace box
@@ -339,7 +340,8 @@ def render_robot(renderer: RobotRenderer, core: TrackingCore, i: int = 0,
 def _fixed_ticks(lo: float, hi: float, step: float):
     from matplotlib.ticker import FixedLocator
 
-    return FixedLocator(np.arange(np.ceil(lo / step), np.floor(hi / step) + 1) * step)
+    # matplotlib's stubs want Sequence[float]; FixedLocator takes any array-like (it stores np.asarray(locs))
+    return FixedLocator(np.arange(np.ceil(lo / step), np.floor(hi / step) + 1) * step)  # type: ignore[arg-type]
 
 
 _EMPTY = np.zeros(0)
@@ -364,7 +366,7 @@ def _fit(frame: NDArray[np.uint8], height: int, width: int) -> NDArray[np.uint8]
 
 
 # ====================================================================== human mode
-def display_available(platform: str | None = None, environ: dict[str, str] | None = None) -> bool:
+def display_available(platform: str | None = None, environ: Mapping[str, str] | None = None) -> bool:
     """Whether a window can plausibly be opened: on Linux/BSD, ``DISPLAY`` or ``WAYLAND_DISPLAY`` is set.
 
     macOS and Windows are assumed to have a display.
@@ -464,7 +466,9 @@ class HumanWindow:
         dpi = 100
         fig = plt.figure(figsize=(w / dpi, h / dpi), dpi=dpi)
         try:
-            fig.canvas.manager.set_window_title(self.title)
+            manager = fig.canvas.manager
+            if manager is not None:
+                manager.set_window_title(self.title)
         except Exception:
             pass
         ax = fig.add_axes((0, 0, 1, 1))
@@ -478,20 +482,20 @@ class HumanWindow:
         """Display one RGB ``uint8`` frame of shape (H, W, 3); a no-op once disabled."""
         if self._backend == "none":
             return
-        frame = np.asarray(frame)
-        if frame.ndim != 3 or frame.shape[2] != 3:
-            raise ValueError(f"frame must have shape (H, W, 3), got {frame.shape}")
-        if frame.dtype != np.uint8:
-            frame = np.clip(frame, 0, 255).astype(np.uint8)
+        img: NDArray[np.uint8] = np.asarray(frame)
+        if img.ndim != 3 or img.shape[2] != 3:
+            raise ValueError(f"frame must have shape (H, W, 3), got {img.shape}")
+        if img.dtype != np.uint8:
+            img = np.clip(img, 0, 255).astype(np.uint8)
         if self._backend is None:
-            self._open(frame)
+            self._open(img)
             if self._backend == "none":
                 return
         try:
             if self._backend == "pygame":
-                self._show_pygame(frame)
+                self._show_pygame(img)
             else:
-                self._show_matplotlib(frame)
+                self._show_matplotlib(img)
         except Exception as exc:  # noqa: BLE001 - a closed or broken window disables display
             self.close()
             self._disable(f"the window failed ({type(exc).__name__}: {exc})", stacklevel=3)

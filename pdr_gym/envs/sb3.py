@@ -15,15 +15,17 @@ a Python loop over the robots except for the few that finish.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
+from numpy.typing import NDArray
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
 from pdr_gym.envs.config import EnvConfig
 from pdr_gym.envs.core import OBS_CLIP, TrackingCore
+from pdr_gym.params import RobotParams
 
 __all__ = ["PDRTrackSB3VecEnv"]
 
@@ -45,10 +47,11 @@ class PDRTrackSB3VecEnv(VecEnv):
         obs_space = spaces.Box(-OBS_CLIP, OBS_CLIP, (self.core.obs.shape[1],), np.float32)
         act_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
         super().__init__(self.core.n, obs_space, act_space)
-        self.metadata["render_fps"] = self.config.render_fps  # one frame per step (get_images)
+        # one frame per step (get_images); SB3 annotates metadata by inference as dict[str, list[str]]
+        self.metadata["render_fps"] = self.config.render_fps  # type: ignore[assignment]
         self._seed = seed
         self._rngs = [seeding.np_random(None if seed is None else seed + i)[0] for i in range(self.num_envs)]
-        self._actions = np.zeros((self.num_envs, 3))
+        self._actions: NDArray[np.floating] = np.zeros((self.num_envs, 3))
         self._all = np.arange(self.num_envs)
         self._stepping = np.ones(self.num_envs, dtype=bool)
         self.render_mode = None
@@ -115,6 +118,6 @@ class PDRTrackSB3VecEnv(VecEnv):
     def get_images(self) -> Sequence[np.ndarray | None]:
         from pdr_gym.envs.rendering import RobotRenderer, render_robot
 
-        with RobotRenderer(self.config.params) as renderer:
+        with RobotRenderer(cast(RobotParams, self.config.params)) as renderer:
             frame = render_robot(renderer, self.core, 0)
         return [frame] + [None] * (self.num_envs - 1)

@@ -1,0 +1,460 @@
+"""The compiled stages of the servo loop on a block of robots: baseline, reference, perturbations, one block.
+
+Part of :mod:`pdr_gym.servo` (which re-exports every name defined here; its entry points run
+:func:`_servo_block` over the blocks of a batch). Each stage is a branch-free loop over the lanes
+of the block's scratch array ``W`` (rows :data:`pdr_gym.servo_layout.W_LAYOUT`): the built-in
+baselines by law id (``CTRL_*``: :func:`_baseline_blk`, the fuzzy law :func:`_fuzzy_blk` and its
+sampled centroid), the quintic reference (:func:`_reference_blk`), the servo-loop perturbations
+(:func:`_measure_blk`, :func:`_actuate_blk`), and one block's agent step: gather, ``n_sub`` plant
+steps (:func:`_plant_step`, :func:`_integrate_blk` with the plant of :mod:`pdr_gym.servo_plant`),
+write-back with reward, flags and observation (:func:`_finish`).
+"""
+
+from __future__ import annotations
+
+import math
+
+from pdr_gym.servo_layout import (
+    _B, _DMAX, _DMIN, _FC, _FMAX, _FZSW, _FZW, _M_TO_CM, _VEPS, BLOCK, CMD_W, CTRL_FUZZY, CTRL_NONE, CTRL_PD, C_ACC,
+    C_ACTC, C_CLIP, C_COMP, C_CTRL, C_DT, C_ERR, C_FORCE, C_FZ, C_FZGAIN, C_FZHI, C_FZLO, C_FZM, C_FZS, C_FZSAMPLED,
+    C_HC, C_HM, C_KD, C_KP, C_MAXC, C_METHOD, C_MINEL, C_NINT, C_NSUB, C_PEN, C_PERTURB, C_POS, C_RATEC, C_SHAPE,
+    C_VEL, MEAS_W, METHOD_EULER, NX, N_PARAMS, STATUS_DIVERGED, STATUS_JOINT_LIMIT, STATUS_OK, STATUS_SINGULAR,
+    W_ALIVE, W_B, W_BOK, W_D, W_E, W_EL, W_F, W_FR, W_IA, W_IV, W_M, W_MP, W_ND, W_NV, W_OK, W_P, W_Q, W_QC, W_R,
+    W_RA, W_RV, W_SF, W_ST, W_T, W_U, W_V, W_Y, W_YV, X_ACT, X_APPL, X_BASE, X_D, X_DUR, X_ERR, X_FALPHA, X_FILT,
+    X_LAG, X_MAXE, X_PREV, X_PUSH, X_QACT, X_RES, X_REW, X_SIGA, X_SIGP, X_SIGV, X_SQE, X_SQF, X_T, X_V, Z_ADELAY,
+    Z_HEAD, Z_IDX, Z_MAXSTEPS, Z_MDELAY, Z_NSEG, Z_SEG, Z_STATUS, Z_STEPS, Z_TERM, Z_TRUNC,
+)
+from pdr_gym.servo_plant import _elevation_blk, _euler_blk, _inline, _invdyn_blk, _jit, _rk4_blk
+
+
+# --------------------------------------------------------------------- controllers
+@_inline
+def _fz_cut(C, o, x):
+    """Cut level (membership of x) of the input trapezoid at C[o:o + 6] (:func:`fuzzy_table`)."""
+    a, d = C[o], C[o + 1]
+    h = min(min((x - a) * C[o + 2] + C[o + 3], (d - x) * C[o + 4] + C[o + 5]), 1.0)
+    return h if (x >= a and x <= d and h > 0.0) else 0.0
+
+
+@_jit
+def _fuzzy_sampled_blk(W, n, C):
+    """The Mamdani baseline with the sampled centroid (``output_samples``, MATLAB's): W_B (N).
+
+    Cut levels as in :func:`_fuzzy_blk`; then ``sum_i x_i mu_i / sum_i mu_i`` over the
+    M kept output samples of :func:`fuzzy_sample_table`, ``mu_i = max_k min(h_k, mu_k(x_i))``;
+    no sample firing gives 0.
+    """
+    lo, hi, g0 = C[C_FZLO], C[C_FZHI], C[C_FZGAIN]
+    m = int(C[C_FZM])
+    for jj in range(3):
+        base = C_FZ + jj * 5 * _FZW
+        sb = C_FZS + jj * m * _FZSW
+        for j in range(n):
+            x = min(max((W[(W_R + jj) * BLOCK + j] - W[(W_Y + jj) * BLOCK + j]) * _M_TO_CM, lo), hi)
+            h0 = _fz_cut(C, base, x)
+            h1 = _fz_cut(C, base + _FZW, x)
+            h2 = _fz_cut(C, base + 2 * _FZW, x)
+            h3 = _fz_cut(C, base + 3 * _FZW, x)
+            h4 = _fz_cut(C, base + 4 * _FZW, x)
+            num = 0.0
+            den = 0.0
+            for i in range(m):
+                o = sb + i * _FZSW
+                mu = max(max(max(max(min(h0, C[o + 1]), min(h1, C[o + 2])), min(h2, C[o + 3])),
+                             min(h3, C[o + 4])), min(h4, C[o + 5]))
+                num += C[o] * mu
+                den += mu
+            W[(W_B + jj) * BLOCK + j] = g0 * (num / den if den > 0.0 else 0.0)
+    for j in range(n):
+        W[(W_BOK) * BLOCK + j] = 1.0
+
+
+@_jit
+def _fuzzy_blk(W, n, C):
+    """The Mamdani baseline (eqs of section 5) on the measured positions W_Y: W_B (N).
+
+    Per joint, the error ``e = d_ref - d`` in cm is clipped to the universe and
+    fuzzified by the five input trapezoids (``min(L, 1, R)``, branch-free with the
+    coefficients of :func:`fuzzy_table`); the centroid of the clipped, disjoint
+    output triangles is ``sum A x / sum A``; no rule firing gives 0. With the
+    sampled centroid (``C[C_FZSAMPLED]``) :func:`_fuzzy_sampled_blk` runs instead.
+    """
+    if C[C_FZSAMPLED] != 0.0:
+        _fuzzy_sampled_blk(W, n, C)
+        return
+    lo, hi, g0 = C[C_FZLO], C[C_FZHI], C[C_FZGAIN]
+    sy = W_Y
+    for jj in range(3):
+        base = C_FZ + jj * 5 * _FZW
+        for j in range(n):
+            x = min(max((W[(W_R + jj) * BLOCK + j] - W[(sy + jj) * BLOCK + j]) * _M_TO_CM, lo), hi)
+            num = 0.0
+            den = 0.0
+            for k in range(5):
+                o = base + k * _FZW
+                a, d = C[o], C[o + 1]
+                h = min(min((x - a) * C[o + 2] + C[o + 3], (d - x) * C[o + 4] + C[o + 5]), 1.0)
+                h = h if (x >= a and x <= d and h > 0.0) else 0.0
+                hh = h * (2.0 - h)
+                a0 = C[o + 6]
+                num += a0 * (C[o + 7] * hh + C[o + 8] * h * (3.0 - 3.0 * h + h * h))
+                den += a0 * hh
+            W[(W_B + jj) * BLOCK + j] = g0 * (num / den if den > 0.0 else 0.0)
+    for j in range(n):
+        W[(W_BOK) * BLOCK + j] = 1.0
+
+
+@_jit
+def _baseline_blk(W, n, C, ctrl):
+    """Baseline force (N) of the built-in controller on the measured state (W_Y, W_YV): W_B, W_BOK.
+
+    PD: ``kp e + kd e_dot`` (+ the model's gravity force); computed torque: the
+    model's inverse dynamics at ``a_ref + kp e + kd e_dot`` (+ its friction).
+    """
+    if ctrl == CTRL_FUZZY:
+        _fuzzy_blk(W, n, C)
+        return
+    if ctrl == CTRL_NONE:
+        for j in range(n):
+            for k in range(3):
+                W[(W_B + k) * BLOCK + j] = 0.0
+            W[(W_BOK) * BLOCK + j] = 1.0
+        return
+    if ctrl == CTRL_PD:
+        if C[C_COMP] != 0.0:  # gravity compensation: the model's force at rest
+            for k in range(3):
+                for j in range(n):
+                    W[(W_IV + k) * BLOCK + j] = 0.0
+                    W[(W_IA + k) * BLOCK + j] = 0.0
+            _invdyn_blk(W, n)
+        else:
+            for j in range(n):
+                for k in range(3):
+                    W[(W_B + k) * BLOCK + j] = 0.0
+                W[(W_BOK) * BLOCK + j] = 1.0
+        for k in range(3):
+            for j in range(n):
+                W[(W_B + k) * BLOCK + j] += C[C_KP + k] * (W[(W_R + k) * BLOCK + j] - W[(W_Y + k) * BLOCK + j]) + C[C_KD + k] * (W[(W_RV + k) * BLOCK + j] - W[(W_YV + k) * BLOCK + j])
+        return
+    # computed torque
+    for k in range(3):
+        for j in range(n):
+            W[(W_IV + k) * BLOCK + j] = W[(W_YV + k) * BLOCK + j]
+            W[(W_IA + k) * BLOCK + j] = (W[(W_RA + k) * BLOCK + j] + C[C_KP + k] * (W[(W_R + k) * BLOCK + j] - W[(W_Y + k) * BLOCK + j])
+                              + C[C_KD + k] * (W[(W_RV + k) * BLOCK + j] - W[(W_YV + k) * BLOCK + j]))
+    _invdyn_blk(W, n)
+    if C[C_COMP] != 0.0:
+        for j in range(n):
+            b = W[(W_MP + _B) * BLOCK + j]
+            for k in range(3):
+                W[(W_B + k) * BLOCK + j] += b * W[(W_YV + k) * BLOCK + j]
+        for j in range(n):
+            fc, veps = W[(W_MP + _FC) * BLOCK + j], W[(W_MP + _VEPS) * BLOCK + j]
+            if fc > 0.0:
+                for k in range(3):
+                    W[(W_B + k) * BLOCK + j] += fc * math.tanh(W[(W_YV + k) * BLOCK + j] / veps)
+
+
+# --------------------------------------------------------------------- reference
+@_jit
+def _segment(r, ko, nseg, t, k):
+    """Index of the quintic segment containing t, searching on from segment k."""
+    while k > 0 and t < r[ko + k]:
+        k -= 1
+    while k < nseg - 1 and t >= r[ko + k + 1]:
+        k += 1
+    return k
+
+
+@_jit
+def _reference_blk(W, n, lo_, Z, R, vo, ko):
+    """Quintic reference (eq 48) of the live lanes at their time: W_R (m), W_RV (m/s), W_RA (m/s^2).
+
+    Before the first knot and after the last the reference rests at the end
+    point. Returns the number of live lanes.
+    """
+    alive = 0
+    for j in range(n):
+        if W[(W_ALIVE) * BLOCK + j] == 0.0:
+            continue
+        alive += 1
+        i = Z[lo_ + j, Z_IDX]
+        r = R[i]
+        ns = Z[i, Z_NSEG]
+        t = W[(W_T) * BLOCK + j]
+        if t <= r[ko] or t >= r[ko + ns]:
+            e = vo if t <= r[ko] else vo + 3 * ns
+            for k in range(3):
+                W[(W_R + k) * BLOCK + j] = r[e + k]
+                W[(W_RV + k) * BLOCK + j] = 0.0
+                W[(W_RA + k) * BLOCK + j] = 0.0
+            continue
+        seg = _segment(r, ko, ns, t, Z[i, Z_SEG])
+        Z[i, Z_SEG] = seg
+        T = r[ko + seg + 1] - r[ko + seg]
+        s = (t - r[ko + seg]) / T
+        s2 = s * s
+        s3 = s2 * s
+        bp = 10.0 * s3 - 15.0 * s3 * s + 6.0 * s3 * s2
+        bv = (30.0 * s2 - 60.0 * s3 + 30.0 * s3 * s) / T
+        ba = (60.0 * s - 180.0 * s2 + 120.0 * s3) / (T * T)
+        q = vo + 3 * seg
+        for k in range(3):
+            dq = r[q + 3 + k] - r[q + k]
+            W[(W_R + k) * BLOCK + j] = r[q + k] + dq * bp
+            W[(W_RV + k) * BLOCK + j] = dq * bv
+            W[(W_RA + k) * BLOCK + j] = dq * ba
+    return alive
+
+
+# --------------------------------------------------------------------- servo-loop perturbations
+@_jit
+def _measure_blk(W, n, lo_, X, Z, C, noise, kk):
+    """What the controller measures (rows W_Y, W_YV): noise, low-pass filter, delay."""
+    has_noise = noise.shape[1] > 0
+    hm = int(C[C_HM])
+    for j in range(n):
+        if W[(W_ALIVE) * BLOCK + j] == 0.0:
+            continue
+        i = Z[lo_ + j, Z_IDX]
+        x = X[i]
+        # rows W_Y, W_YV are adjacent: y_k = W[W_Y + k] for k < 6 (positions, then velocities)
+        for k in range(3):
+            W[(W_Y + k) * BLOCK + j] = W[(W_D + k) * BLOCK + j]
+            W[(W_Y + 3 + k) * BLOCK + j] = W[(W_V + k) * BLOCK + j]
+        if has_noise:
+            for k in range(3):
+                W[(W_Y + k) * BLOCK + j] += x[X_SIGP] * noise[i, kk, k]
+                W[(W_Y + 3 + k) * BLOCK + j] += x[X_SIGV] * noise[i, kk, 3 + k]
+        alpha = x[X_FALPHA]
+        if alpha > 0.0:
+            for k in range(6):
+                x[X_FILT + k] += alpha * (W[(W_Y + k) * BLOCK + j] - x[X_FILT + k])
+                W[(W_Y + k) * BLOCK + j] = x[X_FILT + k]
+        head = Z[i, Z_HEAD] + 1
+        Z[i, Z_HEAD] = head
+        md = Z[i, Z_MDELAY]
+        if md > 0:
+            o = NX + MEAS_W * (head % hm)
+            for k in range(6):
+                x[o + k] = W[(W_Y + k) * BLOCK + j]
+            o = NX + MEAS_W * ((head - md) % hm)
+            for k in range(6):
+                W[(W_Y + k) * BLOCK + j] = x[o + k]
+
+
+@_jit
+def _actuate_blk(W, n, lo_, X, Z, C, noise, kk):
+    """The command on its way to the actuator (rows W_QC, before saturation): delay, noise, lag."""
+    has_noise = noise.shape[1] > 0
+    hm, hc = int(C[C_HM]), int(C[C_HC])
+    dt = C[C_DT]
+    for j in range(n):
+        if W[(W_ALIVE) * BLOCK + j] == 0.0:
+            continue
+        i = Z[lo_ + j, Z_IDX]
+        x = X[i]
+        ad = Z[i, Z_ADELAY]
+        head = Z[i, Z_HEAD]
+        if ad > 0:  # the command reaches the actuator ad plant steps later
+            o = NX + MEAS_W * hm + CMD_W * (head % hc)
+            for k in range(3):
+                x[o + k] = W[(W_QC + k) * BLOCK + j]
+            o = NX + MEAS_W * hm + CMD_W * ((head - ad) % hc)
+            for k in range(3):
+                W[(W_QC + k) * BLOCK + j] = x[o + k]
+        if has_noise:
+            for k in range(3):
+                W[(W_QC + k) * BLOCK + j] += x[X_SIGA] * noise[i, kk, 6 + k]
+        lag = x[X_LAG]
+        if lag > 0.0:  # first-order actuator response, exact for a command held over the step
+            c = 1.0 - math.exp(-dt / lag)
+            for k in range(3):
+                x[X_QACT + k] += c * (W[(W_QC + k) * BLOCK + j] - x[X_QACT + k])
+                W[(W_QC + k) * BLOCK + j] = x[X_QACT + k]
+
+
+# --------------------------------------------------------------------- one block
+@_jit
+def _gather(W, n, lo_, X, Z, R):
+    coulomb = False
+    for j in range(n):
+        i = Z[lo_ + j, Z_IDX]
+        x = X[i]
+        r = R[i]
+        for k in range(3):
+            W[(W_D + k) * BLOCK + j] = x[X_D + k]
+            W[(W_V + k) * BLOCK + j] = x[X_V + k]
+            W[(W_U + k) * BLOCK + j] = x[X_RES + k]
+            W[(W_F + k) * BLOCK + j] = x[X_PUSH + k]
+            W[(W_Q + k) * BLOCK + j] = x[X_APPL + k]
+            W[(W_E + k) * BLOCK + j] = 0.0
+            W[(W_M + k) * BLOCK + j] = 0.0
+            W[(W_SF + k) * BLOCK + j] = 0.0
+            W[(W_FR + k) * BLOCK + j] = 0.0
+        W[(W_T) * BLOCK + j] = x[X_T]
+        W[(W_ALIVE) * BLOCK + j] = 1.0
+        W[(W_ST) * BLOCK + j] = STATUS_OK
+        for c in range(2 * N_PARAMS):
+            W[(W_P + c) * BLOCK + j] = r[c]
+        coulomb = coulomb or r[_FC] > 0.0
+    return coulomb
+
+
+@_jit
+def _measure_exact(W, n):
+    """The controller measures the state as it is: W_Y, W_YV = W_D, W_V."""
+    for k in range(3):
+        for j in range(n):
+            W[(W_Y + k) * BLOCK + j] = W[(W_D + k) * BLOCK + j]
+            W[(W_YV + k) * BLOCK + j] = W[(W_V + k) * BLOCK + j]
+
+
+@_jit
+def _plant_step(W, n, C, ctrl, perturbed):
+    """Error sums at t_k, the baseline on the measured state, command = baseline + residual."""
+    # the error at t_k counts for every live lane; unperturbed, the controller measures the state
+    for j in range(n):
+        mk = W[(W_ALIVE) * BLOCK + j]
+        for k in range(3):
+            e = W[(W_R + k) * BLOCK + j] - W[(W_D + k) * BLOCK + j]
+            W[(W_E + k) * BLOCK + j] += mk * (e * e)
+            W[(W_M + k) * BLOCK + j] = max(W[(W_M + k) * BLOCK + j], mk * abs(e))
+    if not perturbed:
+        _measure_exact(W, n)
+    _baseline_blk(W, n, C, ctrl)
+    for k in range(3):
+        for j in range(n):
+            W[(W_QC + k) * BLOCK + j] = W[(W_B + k) * BLOCK + j] + W[(W_U + k) * BLOCK + j]
+
+
+@_jit
+def _integrate_blk(W, n, C, coulomb):
+    """Saturate W_QC, integrate ``n_int`` steps, check the new state, masked update (vectorised)."""
+    dt = C[C_DT]
+    min_elev = C[C_MINEL]
+    n_int = int(C[C_NINT])
+    h = dt / n_int
+    for j in range(n):
+        fmax = W[(W_P + _FMAX) * BLOCK + j]
+        for k in range(3):
+            W[(W_QC + k) * BLOCK + j] = min(max(W[(W_QC + k) * BLOCK + j], -fmax), fmax)
+            W[(W_ND + k) * BLOCK + j] = W[(W_D + k) * BLOCK + j]
+            W[(W_NV + k) * BLOCK + j] = W[(W_V + k) * BLOCK + j]
+        W[(W_OK) * BLOCK + j] = 1.0
+    if int(C[C_METHOD]) == METHOD_EULER:
+        for _ in range(n_int):
+            _euler_blk(W, n, h, coulomb)
+    else:
+        for _ in range(n_int):
+            _rk4_blk(W, n, h, coulomb)
+    _elevation_blk(W, n)
+    for j in range(n):
+        al = W[(W_ALIVE) * BLOCK + j] != 0.0
+        nd0, nd1, nd2 = W[(W_ND) * BLOCK + j], W[(W_ND + 1) * BLOCK + j], W[(W_ND + 2) * BLOCK + j]
+        fin = math.isfinite(nd0 + nd1 + nd2 + W[(W_NV) * BLOCK + j] + W[(W_NV + 1) * BLOCK + j] + W[(W_NV + 2) * BLOCK + j])
+        iok = (W[(W_OK) * BLOCK + j] != 0.0) & fin
+        bok = W[(W_BOK) * BLOCK + j] != 0.0
+        lo, hi = W[(W_P + _DMIN) * BLOCK + j], W[(W_P + _DMAX) * BLOCK + j]
+        inlim = (nd0 >= lo) & (nd1 >= lo) & (nd2 >= lo) & (nd0 <= hi) & (nd1 <= hi) & (nd2 <= hi)
+        st = (STATUS_OK if W[(W_EL) * BLOCK + j] >= min_elev else STATUS_SINGULAR) if inlim else STATUS_JOINT_LIMIT
+        st = st if (bok & iok) else STATUS_DIVERGED
+        # the force counts once the baseline is valid, the new state once the integration is valid
+        fq = al & bok
+        up = fq & iok
+        mf = 1.0 if fq else 0.0
+        for k in range(3):
+            q = W[(W_QC + k) * BLOCK + j]
+            W[(W_SF + k) * BLOCK + j] += mf * (q * q)
+            W[(W_Q + k) * BLOCK + j] = q if fq else W[(W_Q + k) * BLOCK + j]
+            W[(W_D + k) * BLOCK + j] = W[(W_ND + k) * BLOCK + j] if up else W[(W_D + k) * BLOCK + j]
+            W[(W_V + k) * BLOCK + j] = W[(W_NV + k) * BLOCK + j] if up else W[(W_V + k) * BLOCK + j]
+        W[(W_T) * BLOCK + j] += dt if up else 0.0
+        W[(W_ST) * BLOCK + j] = st if al else W[(W_ST) * BLOCK + j]
+        W[(W_ALIVE) * BLOCK + j] = 1.0 if (al and st == STATUS_OK) else 0.0
+
+
+@_jit
+def _finish(W, n, lo_, X, Z, R, C, obs, vo, ko, ctrl):
+    """Write back; baseline and error at the final state, reward, episode flags, observation."""
+    n_sub = int(C[C_NSUB])
+    for j in range(n):
+        W[(W_ALIVE) * BLOCK + j] = 1.0  # the reference of every lane at its final time
+    _reference_blk(W, n, lo_, Z, R, vo, ko)
+    _measure_exact(W, n)
+    _baseline_blk(W, n, C, ctrl)
+    es, clip = C[C_ERR], C[C_CLIP]
+    ps, vs, acs, fs = C[C_POS], C[C_VEL], C[C_ACC], C[C_FORCE]
+    shape, ratec = int(C[C_SHAPE]), C[C_RATEC]
+    prev_obs = obs.shape[1] > 22  # the observation carries the previous action (obs_previous_action)
+    for j in range(n):
+        i = Z[lo_ + j, Z_IDX]
+        x = X[i]
+        z = Z[i]
+        o = obs[i]
+        for k in range(3):
+            d, v = W[(W_D + k) * BLOCK + j], W[(W_V + k) * BLOCK + j]
+            r, rv, ra, bf = W[(W_R + k) * BLOCK + j], W[(W_RV + k) * BLOCK + j], W[(W_RA + k) * BLOCK + j], W[(W_B + k) * BLOCK + j]
+            x[X_D + k] = d
+            x[X_V + k] = v
+            x[X_SQE + k] = W[(W_E + k) * BLOCK + j]
+            x[X_MAXE + k] = W[(W_M + k) * BLOCK + j]
+            x[X_SQF + k] = W[(W_SF + k) * BLOCK + j]
+            x[X_APPL + k] = W[(W_Q + k) * BLOCK + j]
+            x[X_BASE + k] = bf
+            x[X_ERR + k] = r - d
+            o[k] = min(max(d / ps, -clip), clip)
+            o[3 + k] = min(max(v / vs, -clip), clip)
+            o[6 + k] = min(max(r / ps, -clip), clip)
+            o[9 + k] = min(max(rv / vs, -clip), clip)
+            o[12 + k] = min(max(ra / acs, -clip), clip)
+            o[15 + k] = min(max((r - d) / es, -clip), clip)
+            o[18 + k] = min(max(bf / fs, -clip), clip)
+        ti = W[(W_T) * BLOCK + j]
+        x[X_T] = ti
+        o[21] = min(max(ti / x[X_DUR], 0.0), 1.0)
+        st = int(W[(W_ST) * BLOCK + j])
+        z[Z_STATUS] = st
+        nst = z[Z_STEPS] + 1
+        z[Z_STEPS] = nst
+        msq = (x[X_SQE] + x[X_SQE + 1] + x[X_SQE + 2]) / (3.0 * n_sub) / (es * es)
+        if shape == 1:
+            msq = math.log1p(msq)
+        elif shape == 2:
+            msq = math.sqrt(1.0 + msq) - 1.0
+        cost = min(msq, C[C_MAXC])
+        a0, a1, a2 = x[X_ACT], x[X_ACT + 1], x[X_ACT + 2]
+        rew = -cost - C[C_ACTC] * (a0 * a0 + a1 * a1 + a2 * a2) / 3.0
+        if ratec != 0.0:
+            d0, d1, d2 = a0 - x[X_PREV], a1 - x[X_PREV + 1], a2 - x[X_PREV + 2]
+            rew -= ratec * (d0 * d0 + d1 * d1 + d2 * d2) / 3.0
+        if prev_obs:
+            o[22], o[23], o[24] = a0, a1, a2
+        te = st != STATUS_OK
+        x[X_REW] = rew - C[C_PEN] if te else rew
+        z[Z_TERM] = 1 if te else 0
+        z[Z_TRUNC] = 1 if (nst >= z[Z_MAXSTEPS] and not te) else 0
+
+
+@_jit
+def _servo_block(b, m, W, X, Z, R, C, obs, noise, vo, ko):
+    """``n_sub`` plant steps and the agent's side of the step for block b of the m stepping robots.
+
+    ``W`` is the block's scratch (NW * BLOCK); the robots are ``Z[b * BLOCK:, Z_IDX]``.
+    """
+    lo_ = b * BLOCK
+    n = min(BLOCK, m - lo_)
+    coulomb = _gather(W, n, lo_, X, Z, R)
+    ctrl = int(C[C_CTRL])
+    perturbed = C[C_PERTURB] != 0.0
+    for kk in range(int(C[C_NSUB])):
+        if _reference_blk(W, n, lo_, Z, R, vo, ko) == 0:
+            break
+        if perturbed:
+            _measure_blk(W, n, lo_, X, Z, C, noise, kk)
+        _plant_step(W, n, C, ctrl, perturbed)
+        if perturbed:
+            _actuate_blk(W, n, lo_, X, Z, C, noise, kk)
+        _integrate_blk(W, n, C, coulomb)
+    _finish(W, n, lo_, X, Z, R, C, obs, vo, ko, ctrl)
+
