@@ -42,7 +42,7 @@ import yaml
 
 from pdr_gym.agents import stats
 from pdr_gym.agents.callbacks import load_evaluations
-from pdr_gym.agents.cli import add_output, add_progress, run_cli
+from pdr_gym.agents.cli import add_output, add_progress, add_readme, run_cli
 from pdr_gym.agents.cli import ALGO_CHOICES
 from pdr_gym.agents.evaluation import load_agent, run_episodes
 from pdr_gym.agents.results import update_readme as _update_block
@@ -346,7 +346,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gather", action="store_true", help="run nothing: evaluate the finished runs and tabulate")
     p.add_argument("--n-trajectories", type=int, default=50, help="test trajectories (default: %(default)s)")
     p.add_argument("--bootstrap-reps", type=int, default=2000, help="bootstrap replicates (default: %(default)s)")
-    p.add_argument("--readme", default=None, help="rewrite the <!-- ablation:begin/end --> block of this file")
+    add_readme(p, "ablation")
     add_output(p, "results/ablation", "where ablation.json, ablation.md and ablation.png go")
     add_progress(p)
     return p

@@ -24,6 +24,7 @@ from pdr_gym.errors import PDRError
 
 __all__ = [
     "ALGO_CHOICES",
+    "add_readme",
     "ENV_KWARGS_HELP",
     "add_algo",
     "require_algo",
@@ -121,6 +122,12 @@ def add_num_threads(p: _Parser, note: str | None = None) -> argparse.Action:
 def add_verbose(p: _Parser, levels: str, default: int | None = 1, default_text: str | None = None) -> argparse.Action:
     """``--verbose {0,1,2}`` (dest ``verbose``); ``levels`` says what each level shows."""
     return p.add_argument("--verbose", type=int, default=default, choices=(0, 1, 2), help=f"{levels} {_default(default_text)}")
+
+
+def add_readme(p: _Parser, block: str) -> argparse.Action:
+    """``--readme/--update-readme FILE`` (dest ``readme``): rewrite the ``<!-- <block>:begin/end -->`` block of FILE."""
+    return p.add_argument("--readme", "--update-readme", dest="readme", default=None, metavar="FILE",
+                          help=f"rewrite the block between <!-- {block}:begin --> and <!-- {block}:end --> in FILE")
 
 
 def add_progress(p: _Parser) -> argparse.Action:

@@ -14,18 +14,19 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 from typing import Any
 
-from pdr_gym.agents.cli import add_algo, add_env_kwargs
+from pdr_gym.agents.cli import add_algo, add_device, add_env_kwargs, add_no_progress, add_output, run_cli
 from pdr_gym.agents.evaluation import EpisodeBatch, load_agent, run_episodes, summarize
 from pdr_gym.controllers import CONTROLLER_NAMES
 from pdr_gym.envs.core import test_seeds
 from pdr_gym.errors import PDRError
 
-__all__ = ["main", "parse_env_kwargs"]
+__all__ = ["main", "build_parser", "parse_env_kwargs"]
+
+PROG = "pdr-eval"
 
 #: The baselines ``--controllers`` accepts: the controller registry's names.
 CONTROLLER_CHOICES = CONTROLLER_NAMES
@@ -58,7 +59,7 @@ def _table(rows: list[tuple[str, dict[str, Any]]], title: str) -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="pdr-eval", description=__doc__.split("\n")[0],
+    p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--controllers", nargs="+", default=None, choices=CONTROLLER_CHOICES,
                    help="baseline controllers to evaluate (default: fuzzy; with --model: all three)")
@@ -67,20 +68,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--trajectory", default="paper", choices=["paper", "random", "both"])
     p.add_argument("--n-trajectories", type=int, default=50, help="number of test random trajectories")
     add_env_kwargs(p, "of every controller and agent (--controllers and --trajectory choose baseline and trajectory)")
-    p.add_argument("-o", "--output-dir", default="results/eval", help="where metrics.json and the figures go")
+    add_output(p, "results/eval", "where metrics.json and the figures go")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
-    p.add_argument("--device", default="cpu")
+    add_no_progress(p, "no progress bars")
+    add_device(p, "cpu")
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    try:
-        return _run(args)
-    except PDRError as exc:
-        print(f"pdr-eval: error: {exc}", file=sys.stderr)
-        return 2
+    """Run the CLI; returns the exit status (a PDRError: ``pdr-eval: error: ...``, 2; argparse's usage errors exit 2)."""
+    return run_cli(_main, argv, PROG)
+
+
+def _main(argv: list[str] | None) -> int:
+    return _run(build_parser().parse_args(argv))
 
 
 def _run(args: argparse.Namespace) -> int:

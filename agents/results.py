@@ -63,7 +63,7 @@ import yaml
 
 from pdr_gym.agents import stats
 from pdr_gym.agents.callbacks import load_evaluations
-from pdr_gym.agents.cli import add_output, run_cli
+from pdr_gym.agents.cli import add_output, add_readme, run_cli
 from pdr_gym.agents.evaluation import load_agent, run_episodes
 from pdr_gym.agents.train import EVAL_SEED
 from pdr_gym.envs import ENV_ID
@@ -521,8 +521,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--bootstrap-seed", type=int, default=0, help="seed of the bootstrap (default: %(default)s)")
     add_output(ap, None, "where results.json, results.md and the figures go",
                "results/agents; with --from, only results.md is rewritten, and only if given")
-    ap.add_argument("--readme", "--update-readme", dest="readme", default=None, metavar="FILE",
-                    help=f"rewrite the block between {README_BEGIN} and {README_END} in FILE with the tables")
+    add_readme(ap, "results")  # the tables
     ap.add_argument("--from", dest="from_json", default=None, metavar="RESULTS_JSON",
                     help="regenerate the tables from this results.json (no evaluation; no folders)")
     return ap

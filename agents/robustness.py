@@ -74,7 +74,7 @@ from pathlib import Path
 from typing import Any
 
 import pdr_gym
-from pdr_gym.agents.cli import ReturningParser, add_algo, add_no_progress, add_output, add_seed, run_cli
+from pdr_gym.agents.cli import ReturningParser, add_algo, add_no_progress, add_output, add_readme, add_seed, run_cli
 from pdr_gym.agents.evaluation import Policy, load_agent, run_episodes
 from pdr_gym.agents.robustness_grid import (  # noqa: F401  (rb.TITLES, rb.load_config, ...: one namespace for users)
     CATEGORIES,
@@ -237,9 +237,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     add_no_progress(p)
     p.add_argument("--fresh", action="store_true", help="ignore and overwrite the cache of the output dir")
-    p.add_argument("--readme", default=None, metavar="FILE",
-                   help="rewrite the block between <!-- robustness:begin --> and <!-- robustness:end --> in FILE "
-                        "with the leaderboard and the graded scores")
+    add_readme(p, "robustness")  # the leaderboard and the graded scores
     return p
 
 

@@ -4,6 +4,7 @@ The run is chosen by its best validation RMSE (``evaluations.npz``, evaluations 
 termination) and nothing else: the test trajectories play no part in the choice.
 
     python benchmarks/ship_pretrained.py logs/protocol/residual/ppo --name ppo_residual
+    python benchmarks/ship_pretrained.py logs/v1/ppo --name ppo_residual_v1
 """
 
 from __future__ import annotations
@@ -28,10 +29,11 @@ def best_validation_rmse(run: Path) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("folder", help="folder of pdr-train runs of one configuration (<log>/<algo>)")
+    ap.add_argument("folder", help="folder of pdr-train runs of one configuration (<log>/<algo>; searched recursively)")
     ap.add_argument("--name", default="ppo_residual", help="name of the shipped model")
     args = ap.parse_args()
-    runs = sorted(p for p in Path(args.folder).iterdir() if (p / "best_model.zip").is_file() and (p / "PDR-Track-v0.zip").is_file())
+    runs = sorted(p for p in Path(args.folder).rglob("*") if p.is_dir() and (p / "best_model.zip").is_file()
+                  and any(p.glob("PDR-Track-v*.zip")))  # finished runs of any version
     scores = {run: best_validation_rmse(run) for run in runs}
     for run, s in scores.items():
         print(f"{run}: best validation RMSE {s * 1e3:.4f} mm")

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+import pdr_gym.agents.ablation as ablation
 import pdr_gym.agents.evaluate as evaluate
 import pdr_gym.agents.results as results
 import pdr_gym.agents.robustness as robustness
@@ -22,7 +23,7 @@ from pdr_gym.errors import ConfigError
 
 AGENTS = Path(__file__).resolve().parent.parent / "agents"
 CLIS = {"pdr-train": train, "pdr-tune": tune, "pdr-sweep": sweep, "pdr-eval": evaluate, "pdr-robustness": robustness,
-        "pdr-results": results}
+        "pdr-results": results, "pdr-ablate": ablation}
 MAX_LINES = 800
 
 
@@ -98,8 +99,6 @@ def test_a_flag_means_one_thing_in_every_tool():
 def test_shared_help_style():
     ps = parsers()
     for name, p in ps.items():
-        if name == "pdr-eval":  # its -o and --device are its own still (only --algo and --env-kwargs are shared)
-            continue
         for flag in ("-o", "--seed", "--device", "--num-threads", "--verbose", "-f", "-conf", "--n-envs",
                      "--eval-episodes", "--storage", "--study-name", "--heartbeat"):
             a = option(p, flag)
@@ -109,6 +108,9 @@ def test_shared_help_style():
         p = ps[name]
         assert option(p, "--storage").help.startswith("SQLAlchemy database URL of the study (default: sqlite:///")
         assert option(p, "--heartbeat").default == 60
+    ev = ps["pdr-eval"]  # its shared pieces keep its own defaults
+    assert option(ev, "-o").default == "results/eval" and option(ev, "--device").default == "cpu"
+    assert option(ev, "--no-progress").default is False and option(ev, "--no-progress").help == "no progress bars"
 
 
 # --------------------------------------------------------------------------- one main wrapper
@@ -129,6 +131,21 @@ def test_run_cli_turns_errors_into_exit_status_2(capsys):
     assert err.startswith("usage: pdr-y") and "pdr-y: error: argument --n: invalid int value: 'x'" in err
     with pytest.raises(KeyError):  # not a PDRError: not hidden
         run_cli(lambda argv: {}["k"], None, "pdr-x")
+
+
+@pytest.mark.parametrize("name", list(CLIS))
+def test_every_tool_runs_through_run_cli(name, monkeypatch):
+    """Each tool's main is ``run_cli(<its run>, argv, <prog>)``: one wrapper, one error format (pdr-train: none)."""
+    module = CLIS[name]
+    seen = []
+
+    def spy(fn, argv, prog):
+        seen.append((argv, prog))
+        return 0
+
+    monkeypatch.setattr(module, "run_cli", spy)
+    assert module.main(["--help"]) == 0  # the spy runs nothing: no help printed, no exit
+    assert seen == [(["--help"], None if name == "pdr-train" else name)]
 
 
 @pytest.mark.parametrize("name, argv, prefix", [

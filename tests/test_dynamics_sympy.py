@@ -150,16 +150,22 @@ def test_forward_dynamics_matches_reference(model, case, with_platform_force):
     assert_close(got, ref[:, :3], "forward_dynamics d_ddot vs reference z_ddot")
 
 
-# ---------------------------------------------------------------------- inverse dynamics
-def test_inverse_dynamics_matches_reference(model, case):
+# ---------------------------------------------------------------------- inverse dynamics, multipliers
+@pytest.mark.parametrize("ours, solution, what", [
+    (inverse_dynamics, 0, "inverse_dynamics Q vs reference"),
+    # same convention (see module docstring): equal, not opposite
+    (lagrange_multipliers, 2, "lagrange_multipliers vs reference lambda"),
+], ids=["Q", "lambda"])
+def test_inverse_solution_matches_reference(model, case, ours, solution, what):
+    """The project's Q or lambda for a given d_ddot equals the reference's inverse solution (Q, P_ddot, lambda)."""
     params, d, d_dot, q, q_dot, rng = case
     pv = param_values(params)
     d_ddot = rng.normal(0.0, 5.0, size=d.shape)
     ref = np.array(
-        [model.solve_inverse(q[k], q_dot[k], d_ddot[k], np.zeros(3), pv)[0] for k in range(len(d))]
+        [model.solve_inverse(q[k], q_dot[k], d_ddot[k], np.zeros(3), pv)[solution] for k in range(len(d))]
     )
-    got = inverse_dynamics(d, d_dot, d_ddot, params)
-    assert_close(got, ref, "inverse_dynamics Q vs reference")
+    got = ours(d, d_dot, d_ddot, params)
+    assert_close(got, ref, what)
 
 
 def test_inverse_dynamics_round_trip_through_reference_forward(model, case):
@@ -169,19 +175,6 @@ def test_inverse_dynamics_round_trip_through_reference_forward(model, case):
     Q = rng.normal(0.0, 20.0, size=d.shape)
     a = np.array([model.solve_forward(q[k], q_dot[k], Q[k], np.zeros(3), pv)[0][:3] for k in range(len(d))])
     assert_close(inverse_dynamics(d, d_dot, a, params), Q, "inverse_dynamics(reference forward(Q))")
-
-
-# ---------------------------------------------------------------------- multipliers
-def test_lagrange_multipliers_match_reference(model, case):
-    params, d, d_dot, q, q_dot, rng = case
-    pv = param_values(params)
-    d_ddot = rng.normal(0.0, 5.0, size=d.shape)
-    ref = np.array(
-        [model.solve_inverse(q[k], q_dot[k], d_ddot[k], np.zeros(3), pv)[2] for k in range(len(d))]
-    )
-    got = lagrange_multipliers(d, d_dot, d_ddot, params)
-    # same convention (see module docstring): equal, not opposite
-    assert_close(got, ref, "lagrange_multipliers vs reference lambda")
 
 
 # ---------------------------------------------------------------------- derived terms

@@ -152,29 +152,22 @@ def test_via_points_option():
         e.reset(options={"trajectory_sed": 3})
 
 
-def test_leaving_the_joint_limits_terminates_with_a_reason_and_no_nan():
-    e = gym.make("PDR-Track-v0", baseline=None)
+@pytest.mark.parametrize("kwargs, action, max_steps, reasons", [
+    ({}, [-1.0, -1.0, -1.0], 1000, ("joint_limit",)),  # full force down: out of the carriage travel
+    ({"min_elevation": 0.5}, [-1.0, 1.0, 1.0], 300, ("near_singular", "joint_limit")),  # a leg towards the singularity
+], ids=["joint-limits", "singularity"])
+def test_driving_the_robot_away_terminates_with_a_reason_and_no_nan(kwargs, action, max_steps, reasons):
+    e = gym.make("PDR-Track-v0", baseline=None, **kwargs)
     e.reset(seed=0)
-    for k in range(1000):
-        obs, r, term, trunc, info = e.step(np.array([-1.0, -1.0, -1.0], np.float32))  # full force down
+    for _ in range(max_steps):
+        obs, r, term, trunc, info = e.step(np.array(action, np.float32))
         assert np.all(np.isfinite(obs))
         if term:
             break
-    assert term and info["termination_reason"] == "joint_limit"
+    assert term and info["termination_reason"] in reasons
     assert r <= -500  # failing is charged the termination penalty
     with pytest.raises(RuntimeError, match="reset"):
         e.step(np.zeros(3, np.float32))
-
-
-def test_pushing_a_leg_towards_the_singularity_terminates():
-    e = gym.make("PDR-Track-v0", baseline=None, min_elevation=0.5)
-    e.reset(seed=0)
-    for _ in range(300):
-        obs, r, term, trunc, info = e.step(np.array([-1.0, 1.0, 1.0], np.float32))
-        if term:
-            break
-    assert term and info["termination_reason"] in ("near_singular", "joint_limit")
-    assert np.all(np.isfinite(obs))
 
 
 @pytest.mark.parametrize("bad", [np.array([np.nan, 0, 0]), np.array([np.inf, 0, 0]), np.zeros(4), "left"])

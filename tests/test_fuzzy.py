@@ -87,20 +87,17 @@ def test_matches_skfuzzy_edges_scalar(joint: int) -> None:
 
 
 @pytest.mark.parametrize("joint", [0, 1, 2])
-def test_matches_skfuzzy_random_fine_grid(joint: int, ref_fine: SkfuzzyFuzzyController) -> None:
-    rng = np.random.default_rng(100 + joint)
-    e = np.concatenate([rng.uniform(-50.0, 50.0, 500), rng.uniform(-3.0, 3.0, 500)])
-    ref = ref_fine.outputs(e, joint)
-    diff = np.abs(_fast_joint(e, joint) - ref)
-    assert diff.max() <= TOL and diff.max() <= TIGHT, diff.max()
-
-
-@pytest.mark.parametrize("joint", [0, 1, 2])
-def test_matches_skfuzzy_random_10k(joint: int, ref_coarse: SkfuzzyFuzzyController) -> None:
-    """10,000 random errors per joint: 7,000 uniform in [-50, 50] cm, 3,000 in [-3, 3] cm."""
-    rng = np.random.default_rng(200 + joint)
-    e = np.concatenate([rng.uniform(-50.0, 50.0, 7000), rng.uniform(-3.0, 3.0, 3000)])
-    ref = ref_coarse.outputs(e, joint)
+@pytest.mark.parametrize("reference, seed, n_wide, n_narrow", [
+    ("ref_fine", 100, 500, 500),  # 1,000 random errors per joint on the 0.01 cm grid
+    ("ref_coarse", 200, 7000, 3000),  # 10,000 per joint on the 0.1 cm grid
+], ids=["fine_grid", "10k"])
+def test_matches_skfuzzy_random(joint: int, reference: str, seed: int, n_wide: int, n_narrow: int,
+                                request: pytest.FixtureRequest) -> None:
+    """Random errors per joint: ``n_wide`` uniform in [-50, 50] cm, ``n_narrow`` in [-3, 3] cm."""
+    ref_ctrl: SkfuzzyFuzzyController = request.getfixturevalue(reference)
+    rng = np.random.default_rng(seed + joint)
+    e = np.concatenate([rng.uniform(-50.0, 50.0, n_wide), rng.uniform(-3.0, 3.0, n_narrow)])
+    ref = ref_ctrl.outputs(e, joint)
     diff = np.abs(_fast_joint(e, joint) - ref)
     assert diff.max() <= TOL and diff.max() <= TIGHT, diff.max()
 

@@ -6,6 +6,7 @@ Choosing (best model, tuning) looks at validation trajectories only; reporting
 
 from __future__ import annotations
 
+import importlib
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +14,7 @@ import pytest
 
 import pdr_gym.agents.evaluation as evaluation
 import pdr_gym.envs.core as core
+from pdr_gym.config import config_file
 from pdr_gym.envs.core import (
     TEST_SEED_BASE,
     TRAINING_SEED_LIMIT,
@@ -83,23 +85,16 @@ def _sets(calls: list[list[int] | None]) -> set[str]:
     return {trajectory_set(s) for c in calls if c for s in c}
 
 
-def test_pdr_eval_reports_on_the_test_set(monkeypatch, tmp_path):
-    import pdr_gym.agents.evaluate as ev
-
-    calls = _record_seeds(monkeypatch, ev)
-    assert ev.main(["--controllers", "fuzzy", "--trajectory", "random", "--n-trajectories", "3", "--no-plots",
-                    "--no-progress", "-o", str(tmp_path)]) == 0
-    assert _sets(calls) == {"test"}
-
-
-def test_pdr_robustness_reports_on_the_test_set(monkeypatch, tmp_path):
-    import pdr_gym.agents.robustness as rb
-    from pdr_gym.config import config_file
-
-    calls = _record_seeds(monkeypatch, rb)
-    assert rb.main(["--controllers", "fuzzy", "--conf", str(config_file("robustness", "quick.yaml")),
-                    "--trajectory", "random", "--n-trajectories", "2", "--no-plots", "--no-progress",
-                    "-o", str(tmp_path)]) == 0
+@pytest.mark.parametrize("module, argv", [
+    ("evaluate", ["--controllers", "fuzzy", "--trajectory", "random", "--n-trajectories", "3", "--no-plots",
+                  "--no-progress"]),
+    ("robustness", ["--controllers", "fuzzy", "--conf", str(config_file("robustness", "quick.yaml")),
+                    "--trajectory", "random", "--n-trajectories", "2", "--no-plots", "--no-progress"]),
+], ids=["pdr-eval", "pdr-robustness"])
+def test_reporting_tools_report_on_the_test_set(monkeypatch, tmp_path, module, argv):
+    tool = importlib.import_module(f"pdr_gym.agents.{module}")
+    calls = _record_seeds(monkeypatch, tool)
+    assert tool.main([*argv, "-o", str(tmp_path)]) == 0
     assert _sets(calls) == {"test"}
 
 

@@ -90,20 +90,14 @@ def test_run_bootstrap_is_rliables_on_per_run_scores(rliable):
     assert same.ci() == iv.ci()
 
 
-def test_probability_of_improvement_ci_equals_rliable(rliable):
-    x, y = _data((5, 8)), _data((3, 8), seed=2)
-    np.random.seed(11)
+@pytest.mark.parametrize("y_shape, y_seed, np_seed", [((3, 8), 2, 11), ((1, 8), 3, 12)],
+                         ids=["several-runs", "deterministic-baseline"])  # a deterministic baseline: one run
+def test_probability_of_improvement_ci_equals_rliable(rliable, y_shape, y_seed, np_seed):
+    x, y = _data((5, 8)), _data(y_shape, seed=y_seed)
+    np.random.seed(np_seed)
     point, ci = rliable.library.get_interval_estimates(
         {"a": [-x, -y]}, lambda a, b: np.array([rliable.metrics.probability_of_improvement(a, b)]), reps=300)
-    iv = stats.probability_of_improvement_ci(x, y, reps=300, seed=np.random.RandomState(11))
-    assert abs(iv.point - point["a"][0]) < 1e-12
-    np.testing.assert_allclose(iv.ci(), ci["a"].ravel(), rtol=0, atol=1e-12)
-    # a deterministic baseline: one run
-    yb = _data((1, 8), seed=3)
-    np.random.seed(12)
-    point, ci = rliable.library.get_interval_estimates(
-        {"a": [-x, -yb]}, lambda a, b: np.array([rliable.metrics.probability_of_improvement(a, b)]), reps=300)
-    iv = stats.probability_of_improvement_ci(x, yb, reps=300, seed=np.random.RandomState(12))
+    iv = stats.probability_of_improvement_ci(x, y, reps=300, seed=np.random.RandomState(np_seed))
     assert abs(iv.point - point["a"][0]) < 1e-12
     np.testing.assert_allclose(iv.ci(), ci["a"].ravel(), rtol=0, atol=1e-12)
 

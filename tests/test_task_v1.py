@@ -156,3 +156,16 @@ def test_resolve_env_kwargs():
 def test_bad_task_options_are_named(kw, match):
     with pytest.raises(ConfigError, match=match):
         gym.make(ENV_ID, **kw)
+
+
+def test_version_history_describes_every_version_and_its_changed_defaults():
+    from pdr_gym.envs.pdr_track import PDRTrackEnv
+
+    doc = PDRTrackEnv.__doc__ or ""
+    history = doc[doc.index("## Version History"):]
+    v1 = history[history.index("* v1"):]
+    defaults = EnvConfig()
+    for key, value in ENV_VERSIONS[ENV_ID_V1].items():
+        if getattr(defaults, key) != value:  # a default v1 changes must be named in v1's entry
+            assert f"``{key}" in v1 or key in v1, key
+    assert "* v0" in history

@@ -23,7 +23,6 @@ from pdr_gym.agents.residual import output_layer, zero_init_residual
 from pdr_gym.agents.train import main
 from pdr_gym.envs.sb3 import PDRTrackSB3VecEnv
 
-REPO = Path(__file__).resolve().parent.parent
 ENV = "PDR-Track-v0"
 SHORT_EPISODES = ["--env-kwargs", "trajectory:'random'", "n_via_points:1"]
 
@@ -177,70 +176,37 @@ def test_keyboard_interrupt_saves_everything(tmp_path, monkeypatch, capsys):
     assert "Interrupted at 128 timesteps" in err and str(run / f"{ENV}.zip") in err
 
 
-def test_sigint_to_a_real_training_process_saves_model_and_replay_buffer(tmp_path):
-    """A real Ctrl-C (SIGINT) to ``python -m pdr_gym.agents.train``: exit 130, nothing lost."""
-    log = tmp_path / "logs"
-    conf = write_conf(tmp_path, "sac", n_timesteps=1_000_000)
-    cmd = [sys.executable, "-m", "pdr_gym.agents.train", "--algo", "sac", "-conf", str(conf), "-f", str(log),
-           "--verbose", "0", "--eval-freq", "-1", "--save-freq", "100", *SHORT_EPISODES]
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-    try:
-        deadline = time.monotonic() + 60
-        while not list(log.glob(f"sac/{ENV}_1/rl_model_replay_buffer_*_steps.pkl")):  # training is under way
-            assert proc.poll() is None, proc.communicate()
-            assert time.monotonic() < deadline, "no checkpoint within 60 s"
-            time.sleep(0.1)
-        proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 130, err
-    run = log / "sac" / f"{ENV}_1"
-    assert "Interrupted at" in err and str(run / "replay_buffer.pkl") in err
-    model = ALGOS["sac"].load(run / f"{ENV}.zip", device="cpu")
-    assert model.num_timesteps >= 100
-    model.load_replay_buffer(run / "replay_buffer.pkl")
-    assert model.replay_buffer.size() == min(model.num_timesteps // 2, 1000)  # 2 envs, buffer_size 2000
-
-
 # --------------------------------------------------------------------------- errors
-def test_unknown_algo_is_a_usage_error(capsys):
+@pytest.mark.parametrize("argv, parts", [
+    (["--algo", "dqn"], ["--algo", "'dqn'", "ppo"]),
+    (["--algo", "ppo", "--env-kwargs", "residual_scale"], ["key:value"]),
+], ids=["unknown-algo", "malformed-env-kwargs"])
+def test_usage_errors_exit_2(capsys, argv, parts):
     with pytest.raises(SystemExit) as exc:
-        main(["--algo", "dqn"])
+        main(argv)
     assert exc.value.code == 2
     err = capsys.readouterr().err
-    assert "--algo" in err and "'dqn'" in err and "ppo" in err
+    assert all(part in err for part in parts), err
 
 
-def test_unknown_hyperparameter_key_is_named(tmp_path, capsys):
-    conf = write_conf(tmp_path, "ppo", n_stepz=64)
-    assert main(["--algo", "ppo", "-conf", str(conf), "-f", str(tmp_path / "logs")]) == 2
-    err = capsys.readouterr().err
-    assert err.startswith("error: ") and "'n_stepz'" in err and "did you mean 'n_steps'" in err and str(conf) in err
-    assert not (tmp_path / "logs").exists()  # nothing written for a rejected configuration
-
-
-def test_bad_hyperparameter_value_is_named(tmp_path, capsys):
-    conf = write_conf(tmp_path, "ppo", policy_kwargs="dict(net_arch=[8, 8]")
-    assert main(["--algo", "ppo", "-conf", str(conf), "-f", str(tmp_path / "logs")]) == 2
-    assert "policy_kwargs" in capsys.readouterr().err
-
-
-def test_missing_conf_file_is_named(tmp_path, capsys):
-    missing = tmp_path / "nope.yml"
-    assert main(["--algo", "sac", "-conf", str(missing), "-f", str(tmp_path / "logs")]) == 2
-    err = capsys.readouterr().err
-    assert "--conf-file" in err and str(missing) in err
-
-
-def test_conf_file_without_the_env_section(tmp_path, capsys):
+def _other_env_conf(tmp_path: Path) -> Path:
     conf = tmp_path / "other.yml"
     conf.write_text(yaml.safe_dump({"Pendulum-v1": {"n_timesteps": 10}}))
-    assert main(["--algo", "td3", "-conf", str(conf), "-f", str(tmp_path / "logs")]) == 2
+    return conf
+
+
+@pytest.mark.parametrize("algo, make_conf, parts", [
+    ("ppo", lambda tmp: write_conf(tmp, "ppo", n_stepz=64), ["'n_stepz'", "did you mean 'n_steps'", "{conf}"]),
+    ("ppo", lambda tmp: write_conf(tmp, "ppo", policy_kwargs="dict(net_arch=[8, 8]"), ["policy_kwargs"]),
+    ("sac", lambda tmp: tmp / "nope.yml", ["--conf-file", "{conf}"]),
+    ("td3", _other_env_conf, [ENV, "Pendulum-v1"]),
+], ids=["unknown-key", "bad-value", "missing-file", "no-env-section"])
+def test_a_bad_hyperparameter_file_is_named(tmp_path, capsys, algo, make_conf, parts):
+    conf = make_conf(tmp_path)
+    assert main(["--algo", algo, "-conf", str(conf), "-f", str(tmp_path / "logs")]) == 2
     err = capsys.readouterr().err
-    assert ENV in err and "Pendulum-v1" in err
+    assert err.startswith("error: ") and all(p.replace("{conf}", str(conf)) in err for p in parts), err
+    assert not (tmp_path / "logs").exists()  # nothing written for a rejected configuration
 
 
 @pytest.mark.parametrize("kwarg, named", [("n_via_pointz:3", "n_via_pointz"), ("n_via_points:0", "n_via_points"),
@@ -251,13 +217,6 @@ def test_bad_env_kwargs_surface_the_env_config_error(tmp_path, capsys, kwarg, na
     err = capsys.readouterr().err
     assert err.startswith("error: ") and named in err and "Traceback" not in err
     assert not (tmp_path / "logs").exists()
-
-
-def test_malformed_env_kwargs_is_a_usage_error(capsys):
-    with pytest.raises(SystemExit) as exc:
-        main(["--algo", "ppo", "--env-kwargs", "residual_scale"])
-    assert exc.value.code == 2
-    assert "key:value" in capsys.readouterr().err
 
 
 def test_env_kwargs_syntax_zoo_pairs_and_mappings():
@@ -355,31 +314,47 @@ def test_continue_from_run_config_and_model(tmp_path, algo):
     assert second.num_timesteps >= first.num_timesteps + 64
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
-def test_stop_signals_save_the_run_and_print_the_resume_command(tmp_path, sig):
-    """SIGTERM (timeout, kill, schedulers, docker stop) and SIGHUP save and hint exactly as Ctrl-C does."""
+#: Real trainings stopped by a signal: checkpoint every ``save_freq`` steps, the first checkpoint within ``wait`` s.
+STOPPED_RUNS = {"sac": {"save_freq": 100, "wait": 60}, "ppo": {"save_freq": 256, "wait": 90}}
+
+
+@pytest.mark.parametrize("algo, sig", [("sac", signal.SIGINT), ("ppo", signal.SIGINT), ("ppo", signal.SIGTERM),
+                                       ("ppo", signal.SIGHUP)],
+                         ids=["sac-SIGINT", "ppo-SIGINT", "ppo-SIGTERM", "ppo-SIGHUP"])
+def test_stop_signals_save_the_run_and_print_the_resume_command(tmp_path, algo, sig):
+    """A real Ctrl-C (SIGINT) to ``python -m pdr_gym.agents.train``, SIGTERM (timeout, kill, schedulers, docker
+    stop) and SIGHUP: exit 130, nothing lost (model, VecNormalize stats or replay buffer), the resume hint printed."""
     log = tmp_path / "logs"
-    conf = write_conf(tmp_path, "ppo", n_timesteps=10_000_000)
-    cmd = [sys.executable, "-m", "pdr_gym.agents.train", "--algo", "ppo", "-conf", str(conf), "-f", str(log),
-           "--verbose", "0", "--eval-freq", "-1", "--save-freq", "256", *SHORT_EPISODES]
+    save_freq, wait = STOPPED_RUNS[algo]["save_freq"], STOPPED_RUNS[algo]["wait"]
+    conf = write_conf(tmp_path, algo, n_timesteps=10_000_000)
+    cmd = [sys.executable, "-m", "pdr_gym.agents.train", "--algo", algo, "-conf", str(conf), "-f", str(log),
+           "--verbose", "0", "--eval-freq", "-1", "--save-freq", str(save_freq), *SHORT_EPISODES]
+    # training is under way once a checkpoint is written (an off-policy one's replay buffer last)
+    ready = f"{algo}/{ENV}_1/" + ("rl_model_*_steps.zip" if algo == "ppo" else "rl_model_replay_buffer_*_steps.pkl")
     proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env=dict(os.environ, PYTHONUNBUFFERED="1"))
     try:
-        deadline = time.monotonic() + 90
-        while not list(log.glob(f"ppo/{ENV}_1/rl_model_*_steps.zip")):
+        deadline = time.monotonic() + wait
+        while not list(log.glob(ready)):
             assert proc.poll() is None, proc.communicate()
-            assert time.monotonic() < deadline, "no checkpoint within 90 s"
+            assert time.monotonic() < deadline, f"no checkpoint within {wait} s"
             time.sleep(0.1)
         proc.send_signal(sig)
         _, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
-    run = log / "ppo" / f"{ENV}_1"
+    run = log / algo / f"{ENV}_1"
     assert proc.returncode == 130, err
-    assert _printed_command(err) == ["--resume", str(run)]
-    assert ALGOS["ppo"].load(run / f"{ENV}.zip", device="cpu").num_timesteps >= 256
-    assert (run / "vecnormalize.pkl").is_file()
+    assert "Interrupted at" in err and _printed_command(err) == ["--resume", str(run)]
+    model = ALGOS[algo].load(run / f"{ENV}.zip", device="cpu")
+    assert model.num_timesteps >= save_freq
+    if algo == "ppo":
+        assert (run / "vecnormalize.pkl").is_file()
+    else:
+        assert str(run / "replay_buffer.pkl") in err
+        model.load_replay_buffer(run / "replay_buffer.pkl")
+        assert model.replay_buffer.size() == min(model.num_timesteps // 2, 1000)  # 2 envs, buffer_size 2000
 
 
 @pytest.mark.parametrize("n", ["0", "-5"])

@@ -72,3 +72,12 @@ arms:
     factor: residual scale
     change: "v1a with 50 N"
     env_kwargs: {residual_scale: 50, action_cost: 0.0, error_scale: 0.001}
+  # second round, from the first round's best (v1a_log) along the next best factor (the agent's rate)
+  v1a_log_200hz:
+    factor: agent rate (log cost)
+    change: "v1a_log at 200 Hz"
+    env_kwargs: {residual_scale: 30, action_cost: 0.0, error_scale: 0.00005, cost_shape: log, control_freq: 200}
+  v1a_log_500hz:
+    factor: agent rate (log cost)
+    change: "v1a_log at 500 Hz"
+    env_kwargs: {residual_scale: 30, action_cost: 0.0, error_scale: 0.00005, cost_shape: log, control_freq: 500}

@@ -3,7 +3,7 @@
 # on 2 CPU cores. The environment is cheap (16 robots batched), so the time goes to
 # the network; measured with these settings (1 torch thread, default evaluation every
 # 25k steps on 10 held-out trajectories): ~630k timesteps/min, 1M steps in 100 s.
-PDR-Track-v0:
+PDR-Track-v0: &v0
   # the task: random quintic references through 5 via points (500 steps = 5 s);
   # residual_scale (N per action unit, 10 N by default) is a task hyperparameter too:
   # set it here or with --env-kwargs residual_scale:5.0
@@ -32,3 +32,7 @@ PDR-Track-v0:
   # noise) instead of 0 (std 1, +-10 N): exploration around the baseline that does
   # not swamp it (the baseline returns ~ -23 per episode, with std-1 noise ~ -72)
   policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), log_std_init=-1.0)"
+# PDR-Track-v1 (the ablation study's task): the same hyperparameters, a longer budget
+PDR-Track-v1:
+  <<: *v0
+  n_timesteps: !!float 3e6   # the log cost keeps improving past 1M steps (ablation curves); ~6 min on a quiet core

@@ -3,7 +3,7 @@
 # 2 CPU cores: the gradient steps are the cost (~190 per second with [64, 64],
 # batch 256, 1 torch thread), the environment is nearly free. Measured with these
 # settings (default evaluation every 25k steps): ~46k timesteps/min.
-PDR-Track-v0:
+PDR-Track-v0: &v0
   # random quintic references through 5 via points (500 steps); residual_scale
   # (N per action unit, default 10 N) can be set here or with --env-kwargs
   env_kwargs:
@@ -25,3 +25,6 @@ PDR-Track-v0:
   gradient_steps: 1         # ... per gradient step
   ent_coef: auto
   policy_kwargs: "dict(net_arch=[64, 64])"   # [128, 128] measured 1.45x slower (32k steps/min): over budget
+# PDR-Track-v1 (the ablation study's task): the same hyperparameters (not re-tuned for v1; see pdr-tune's v1 studies in README)
+PDR-Track-v1:
+  <<: *v0

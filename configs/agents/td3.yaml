@@ -3,7 +3,7 @@
 # 2 CPU cores; TD3 is ~1.6x cheaper per gradient step than SAC (delayed actor updates,
 # no entropy term). Measured with these settings (default evaluation every 25k steps):
 # ~77k timesteps/min.
-PDR-Track-v0:
+PDR-Track-v0: &v0
   # random quintic references through 5 via points (500 steps); residual_scale
   # (N per action unit, default 10 N) can be set here or with --env-kwargs
   env_kwargs:
@@ -27,3 +27,6 @@ PDR-Track-v0:
   noise_type: normal          # Gaussian exploration, 0.1 = 1 N with the default residual_scale
   noise_std: 0.1
   policy_kwargs: "dict(net_arch=[64, 64])"
+# PDR-Track-v1 (the ablation study's task): the same hyperparameters (not re-tuned for v1; see pdr-tune's v1 studies in README)
+PDR-Track-v1:
+  <<: *v0

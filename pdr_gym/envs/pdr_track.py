@@ -1,4 +1,4 @@
-"""``PDR-Track-v0``: track quintic references with the prismatic Delta robot, on top of a baseline."""
+"""``PDR-Track-v0`` / ``PDR-Track-v1``: track quintic references with the prismatic Delta robot, on top of a baseline."""
 
 from __future__ import annotations
 
@@ -60,7 +60,8 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
 
     ## Observation Space
 
-    ``Box(-20, 20, (22,), float32)``, each block scaled to order 1 (clipped to +-20):
+    ``Box(-20, 20, (22,), float32)`` (25 with ``obs_previous_action``), each block scaled to order 1
+    (clipped to +-20):
 
     | index | observation                         | scale (divided by) |
     |-------|-------------------------------------|--------------------|
@@ -72,6 +73,7 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     | 15-17 | tracking error d_ref - d (m)        | ``error_scale`` (5 mm) |
     | 18-20 | baseline force command now (N)      | 50 N               |
     | 21    | phase t / duration                  | 1                  |
+    | 22-24 | previous action (``obs_previous_action``; 0 after a reset) | 1 |
 
     Positions and velocities carry ``obs_noise_position`` / ``obs_noise_velocity``
     Gaussian noise (m, m/s) when set (the agent's measurement; the servo loop's
@@ -80,12 +82,15 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     ## Rewards
 
     Per agent step, with ``e`` the tracking error at every plant step of the agent
-    step and ``a`` the action::
+    step, ``a`` the action and ``a'`` the action of the step before::
 
-        r = -min(mean(e^2) / error_scale^2, max_step_cost) - action_cost * mean(a^2)
+        r = -min(f(mean(e^2) / error_scale^2), max_step_cost) - action_cost * mean(a^2)
+            - action_rate_cost * mean((a - a')^2)
 
-    ``error_scale = 5 mm``, ``action_cost = 0.01``, ``max_step_cost = 10``. The fuzzy
-    baseline earns about -0.05 per step on the paper trajectory. A terminating step
+    with ``f(m) = m`` (``cost_shape="quadratic"``), ``log(1 + m)`` (``"log"``) or
+    ``sqrt(1 + m) - 1`` (``"huber"``). v0: quadratic, ``error_scale = 5 mm``,
+    ``action_cost = 0.01``, ``action_rate_cost = 0``, ``max_step_cost = 10``; the fuzzy
+    baseline earns about -0.05 per step on the paper trajectory. v1: see the Version History. A terminating step
     is charged ``termination_penalty`` = 500, the discounted cost of
     ``max_step_cost`` forever at gamma = 0.98 (``max_step_cost / (1 - gamma)``), so
     failing never pays for an agent that discounts at gamma >= 0.98.
@@ -115,8 +120,9 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     ## Arguments
 
     Keyword arguments of ``gym.make("PDR-Track-v0", ...)`` (and of ``gym.make_vec``),
-    validated by :class:`~pdr_gym.envs.config.EnvConfig`; the defaults are also in
-    ``configs/env/default.yaml``. SI units.
+    validated by :class:`~pdr_gym.envs.config.EnvConfig`; the defaults (v0's) are also in
+    ``configs/env/default.yaml``; ``PDR-Track-v1`` changes some (Version History,
+    :data:`pdr_gym.envs.ENV_VERSIONS`). SI units.
 
     | Parameter               | Type                               | Default       | Description |
     |-------------------------|------------------------------------|---------------|-------------|
@@ -137,7 +143,7 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     | ``action_cost``         | float                              | 0.01          | weight of ``mean(a^2)`` |
     | ``max_step_cost``       | float                              | 10.0          | cap of the per-step tracking cost |
     | ``termination_penalty`` | float                              | 500.0         | charged once on termination |
-    | ``randomize``           | dict or None                       | None          | e.g. ``{"m_MP": 0.3, "viscous_friction": 0.2}``: uniform +-30 %, +-20 % per episode |
+    | ``randomize``           | dict or None                       | None          | per episode and robot: plant parameters as fractions (``{"m_MP": 0.3}``: uniform +-30 %); servo-loop perturbations as ranges ``[low, high]`` (SI): ``actuator_lag``, ``meas_delay``, ``command_delay`` (s), ``meas_noise_position`` (m), ``meas_noise_velocity`` (m/s), ``actuator_noise`` (N), ``push_force`` (N, with ``pushes``) |
     | ``obs_noise_position``  | float (m)                          | 0.0           | std of the agent's position measurement noise |
     | ``obs_noise_velocity``  | float (m/s)                        | 0.0           | std of the agent's velocity measurement noise |
     | ``action_delay``        | int (agent steps)                  | 0             | steps between an action and its effect |
@@ -150,6 +156,9 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     | ``actuator_noise``      | float (N)                          | 0.0           | additive actuator force noise std, per plant step |
     | ``actuator_lag``        | float (s)                          | 0.0           | first-order actuator time constant |
     | ``pushes``              | dict or None                       | None          | ``{"count": 3, "force": 5.0, "duration": 0.1}``: seeded random platform pushes (N, s) |
+    | ``cost_shape``          | str                                | ``"quadratic"`` | the tracking cost ``f``: ``"quadratic"``, ``"log"`` or ``"huber"`` |
+    | ``action_rate_cost``    | float                              | 0.0           | weight of ``mean((a - a')^2)`` |
+    | ``obs_previous_action`` | bool                               | False         | append the previous action to the observation |
     | ``render_mode``         | str or None                        | None          | ``"rgb_array"`` or ``"human"`` |
 
     Numbers may be Python or numpy scalars. A wrong name, type or value raises
@@ -176,7 +185,17 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
       vector env's noise drawn per robot from its own seed (so robot ``i`` of
       ``make_vec(..., num_envs=N).reset(seed=s)`` equals this env reset with
       ``seed=s+i`` under every option; before, the vector env's noise options drew
-      from one shared stream).
+      from one shared stream). Options added since, all off by default so that v0's
+      outputs stay the same: ``cost_shape``, ``action_rate_cost``,
+      ``obs_previous_action``, and servo-loop ranges in ``randomize``.
+    * v1 (pdr-gym 0.2): the task chosen on validation by the ablation study of issue #14
+      (``configs/ablation/v1.yaml``, README): ``residual_scale = 30`` N (v0: 10 N, which
+      clips the inverse-dynamics feedforward the residual has to learn, up to about
+      13 N), ``action_cost = 0`` (v0: 0.01), and the tracking cost
+      ``log(1 + mean(e^2) / (0.05 mm)^2)`` (v0: ``mean(e^2) / (5 mm)^2``): it keeps
+      paying for the last tenths of a millimetre, where the quadratic cost has flattened
+      out, and never saturates ``max_step_cost`` at the baseline's errors. Spaces,
+      dynamics, trajectories and episode ends are v0's.
     """
 
     #: ``render_fps`` is that of the default ``control_freq``; each instance has its own (one frame per agent step)
