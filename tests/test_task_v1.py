@@ -169,3 +169,25 @@ def test_version_history_describes_every_version_and_its_changed_defaults():
         if getattr(defaults, key) != value:  # a default v1 changes must be named in v1's entry
             assert f"``{key}" in v1 or key in v1, key
     assert "* v0" in history
+
+
+def test_readme_versions_table_is_env_versions():
+    """README's table of the versions' defaults says what ENV_VERSIONS sets (values in the table's units)."""
+    from pathlib import Path
+
+    readme = Path(__file__).resolve().parent.parent / "README.md"
+    if not readme.is_file():
+        pytest.skip("no README beside the tests (installed package)")
+    text = readme.read_text()
+    table = text[text.index("| option | `PDR-Track-v0` | `PDR-Track-v1` |"):]
+    lines = table.splitlines()
+    end = next(i for i, line in enumerate(lines) if not line.startswith("|"))
+    rows = {line.split("|")[1].strip().strip("`"): line.split("|")[3].strip() for line in lines[2:end]}
+    v0 = EnvConfig()
+    assert set(rows) == {k for k, v in ENV_VERSIONS[ENV_ID_V1].items() if getattr(v0, k) != v}
+    for k, cell in rows.items():
+        v = ENV_VERSIONS[ENV_ID_V1][k]
+        if isinstance(v, str):
+            assert cell == v, k
+        else:
+            assert f"{v:g}" in cell.replace(" N", "").replace(" Hz", "") or f"({v:g} m)" in cell, (k, cell)

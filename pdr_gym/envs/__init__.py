@@ -21,13 +21,12 @@ ENV_ID_V1 = "PDR-Track-v1"
 #: Each registered id and the defaults it sets over :class:`~pdr_gym.envs.config.EnvConfig`'s (SI units).
 ENV_VERSIONS: dict[str, dict[str, Any]] = {
     ENV_ID: {},
-    ENV_ID_V1: {
-        "residual_scale": 30.0,       # N per action unit: the inverse-dynamics feedforward needs up to ~13 N
-        "error_scale": 0.001,         # m: 1 mm costs 1 per step (v0: 5 mm)
-        "action_cost": 0.0,           # v0's 0.01 * mean(a^2) paid the agent to keep gravity compensation short
-        "action_rate_cost": 0.0,
-        "cost_shape": "quadratic",
-        "obs_previous_action": False,
+    ENV_ID_V1: {  # the arm v1a_log_500hz of configs/ablation/v1.yaml, the lowest validation IQM of the study
+        "residual_scale": 30.0,       # N per action unit: the inverse-dynamics feedforward needs up to ~13 N (v0: 10)
+        "action_cost": 0.0,           # v0: 0.01 mean(a^2); with 30 N it changed nothing measurable (arm v1a_ac)
+        "cost_shape": "log",          # log(1 + mean(e^2) / error_scale^2): pays for every halving of the error
+        "error_scale": 5e-5,          # m (0.05 mm; v0: 5 mm, quadratic)
+        "control_freq": 500.0,        # Hz (v0: 100): the agent acts every 2 plant steps
     },
 }
 

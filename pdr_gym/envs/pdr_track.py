@@ -189,13 +189,15 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
       outputs stay the same: ``cost_shape``, ``action_rate_cost``,
       ``obs_previous_action``, and servo-loop ranges in ``randomize``.
     * v1 (pdr-gym 0.2): the task chosen on validation by the ablation study of issue #14
-      (``configs/ablation/v1.yaml``, README): ``residual_scale = 30`` N (v0: 10 N, which
-      clips the inverse-dynamics feedforward the residual has to learn, up to about
-      13 N), ``action_cost = 0`` (v0: 0.01), and the tracking cost
-      ``log(1 + mean(e^2) / (0.05 mm)^2)`` (v0: ``mean(e^2) / (5 mm)^2``): it keeps
-      paying for the last tenths of a millimetre, where the quadratic cost has flattened
-      out, and never saturates ``max_step_cost`` at the baseline's errors. Spaces,
-      dynamics, trajectories and episode ends are v0's.
+      (``configs/ablation/v1.yaml``, README; :data:`pdr_gym.envs.ENV_VERSIONS`):
+      ``residual_scale = 30`` N (v0: 10 N, which clips the inverse-dynamics feedforward the
+      residual has to learn, up to about 13 N), ``action_cost = 0`` (v0: 0.01),
+      ``cost_shape = "log"`` with ``error_scale = 0.05 mm``, i.e. the tracking cost
+      ``log(1 + mean(e^2) / (0.05 mm)^2)`` (v0: ``mean(e^2) / (5 mm)^2``; it keeps paying for
+      every halving of the error, where the quadratic cost has flattened out, and never
+      saturates ``max_step_cost`` at the baseline's errors), and ``control_freq = 500`` Hz
+      (v0: 100 Hz; 2500 agent steps for a 5 s trajectory). Spaces, dynamics,
+      trajectories and episode ends are v0's.
     """
 
     #: ``render_fps`` is that of the default ``control_freq``; each instance has its own (one frame per agent step)
