@@ -35,4 +35,4 @@ PDR-Track-v0: &v0
 # PDR-Track-v1 (the ablation study's task): the same hyperparameters, a longer budget
 PDR-Track-v1:
   <<: *v0
-  n_timesteps: !!float 3e6   # the log cost keeps improving past 1M steps (ablation curves); ~6 min on a quiet core
+  n_timesteps: !!float 2e6   # the ablation arm reached 0.012 mm at 1M; ~4 min on a quiet core
