@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -84,6 +85,10 @@ def _main(argv: list[str] | None) -> int:
     return _run(build_parser().parse_args(argv))
 
 
+#: Options of an agent's training env that describe how it was trained, not the task it is evaluated on.
+TRAINING_ONLY = ("randomize", "pushes")
+
+
 def _run(args: argparse.Namespace) -> int:
     if args.n_trajectories < 1:
         raise PDRError(f"--n-trajectories must be >= 1, got {args.n_trajectories}")
@@ -98,6 +103,12 @@ def _run(args: argparse.Namespace) -> int:
     agents = []
     for m in args.model:
         policy, agent_kwargs = load_agent(m, args.algo, args.device)
+        # the training conditions (per-episode randomisation, pushes) are not the task: evaluated without them
+        # unless given here, as the baselines are
+        dropped = {k: agent_kwargs.pop(k) for k in TRAINING_ONLY if agent_kwargs.get(k) is not None}
+        if dropped:
+            print(f"pdr-eval: note: {m}: evaluated without its training conditions {sorted(dropped)} "
+                  "(give them with --env-kwargs to evaluate under them)", file=sys.stderr)
         kw = {**agent_kwargs, **env_kwargs}
         kw.pop("trajectory", None)
         kw.pop("trajectory_seeds", None)

@@ -3,6 +3,8 @@
     python benchmarks/run.py            # full (about a minute)
     python benchmarks/run.py --quick    # smaller loops
     python benchmarks/run.py --json out.json --plot ns_per_step.png
+    python benchmarks/run.py --all                  # and the busy-core and cold-start rows (#17)
+    python benchmarks/run.py --quick --no-core --contention --cold-start   # only those
 
 Rows:
 
@@ -16,6 +18,24 @@ Rows:
 * ``fuzzy``: the exact batched evaluator against scikit-fuzzy (``bench_fuzzy.py``).
 * ``dynamics``: one RK4 plant step per robot, the compiled block (one robot, and a
   full block of ``servo.BLOCK`` robots) against the numpy reference.
+* ``envpool`` (on unless ``--no-envpool``): the vector env against EnvPool's C++
+  ``Pendulum-v1`` at the same N (``--envpool-n``, default 4096), ``num_threads`` = the
+  threads numba gives the vector env, the two alternating in the same run; "skipped"
+  with the reason when envpool does not import (``pip install -e '.[bench]'``).
+* ``contention`` (``--contention``): the vector env at N = 4096 (``--contention-n``),
+  default settings, while ``--busy`` processes (default 1) spin ``while True: pass``,
+  against the same under the same load with ``NUMBA_NUM_THREADS=1``, each a fresh
+  process; the ratio "busy default / busy 1 thread" (the goal of #17: never below 1.0),
+  and the same pair without the extra load (unless ``--no-contention-idle``).
+* ``cold start`` (``--cold-start``): a fresh process's ``import pdr_gym``, ``gym.make``
+  (and ``gym.make_vec(num_envs=1024, vectorization_mode="vector_entry_point")``,
+  ``--cold-start-n``), ``reset`` and first step, with an empty numba cache
+  (``NUMBA_CACHE_DIR`` a new temporary directory) and warm (the same directory again):
+  seconds per phase, the numba functions compiled, the slowest imports (goal: <= 3 s cold).
+
+``--all`` turns on every optional part; ``--no-core`` leaves out the rows above the
+optional ones (single, vector, dynamics, fuzzy). The rows of the optional parts are in
+``benchmarks/bench_system.py``.
 
 Timings are the best of a few repeats (``time.perf_counter``). Report the machine.
 """
@@ -189,14 +209,22 @@ def bench_fuzzy(quick: bool) -> list[dict[str, Any]]:
 
 
 def machine() -> str:
-    return f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}"
+    try:
+        load = " (load average %.2f %.2f %.2f)" % os.getloadavg()
+    except OSError:  # not available
+        load = ""
+    return (f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+            f"Python {platform.python_version()}{load}")
 
 
-def format_table(single: dict[str, Any], vec: list[dict[str, Any]], dyn: list[dict[str, Any]], fz: list[dict[str, Any]]) -> str:
+def format_table(single: dict[str, Any] | None, vec: list[dict[str, Any]], dyn: list[dict[str, Any]],
+                 fz: list[dict[str, Any]], pool: list[dict[str, Any]] | None = None,
+                 busy: list[dict[str, Any]] | None = None) -> str:
     lines = ["| benchmark | steps/s | ns per env step | steady state with resets | reference | ratio | peak memory |",
              "|---|---|---|---|---|---|---|"]
-    lines.append(f"| {single['name']} | {single['steps_per_s']:,.0f} | {single['ns_per_env_step']:,.0f} | | "
-                 f"Pendulum-v1 {single['reference_steps_per_s']:,.0f}/s | {single['ratio']:.2f} | |")
+    if single is not None:
+        lines.append(f"| {single['name']} | {single['steps_per_s']:,.0f} | {single['ns_per_env_step']:,.0f} | | "
+                     f"Pendulum-v1 {single['reference_steps_per_s']:,.0f}/s | {single['ratio']:.2f} | |")
     for r in vec:
         mem = r["peak_memory_bytes"]
         ms = "" if not np.isfinite(mem) else f"{mem / 2**20:,.0f} MiB"
@@ -208,6 +236,47 @@ def format_table(single: dict[str, Any], vec: list[dict[str, Any]], dyn: list[di
     for r in fz:
         lines.append(f"| fuzzy evaluator N={r['n_batch']}x3 | | {r['fast_ns_per_error']:,.1f} per error | | "
                      f"scikit-fuzzy {r['skfuzzy_us_per_error']:,.0f} us | {r['ratio']:,.0f} | |")
+    for r in (pool or []) + (busy or []):
+        if "skipped" in r:
+            lines.append(f"| {r['name']} | {r['skipped']} | | | | | |")
+            continue
+        ref = f"{r['reference']} {r['reference_steps_per_s']:,.0f}/s" if "reference" in r else ""
+        ratio = f"{r['ratio']:.2f}" if "ratio" in r else ""
+        threads = f" ({r['numba_threads']} numba threads, {r['threading_layer']})" if "numba_threads" in r else ""
+        lines.append(f"| {r['name']}{threads} | {r['steps_per_s']:,.0f} | {r['ns_per_env_step']:,.0f} | | {ref} | "
+                     f"{ratio} | |")
+    return "\n".join(lines)
+
+
+def format_cold_start(rows: list[dict[str, Any]], threads: dict[str, Any] | None = None) -> str:
+    """The cold-start table, where the compile time went, the slowest imports; the thread settings."""
+    lines: list[str] = []
+    if threads is not None:
+        lines.append("threads: " + ", ".join(f"{k}={v}" for k, v in threads.items()))
+    if not rows:
+        return "\n".join(lines)
+    lines += ["", "| cold start | numba cache | wall s (goal 3) | import | make | reset | first step | "
+              "compilations | compile s |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        ph = r["phases_s"]
+        lines.append(f"| {r['what']} | {r['cache']} | {r['wall_s']:.2f} | {ph['import']:.2f} | {ph['make']:.2f} | "
+                     f"{ph['reset']:.2f} | {ph['first step']:.2f} | {r['n_compiled']} ({r['n_functions']} functions) | "
+                     f"{r['compile_s']:.2f} |")
+    for r in rows:
+        if r["cache"] != "empty" or not r["n_compiled"]:
+            continue
+        by = ", ".join(f"{k} {v:.2f} s" for k, v in r["compile_s_by_phase"].items())
+        lines.append(f"\ncompiled in the {r['mode']} cold start, by phase: {by}; outermost: "
+                     + ", ".join(f"{c['function'].removeprefix('pdr_gym.')} {c['inclusive_s']:.2f} s"
+                                 for c in r["outermost"]))
+        lines.append("  slowest (exclusive): " + ", ".join(
+            f"{c['function'].removeprefix('pdr_gym.')} {c['exclusive_s']:.2f} s" for c in r["slowest_exclusive"]))
+    prof = next((r["import_profile"] for r in rows if "import_profile" in r), None)
+    if prof is not None:
+        lines.append(f"\nimports of the start (python -X importtime, warm cache): {prof['total_s']:.2f} s; "
+                     "top level: " + ", ".join(f"{e['module']} {e['cumulative_s']:.2f}" for e in prof["top_level"]))
+        lines.append("  slowest self: " + ", ".join(f"{e['module']} {e['self_s']:.3f}" for e in prof["slowest_self"])
+                     + f"; pdr_gym's own modules {prof['pdr_gym_self_s']:.2f} s")
     return "\n".join(lines)
 
 
@@ -217,18 +286,66 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-memory", action="store_true", help="skip the per-N peak memory subprocesses")
     ap.add_argument("--json", default=None)
     ap.add_argument("--plot", default=None, help="PNG of ns per env step against N")
+    ap.add_argument("--no-core", action="store_true",
+                    help="leave out the single, vector, dynamics and fuzzy rows (only the optional parts asked for)")
+    ap.add_argument("--all", action="store_true", help="every optional part: --contention --cold-start (and envpool)")
+    ap.add_argument("--no-envpool", action="store_true", help="leave out the EnvPool Pendulum-v1 anchor rows")
+    ap.add_argument("--envpool-n", type=int, nargs="+", default=[4096], metavar="N",
+                    help="N of the EnvPool anchor rows (default 4096)")
+    ap.add_argument("--contention", action="store_true",
+                    help="the vector env with busy cores: default threads vs NUMBA_NUM_THREADS=1 (subprocesses)")
+    ap.add_argument("--contention-n", type=int, default=4096, help="N of the contention rows (default 4096)")
+    ap.add_argument("--busy", type=int, default=1, help="busy-loop processes of the contention rows (default 1)")
+    ap.add_argument("--no-contention-idle", action="store_true",
+                    help="leave out the contention rows' pair without the extra load")
+    ap.add_argument("--loop-time", type=float, default=None, metavar="S",
+                    help="seconds at most per timed loop of the envpool and contention rows (default 0.5 with "
+                         "--quick, else 2; a loaded machine can make a parallel step many times slower)")
+    ap.add_argument("--cold-start", action="store_true",
+                    help="fresh-process start with an empty and a warm numba cache (a cold one compiles: ~10-30 s)")
+    ap.add_argument("--cold-start-n", type=int, default=1024, help="N of the vector cold start (default 1024)")
     args = ap.parse_args(argv)
+    if str(HERE) not in sys.path:
+        sys.path.insert(0, str(HERE))
+    import bench_system
+
+    steps = 200_000 if args.quick else 2_000_000
     ns = [1, 16, 256, 1024, 4096, 16384, 65536]
-    single = bench_single(2000 if args.quick else 10000)
-    vec = bench_vector(ns, 200_000 if args.quick else 2_000_000, not args.no_memory)
-    dyn = bench_dynamics(2000 if args.quick else 10000)
-    fz = bench_fuzzy(args.quick)
+    single, vec, dyn, fz = None, [], [], []
+    if not args.no_core:
+        single = bench_single(2000 if args.quick else 10000)
+        vec = bench_vector(ns, steps, not args.no_memory)
+        dyn = bench_dynamics(2000 if args.quick else 10000)
+        fz = bench_fuzzy(args.quick)
+    loop_s = args.loop_time or (0.5 if args.quick else 2.0)
+    pool = [] if args.no_envpool else bench_system.bench_envpool(args.envpool_n, steps, repeats=3 if args.quick else 5,
+                                                                 max_s=loop_s)
+    busy: list[dict[str, Any]] = []
+    threads = None
+    if args.contention or args.all:
+        threads = bench_system.thread_settings()
+        busy = bench_system.bench_contention(args.contention_n, steps, repeats=1 if args.quick else 3, busy=args.busy,
+                                             idle=not args.no_contention_idle,
+                                             max_s=loop_s)
+    cold: list[dict[str, Any]] = []
+    if args.cold_start or args.all:
+        cold = bench_system.bench_cold_start(args.cold_start_n, warm_repeats=1 if args.quick else 3)
     print(f"machine: {machine()}")
-    print(format_table(single, vec, dyn, fz))
+    print(format_table(single, vec, dyn, fz, pool, busy))
+    if threads is not None or cold:
+        print(format_cold_start(cold, threads))
     if args.json:
-        Path(args.json).write_text(json.dumps({"machine": machine(), "single": single, "vector": vec,
-                                               "dynamics": dyn, "fuzzy": fz}, indent=2))
-    if args.plot:
+        out: dict[str, Any] = {"machine": machine()}
+        if not args.no_core:
+            out.update({"single": single, "vector": vec, "dynamics": dyn, "fuzzy": fz})
+        if not args.no_envpool:
+            out["envpool"] = pool
+        if threads is not None:
+            out.update({"threads": threads, "contention": busy})
+        if cold:
+            out["cold_start"] = cold
+        Path(args.json).write_text(json.dumps(out, indent=2))
+    if args.plot and vec:
         import matplotlib
 
         matplotlib.use("Agg")

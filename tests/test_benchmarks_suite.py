@@ -1,0 +1,86 @@
+"""benchmarks/run.py's optional rows (#17): EnvPool anchor, busy core, cold start, in their smallest form.
+
+Only the plumbing: the rows are there, with finite positive numbers or a skip reason. No speed goal is
+asserted (the machine running the tests may be loaded). The cold start runs with ``NUMBA_DISABLE_JIT=1``
+in its subprocesses so that nothing compiles (a real cold start compiles for 10-30 s).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+BENCH = Path(__file__).resolve().parent.parent / "benchmarks"
+
+
+@pytest.fixture(scope="module")
+def run_py() -> Any:
+    spec = importlib.util.spec_from_file_location("pdr_bench_run", BENCH / "run.py")
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _positive(x: Any) -> bool:
+    return isinstance(x, (int, float)) and math.isfinite(x) and x > 0
+
+
+def test_envpool_and_contention_rows(run_py: Any, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "bench.json"
+    assert run_py.main(["--quick", "--no-core", "--envpool-n", "128", "--contention", "--contention-n", "128",
+                        "--loop-time", "0.05", "--no-contention-idle", "--json", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert "single" not in data and "vector" not in data  # --no-core
+    (pool,) = data["envpool"]
+    assert pool["n"] == 128
+    if "skipped" in pool:
+        assert pool["skipped"].startswith("skipped (pip install -e '.[bench]')")
+    else:
+        assert all(_positive(pool[k]) for k in ("steps_per_s", "reference_steps_per_s", "ratio"))
+        assert "EnvPool" in pool["reference"] and "Pendulum-v1" in pool["reference"]
+    busy_default, busy_one = data["contention"]
+    assert busy_default["busy_processes"] == busy_one["busy_processes"] == 1
+    assert busy_one["numba_threads"] == 1 and busy_one["numba_num_threads_env"] == 1
+    assert busy_default["numba_num_threads_env"] is None
+    for r in (busy_default, busy_one):
+        assert _positive(r["steps_per_s"]) and _positive(r["ns_per_env_step"])
+    assert _positive(busy_default["ratio"])
+    assert busy_default["ratio"] == pytest.approx(busy_default["steps_per_s"] / busy_one["steps_per_s"])
+    assert data["threads"]["numba_get_num_threads"] >= 1
+    table = capsys.readouterr().out
+    assert "EnvPool anchor N=128" in table and "contention N=128" in table
+
+
+def test_envpool_skip_reason(run_py: Any, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.syspath_prepend(str(BENCH))
+    import bench_system
+
+    monkeypatch.setitem(sys.modules, "envpool", None)  # import envpool raises ImportError
+    (row,) = bench_system.bench_envpool([16], 100)
+    assert row["skipped"].startswith("skipped (pip install -e '.[bench]'): ") and "envpool" in row["skipped"]
+
+
+def test_cold_start_rows(run_py: Any, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                         capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.setenv("NUMBA_DISABLE_JIT", "1")  # the subprocesses' numba: nothing compiles
+    out = tmp_path / "cold.json"
+    assert run_py.main(["--quick", "--no-core", "--no-envpool", "--cold-start", "--cold-start-n", "8",
+                        "--json", str(out)]) == 0
+    rows = json.loads(out.read_text())["cold_start"]
+    assert [(r["mode"], r["cache"]) for r in rows] == [("single", "empty"), ("single", "warm"),
+                                                       ("vector", "empty"), ("vector", "warm")]
+    for r in rows:
+        assert _positive(r["wall_s"]) and r["goal_s"] == 3.0
+        assert set(r["phases_s"]) >= {"import", "make", "reset", "first step"}
+        assert all(math.isfinite(v) and v >= 0 for v in r["phases_s"].values())
+        assert r["n_compiled"] >= 0 and math.isfinite(r["compile_s"])
+    prof = rows[0]["import_profile"]
+    assert _positive(prof["total_s"]) and prof["top_level"] and prof["slowest_self"]
+    assert "cold start" in capsys.readouterr().out
