@@ -48,3 +48,24 @@ def test_model_for_another_observation_space_is_refused(tmp_path):
     PPO("MlpPolicy", gym.make("Pendulum-v1"), n_steps=64).save(tmp_path / "pendulum.zip")
     with pytest.raises(ConfigError, match="observation shape"):
         load_model(tmp_path / "pendulum.zip", algo="ppo")
+
+
+@pytest.mark.parametrize("name", available())
+def test_every_shipped_model_loads_and_drives_the_env_of_its_version(name):
+    """Each shipped model: a config naming its env version, spaces that fit that task, finite actions in [-1, 1]."""
+    import yaml
+
+    from pdr_gym.envs import ENV_VERSIONS
+    from pdr_gym.pretrained import PRETRAINED_DIR
+
+    conf = yaml.safe_load((PRETRAINED_DIR / name / "config.yml").read_text())
+    assert conf["env"] in ENV_VERSIONS
+    policy = load(name)
+    kw = {k: v for k, v in policy.env_kwargs.items() if k not in ("randomize", "pushes")}
+    env = gym.make(conf["env"], **kw)
+    obs, _ = env.reset(seed=0)
+    for _ in range(5):
+        a = policy(obs)
+        assert a.shape == (3,) and np.all(np.abs(a) <= 1) and np.all(np.isfinite(a))
+        obs, r, term, trunc, _ = env.step(a)
+        assert np.all(np.isfinite(obs)) and not term
