@@ -28,7 +28,7 @@ from pdr_gym.errors import ConfigError
 if TYPE_CHECKING:
     from stable_baselines3.common.base_class import BaseAlgorithm
 
-__all__ = ["ResidualPolicy", "load", "load_model", "PRETRAINED_DIR", "available", "companion_paths", "saved_algorithm"]
+__all__ = ["ResidualPolicy", "load", "load_model", "PRETRAINED_DIR", "DEFAULT_MODEL", "available", "companion_paths", "saved_algorithm"]
 
 #: Where the shipped models live (inside the installed package).
 PRETRAINED_DIR = Path(__file__).resolve().parent / "assets" / "pretrained"
@@ -164,8 +164,12 @@ def available() -> list[str]:
     return sorted(d.name for d in PRETRAINED_DIR.iterdir() if (d / "model.zip").is_file())
 
 
-def load(name: str = "ppo_residual", device: str = "cpu") -> ResidualPolicy:
-    """A shipped model by name (see :func:`available`)."""
+#: The model :func:`load` gives without a name: residual PPO on PDR-Track-v1 (README, "Residual agents").
+DEFAULT_MODEL = "ppo_residual_v1"
+
+
+def load(name: str = DEFAULT_MODEL, device: str = "cpu") -> ResidualPolicy:
+    """A shipped model by name (see :func:`available`; default :data:`DEFAULT_MODEL`)."""
     folder = PRETRAINED_DIR / name
     if not (folder / "model.zip").is_file():
         raise ConfigError(f"no pretrained model {name!r}; available: {available()}")

@@ -19,6 +19,18 @@ def test_shipped_model_beats_the_fuzzy_baseline_on_the_paper_trajectory(fuzzy_pa
     assert batch.rmse[0].mean() < 0.6 * fuzzy_paper_rmse.mean()  # measured: -69 %
 
 
+def test_default_model_is_v1_and_tracks_the_paper_trajectory_under_a_tenth_of_a_millimetre():
+    """Issue #14's bar for the shipped agent on the paper trajectory: <= 0.1 mm RMSE, no termination (measured 0.01 mm)."""
+    from pdr_gym.pretrained import DEFAULT_MODEL
+
+    assert DEFAULT_MODEL == "ppo_residual_v1" and DEFAULT_MODEL in available()
+    policy = load()
+    assert policy.env_kwargs["control_freq"] == 500.0 and policy.env_kwargs["cost_shape"] == "log"
+    batch = run_episodes({**policy.env_kwargs, "trajectory": "paper"}, policy, None, "v1", record=False)
+    assert not batch.termination[0]
+    assert np.all(batch.rmse[0] < 1e-4)
+
+
 def test_shipped_model_drives_the_gymnasium_env():
     policy = load()
     env = gym.make("PDR-Track-v0", **policy.env_kwargs)
