@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from pdr_gym.controllers import Controller
 from pdr_gym.kinematics import inverse_kinematics, is_reachable
 from pdr_gym.params import RobotParams
 
@@ -113,3 +114,21 @@ def postgres_url():
             subprocess.run([*as_user, str(bindir / "pg_ctl"), "-D", str(data), "-m", "immediate", "-w", "stop"],
                            capture_output=True, timeout=60)
         shutil.rmtree(folder, ignore_errors=True)
+
+
+class _UserController(Controller):
+    """A user's controller delegating to a built-in law: it has no compiled form, so it runs on the generic numpy path."""
+
+    name = "wrapped"
+
+    def __init__(self, inner: Controller) -> None:
+        self.inner = inner
+
+    def compute(self, d, d_dot, d_ref, d_ref_dot, d_ref_ddot):
+        return self.inner.compute(d, d_dot, d_ref, d_ref_dot, d_ref_ddot)
+
+
+@pytest.fixture
+def user_controller():
+    """``user_controller(inner)``: a user's :class:`Controller` running ``inner``'s law on the generic path."""
+    return _UserController

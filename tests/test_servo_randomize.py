@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import pdr_gym  # noqa: F401
-from pdr_gym.controllers import Controller, make_controller
+from pdr_gym.controllers import make_controller
 from pdr_gym.envs.config import EnvConfig
 from pdr_gym.envs.core import TrackingCore
 from pdr_gym.errors import ConfigError
@@ -20,14 +20,6 @@ RANGES = {"actuator_lag": [0.0, 0.01], "meas_delay": [0.0, 0.006], "command_dela
 KW = dict(trajectory="random", n_via_points=2, randomize=RANGES, pushes={"count": 2, "duration": 0.1})
 
 
-class Wrapped(Controller):
-    name = "wrapped"
-
-    def __init__(self, inner: Controller) -> None:
-        self.inner = inner
-
-    def compute(self, d, d_dot, d_ref, d_ref_dot, d_ref_ddot):
-        return self.inner.compute(d, d_dot, d_ref, d_ref_dot, d_ref_ddot)
 
 
 def test_draws_are_per_robot_per_episode_and_inside_their_ranges():
@@ -76,10 +68,10 @@ def test_randomised_vector_env_equals_single_envs():
     assert ends >= n  # every robot went through an episode end and a new draw
 
 
-def test_generic_path_equals_the_kernel_under_randomised_perturbations():
+def test_generic_path_equals_the_kernel_under_randomised_perturbations(user_controller):
     n = 3
     res = []
-    for baseline in ("fuzzy", Wrapped(make_controller("fuzzy"))):
+    for baseline in ("fuzzy", user_controller(make_controller("fuzzy"))):
         core = TrackingCore(n, EnvConfig(baseline=baseline, **KW))
         rngs = [np.random.default_rng(50 + i) for i in range(n)]
         core.reset_envs(np.arange(n), rngs, None)

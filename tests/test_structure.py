@@ -170,16 +170,6 @@ def test_a_subclass_or_a_user_controller_has_no_compiled_form():
 
 
 # ---------------------------------------------------------------------------------------------- the generic path
-class Wrapped(Controller):
-    """A user's controller delegating to a built-in law: it runs on the generic Python path."""
-
-    name = "wrapped"
-
-    def __init__(self, inner: Controller) -> None:
-        self.inner = inner
-
-    def compute(self, d, d_dot, d_ref, d_ref_dot, d_ref_ddot):
-        return self.inner.compute(d, d_dot, d_ref, d_ref_dot, d_ref_ddot)
 
 
 PERTURBATIONS = {
@@ -211,11 +201,11 @@ def _run(baseline, steps: int = 100, n: int = 3, **kw):
 
 @pytest.mark.parametrize("name", list(PERTURBATIONS))
 @pytest.mark.parametrize("law", ["fuzzy", "pd"])
-def test_generic_path_with_perturbations_equals_the_kernel(law, name):
+def test_generic_path_with_perturbations_equals_the_kernel(law, name, user_controller):
     kw = PERTURBATIONS[name]
     inner = make_controller(law)
     kernel, hk = _run(law, **kw)
-    generic, hg = _run(Wrapped(inner), **kw)
+    generic, hg = _run(user_controller(inner), **kw)
     assert kernel.compiled and not generic.compiled
     # same draws, same stages: states to 1e-9 m (rounding of the same equations in another order)
     np.testing.assert_allclose(hg[..., :3], hk[..., :3], rtol=0, atol=1e-9)
@@ -229,9 +219,9 @@ def test_generic_path_with_perturbations_equals_the_kernel(law, name):
     assert (np.max(np.abs(plain[..., :3] - hk[..., :3])) > 1e-7) != (law == "fuzzy" and name == "meas_noise_velocity")
 
 
-def test_generic_flag_runs_a_built_in_law_on_the_reference_path():
+def test_generic_flag_runs_a_built_in_law_on_the_reference_path(user_controller):
     a = TrackingCore(2, EnvConfig(trajectory="random", n_via_points=1, actuator_lag=0.003), generic=True)
-    b = TrackingCore(2, EnvConfig(baseline=Wrapped(FuzzyController()), trajectory="random", n_via_points=1,
+    b = TrackingCore(2, EnvConfig(baseline=user_controller(FuzzyController()), trajectory="random", n_via_points=1,
                                   actuator_lag=0.003))
     assert not a.compiled and not b.compiled
     for core in (a, b):

@@ -8,23 +8,13 @@ import numpy as np
 import pytest
 
 import pdr_gym  # noqa: F401  (registers the envs)
-from pdr_gym.controllers import Controller, make_controller
+from pdr_gym.controllers import make_controller
 from pdr_gym.envs import ENV_ID, ENV_ID_V1, ENV_VERSIONS, resolve_env_kwargs
 from pdr_gym.envs.config import EnvConfig
 from pdr_gym.envs.core import OBS_DIM, TrackingCore, obs_names
 from pdr_gym.errors import ConfigError
 
 
-class Wrapped(Controller):
-    """A user's controller (the generic numpy path) delegating to a built-in law."""
-
-    name = "wrapped"
-
-    def __init__(self, inner: Controller) -> None:
-        self.inner = inner
-
-    def compute(self, d, d_dot, d_ref, d_ref_dot, d_ref_ddot):
-        return self.inner.compute(d, d_dot, d_ref, d_ref_dot, d_ref_ddot)
 
 
 TASKS = {
@@ -52,10 +42,10 @@ def _run(baseline, steps: int = 80, n: int = 3, **kw):
 
 
 @pytest.mark.parametrize("name", list(TASKS))
-def test_kernel_equals_the_numpy_reference_path(name):
+def test_kernel_equals_the_numpy_reference_path(name, user_controller):
     kw = TASKS[name]
     kernel, rk, ok, _ = _run("fuzzy", **kw)
-    generic, rg, og, _ = _run(Wrapped(make_controller("fuzzy")), **kw)
+    generic, rg, og, _ = _run(user_controller(make_controller("fuzzy")), **kw)
     assert kernel.compiled and not generic.compiled
     np.testing.assert_allclose(rg, rk, rtol=1e-7, atol=1e-9)
     np.testing.assert_allclose(og, ok, rtol=1e-6, atol=1e-6)
