@@ -86,7 +86,7 @@ def _main(argv: list[str] | None) -> int:
 
 
 #: Options of an agent's training env that describe how it was trained, not the task it is evaluated on.
-TRAINING_ONLY = ("randomize", "pushes")
+TRAINING_ONLY = ("randomize", "pushes", "randomize_mode")
 
 
 def _run(args: argparse.Namespace) -> int:

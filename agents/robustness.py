@@ -132,13 +132,20 @@ def baseline_entries(names: Sequence[str], env: Mapping[str, Any]) -> list[Entry
     return entries
 
 
-def model_entry(path: str, env: Mapping[str, Any], algo: str | None) -> Entry:
-    """A trained agent: its training env options without the suite and perturbation keys."""
+def model_entry(path: str, env: Mapping[str, Any], algo: str | None, observes: str = "measured") -> Entry:
+    """A trained agent: its training env options without the suite and perturbation keys.
+
+    ``observes="measured"`` (the default) has the agent observe what the servo measures (``obs_measured``): a
+    perturbation of the measurement (noise, delay) reaches the agent as it reaches the baseline in the loop;
+    ``"true"``: the agent's training setting (the true state unless it trained with ``obs_measured``).
+    """
     if not Path(path).is_file():
         raise ConfigError(f"--model {path!r}: file not found")
     policy, agent_env = load_agent(path, algo)
     dropped = {k: agent_env.pop(k) for k in list(agent_env) if k in SUITE_KEYS or k in PERTURBATION_KEYS}
     dropped = {k: v for k, v in dropped.items() if v is not None and v != EnvConfig.__dataclass_fields__[k].default}
+    if observes == "measured":
+        agent_env["obs_measured"] = True
     p = Path(path)
     if dropped:
         print(f"{PROG}: note: {p}: evaluating at the benchmark's nominal conditions, not the training "
@@ -234,6 +241,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--threshold", type=float, default=None, help="success threshold on max |error| (m; default: the config's, 0.005)")
     add_seed(p, "noise / push seed", default=None, default_text="the config's, 1234 as pdr-eval")
     add_output(p, "results/robustness", "leaderboard, figures and cache")
+    p.add_argument("--agent-observes", default="measured", choices=["measured", "true"],
+                   help="what a trained agent observes: the servo's measurement, as the baseline in the loop does "
+                        "(default), or the true state (its training setting, if it trained without obs_measured)")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     add_no_progress(p)
     p.add_argument("--fresh", action="store_true", help="ignore and overwrite the cache of the output dir")
@@ -272,7 +282,7 @@ def _run(args: argparse.Namespace) -> int:
         raise PDRError(f"--seed must be >= 0, got {seed}")
     names = list(BASELINES) if args.controllers is None else args.controllers
     entries = baseline_entries(names, conf["env"])
-    entries += [model_entry(m, conf["env"], args.algo) for m in args.model]
+    entries += [model_entry(m, conf["env"], args.algo, args.agent_observes) for m in args.model]
     if not entries:
         raise PDRError("nothing to test: name --controllers and/or --model")
     seen = Counter(e.name for e in entries)

@@ -53,7 +53,7 @@ SCALABLE = ("m_c", "m_L", "m_MP", "viscous_friction", "g")
 SUITE_KEYS = ("trajectory", "trajectory_seeds", "n_via_points", "segment_time")
 PERTURBATION_KEYS = ("params", "model_params", "randomize", "obs_noise_position", "obs_noise_velocity",
                      "meas_noise_position", "meas_noise_velocity", "meas_filter_cutoff", "meas_delay",
-                     "command_delay", "actuator_noise", "actuator_lag", "pushes")
+                     "command_delay", "actuator_noise", "actuator_lag", "pushes", "randomize_mode")
 #: Not allowed in the config's ``env``: per-controller, per-suite or swept options.
 ENV_FORBIDDEN = ("baseline", "baseline_kwargs", "trajectory", "trajectory_seeds", *PERTURBATION_KEYS)
 

@@ -93,7 +93,7 @@ from pdr_gym.servo_layout import (  # noqa: F401  (the layout tables, column con
     Z_TERM, Z_TRUNC, Z_MDELAY, Z_ADELAY, Z_HEAD, Z_SEG, Z_IDX, r_layout, R_VIA, _R_KNOTS_0, _R_KNOTS_PER_POINT,
     _R_WIDTH_0, _R_WIDTH_PER_POINT, _FZW, _FZSW, FUZZY_GAINS, PD_GAINS, N_GAINS, TASK, COST_SHAPES, C_LAYOUT, NC,
     C_CTRL, C_DT, C_NSUB, C_MINEL, C_RSCALE, C_OWNRES, C_HM, C_HC, C_PERTURB, C_ERR, C_ACTC, C_MAXC, C_PEN, C_CLIP,
-    C_POS, C_VEL, C_ACC, C_FORCE, C_METHOD, C_NINT, C_RATEC, C_SHAPE, C_GAINS, C_FZ, C_TASK, C_FZGAIN, C_FZLO,
+    C_POS, C_VEL, C_ACC, C_FORCE, C_METHOD, C_NINT, C_RATEC, C_SHAPE, C_PREVOBS, C_GAINS, C_FZ, C_TASK, C_FZGAIN, C_FZLO,
     C_FZHI, C_FZSAMPLED, C_FZM, C_KP, C_KD, C_COMP, C_FZS, BLOCK, SERIAL_MAX, pack_params, pack_controller,
     fuzzy_table, fuzzy_sample_table, pack_task, pack_constants, W_LAYOUT, W_D, W_V, W_T, W_U, W_F, W_E, W_M, W_SF,
     W_Q, W_ALIVE, W_ST, W_R, W_RV, W_RA, W_Y, W_YV, W_B, W_BOK, W_QC, W_SD, W_SV, W_KA, W_KS, W_ND, W_NV, W_OK,

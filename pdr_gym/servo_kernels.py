@@ -17,7 +17,7 @@ import math
 from pdr_gym.servo_layout import (
     _B, _DMAX, _DMIN, _FC, _FMAX, _FZSW, _FZW, _M_TO_CM, _VEPS, BLOCK, CMD_W, CTRL_FUZZY, CTRL_NONE, CTRL_PD, C_ACC,
     C_ACTC, C_CLIP, C_COMP, C_CTRL, C_DT, C_ERR, C_FORCE, C_FZ, C_FZGAIN, C_FZHI, C_FZLO, C_FZM, C_FZS, C_FZSAMPLED,
-    C_HC, C_HM, C_KD, C_KP, C_MAXC, C_METHOD, C_MINEL, C_NINT, C_NSUB, C_PEN, C_PERTURB, C_POS, C_RATEC, C_SHAPE,
+    C_HC, C_HM, C_KD, C_KP, C_MAXC, C_METHOD, C_MINEL, C_NINT, C_NSUB, C_PEN, C_PERTURB, C_POS, C_PREVOBS, C_RATEC, C_SHAPE,
     C_VEL, MEAS_W, METHOD_EULER, NX, N_PARAMS, STATUS_DIVERGED, STATUS_JOINT_LIMIT, STATUS_OK, STATUS_SINGULAR,
     W_ALIVE, W_B, W_BOK, W_D, W_E, W_EL, W_F, W_FR, W_IA, W_IV, W_M, W_MP, W_ND, W_NV, W_OK, W_P, W_Q, W_QC, W_R,
     W_RA, W_RV, W_SF, W_ST, W_T, W_U, W_V, W_Y, W_YV, X_ACT, X_APPL, X_BASE, X_D, X_DUR, X_ERR, X_FALPHA, X_FILT,
@@ -386,7 +386,7 @@ def _finish(W, n, lo_, X, Z, R, C, obs, vo, ko, ctrl):
     es, clip = C[C_ERR], C[C_CLIP]
     ps, vs, acs, fs = C[C_POS], C[C_VEL], C[C_ACC], C[C_FORCE]
     shape, ratec = int(C[C_SHAPE]), C[C_RATEC]
-    prev_obs = obs.shape[1] > 22  # the observation carries the previous action (obs_previous_action)
+    prev_obs = C[C_PREVOBS] != 0.0  # the observation carries the previous action (obs_previous_action)
     for j in range(n):
         i = Z[lo_ + j, Z_IDX]
         x = X[i]

@@ -147,6 +147,8 @@ def x_layout(meas_ring: int, cmd_ring: int) -> Layout:
         ("sq_err", (3,)), ("max_err", (3,)), ("sq_force", (3,)),
         ("push", (3,)), ("action", (3,)), ("reward", ()), ("duration", ()),  # platform push (N), action taken, reward, trajectory duration (s)
         ("prev_action", (3,)),  # the action of the step before (for the action-rate cost; 0 after a reset)
+        # written in Python around the kernel: the observed error's integral (m s) and the actions' slow mean
+        ("err_int", (3,)), ("act_mean", (3,)),
         # servo-loop perturbations: noise std of the measured position (m), velocity (m/s) and of the actuator
         # force (N); first-order actuator lag (s); measurement low-pass coefficient (0 = off); the lag's and the
         # filter's states
@@ -195,7 +197,8 @@ N_GAINS = max(FUZZY_GAINS.width, PD_GAINS.width)
 #: The task's constants (:func:`pack_task`), in this order.
 TASK = Layout((("error_scale", ()), ("action_cost", ()), ("max_step_cost", ()), ("termination_penalty", ()),
                ("obs_clip", ()), ("pos_scale", ()), ("vel_scale", ()), ("acc_scale", ()), ("force_scale", ()),
-               ("method", ()), ("n_int", ()), ("action_rate_cost", ()), ("cost_shape", ())))
+               ("method", ()), ("n_int", ()), ("action_rate_cost", ()), ("cost_shape", ()),
+               ("prev_obs", ())))
 #: Shapes of the per-step tracking cost, of ``m = mean(e^2) / error_scale^2`` (:func:`pack_task`).
 COST_SHAPES = {"quadratic": 0, "log": 1, "huber": 2}
 #: The shared constants ``C`` of a batch (:func:`pack_constants`); the sampled centroid's table (3 joints x M
@@ -206,7 +209,7 @@ C_LAYOUT = Layout((("ctrl", ()), ("dt", ()), ("n_sub", ()), ("min_elevation", ()
 NC = C_LAYOUT.width
 (C_CTRL, C_DT, C_NSUB, C_MINEL, C_RSCALE, C_OWNRES, C_HM, C_HC, C_PERTURB,
  C_ERR, C_ACTC, C_MAXC, C_PEN, C_CLIP, C_POS, C_VEL, C_ACC, C_FORCE, C_METHOD, C_NINT, C_RATEC, C_SHAPE,
- C_GAINS, C_FZ) = C_LAYOUT.start(*C_LAYOUT.names)
+ C_PREVOBS, C_GAINS, C_FZ) = C_LAYOUT.start(*C_LAYOUT.names)
 C_TASK = C_LAYOUT.span(TASK.names[0], TASK.names[-1])
 C_FZGAIN, C_FZLO, C_FZHI, C_FZSAMPLED, C_FZM = (C_GAINS + o for o in FUZZY_GAINS.start(*FUZZY_GAINS.names))
 C_KP, C_KD, C_COMP = (C_GAINS + o for o in PD_GAINS.start(*PD_GAINS.names))
@@ -271,13 +274,14 @@ def fuzzy_sample_table(sample_x: NDArray[np.float64], sample_mu: NDArray[np.floa
 def pack_task(error_scale: float, action_cost: float, max_step_cost: float, termination_penalty: float, obs_clip: float,
               pos_scale: float, vel_scale: float, acc_scale: float, force_scale: float,
               integrator: str = "rk4", integrator_substeps: int = 1, action_rate_cost: float = 0.0,
-              cost_shape: str = "quadratic") -> NDArray[np.float64]:
-    """The task's constants (:data:`TASK`): reward and observation scales (SI), the integrator, the cost's form."""
+              cost_shape: str = "quadratic", obs_previous_action: bool = False) -> NDArray[np.float64]:
+    """The task's constants (:data:`TASK`): reward and observation scales (SI), the integrator, the cost's form,
+    whether the observation carries the previous action (at columns 22-24)."""
     return TASK.pack(error_scale=error_scale, action_cost=action_cost, max_step_cost=max_step_cost,
                      termination_penalty=termination_penalty, obs_clip=obs_clip, pos_scale=pos_scale, vel_scale=vel_scale,
                      acc_scale=acc_scale, force_scale=force_scale, method=float(METHODS[integrator]),
                      n_int=float(integrator_substeps), action_rate_cost=action_rate_cost,
-                     cost_shape=float(COST_SHAPES[cost_shape]))
+                     cost_shape=float(COST_SHAPES[cost_shape]), prev_obs=float(obs_previous_action))
 
 
 def pack_constants(controller: object | None, task: NDArray[np.float64], dt: float, n_sub: int, min_elevation: float,
@@ -361,6 +365,8 @@ class LayoutFields:
     reward: NDArray[np.float64]
     duration: NDArray[np.float64]
     prev_action: NDArray[np.float64]
+    err_int: NDArray[np.float64]
+    act_mean: NDArray[np.float64]
     sigma_pos: NDArray[np.float64]
     sigma_vel: NDArray[np.float64]
     sigma_act: NDArray[np.float64]

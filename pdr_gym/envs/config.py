@@ -16,7 +16,7 @@ from pdr_gym.controllers import CONTROLLER_NAMES, Controller
 from pdr_gym.errors import ConfigError
 from pdr_gym.params import RobotParams
 
-__all__ = ["EnvConfig", "BASELINES", "RANDOMIZABLE", "SERVO_RANDOMIZABLE", "COST_SHAPES"]
+__all__ = ["EnvConfig", "BASELINES", "RANDOMIZABLE", "SERVO_RANDOMIZABLE", "COST_SHAPES", "RANDOMIZE_MODES"]
 
 #: Names accepted by ``baseline=`` (besides ``None`` and a :class:`Controller` instance): the controller registry's.
 BASELINES = CONTROLLER_NAMES
@@ -30,6 +30,10 @@ SERVO_RANDOMIZABLE = {"actuator_lag": "s", "meas_delay": "s", "command_delay": "
 #: Shapes of the per-step tracking cost ``f(m)``, ``m = mean(e^2) / error_scale^2``: ``m``, ``log(1 + m)``,
 #: ``sqrt(1 + m) - 1`` (pseudo-Huber).
 COST_SHAPES = ("quadratic", "log", "huber")
+#: How ``randomize=`` draws per episode: ``"all"`` of its entries at once, or ``"one"`` of them, chosen uniformly
+#: among the entries and a nominal episode (the others take their configured values), as the robustness sweeps vary
+#: one factor at a time.
+RANDOMIZE_MODES = ("all", "one")
 
 
 @dataclass(frozen=True)
@@ -72,6 +76,12 @@ class EnvConfig:
     action_rate_cost: float = 0.0
     cost_shape: str = "quadratic"
     obs_previous_action: bool = False
+    obs_measured: bool = False
+    obs_error_integral: bool = False
+    obs_reference_preview: int = 0
+    action_mean_cost: float = 0.0
+    action_mean_tau: float = 0.1
+    randomize_mode: str = "all"
 
     def __post_init__(self) -> None:
         # a numpy scalar (np.int64(5), np.float32(1000), in pushes or randomize too) is the Python number it holds
@@ -130,10 +140,25 @@ class EnvConfig:
         if not isinstance(self.obs_previous_action, (bool, np.bool_)):
             raise ConfigError(f"obs_previous_action must be true or false, got {self.obs_previous_action!r}")
         object.__setattr__(self, "obs_previous_action", bool(self.obs_previous_action))
+        for name in ("obs_measured", "obs_error_integral"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ConfigError(f"{name} must be true or false, got {getattr(self, name)!r}")
+            object.__setattr__(self, name, bool(getattr(self, name)))
+        k = self.obs_reference_preview
+        if isinstance(k, bool) or not isinstance(k, int) or not 0 <= k <= 50:
+            raise ConfigError(f"obs_reference_preview must be an integer number of agent steps in [0, 50], got {k!r}")
+        self._nonneg("action_mean_cost")
+        self._positive("action_mean_tau", "s")
+        if self.randomize_mode not in RANDOMIZE_MODES:
+            raise ConfigError(f"randomize_mode must be one of {RANDOMIZE_MODES}, got {self.randomize_mode!r}")
         self._positive("max_step_cost", "")
         self._nonneg("termination_penalty")
         self._nonneg("obs_noise_position")
         self._nonneg("obs_noise_velocity")
+        if self.obs_measured and (self.obs_noise_position > 0 or self.obs_noise_velocity > 0):
+            raise ConfigError("obs_measured=True observes the servo's measurement, which carries meas_noise_position / "
+                              "meas_noise_velocity; obs_noise_position / obs_noise_velocity (a separate sensor of the "
+                              f"agent's) must be 0 with it, got {self.obs_noise_position!r} / {self.obs_noise_velocity!r}")
         if isinstance(self.action_delay, bool) or not isinstance(self.action_delay, int) or not 0 <= self.action_delay <= 100:
             raise ConfigError(f"action_delay must be an integer number of agent steps in [0, 100], got {self.action_delay!r}")
         if isinstance(self.min_elevation, bool) or not (isinstance(self.min_elevation, (int, float))
@@ -260,6 +285,17 @@ class EnvConfig:
     def loop_noise(self) -> bool:
         """Whether the servo loop draws noise (measurement or actuator)."""
         return any(self._most(k) > 0 for k in ("meas_noise_position", "meas_noise_velocity", "actuator_noise"))
+
+    @property
+    def meas_noise_possible(self) -> bool:
+        """Whether the servo's measurement can carry noise (fixed or randomised)."""
+        return any(self._most(k) > 0 for k in ("meas_noise_position", "meas_noise_velocity"))
+
+    @property
+    def python_obs(self) -> bool:
+        """Whether the observation is (re)written in Python after the kernel's step (noise, measured, extra blocks)."""
+        return bool(self.obs_noise_position > 0 or self.obs_noise_velocity > 0 or self.obs_measured
+                    or self.obs_error_integral or self.obs_reference_preview)
 
     @property
     def loop_perturbed(self) -> bool:

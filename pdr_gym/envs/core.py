@@ -73,9 +73,21 @@ OBS_DIM = len(OBS_NAMES)
 PREV_ACTION_NAMES: tuple[str, ...] = tuple(f"prev_action{i}" for i in (1, 2, 3))
 
 
+#: ``obs_error_integral``: the integral of the observed tracking error since the reset (m s), divided by
+#: ``error_scale`` x ERR_INT_TIME.
+ERR_INT_NAMES: tuple[str, ...] = tuple(f"error_int{i}" for i in (1, 2, 3))
+ERR_INT_TIME = 1.0  # s
+
+
+def preview_names(k: int) -> tuple[str, ...]:
+    """``obs_reference_preview=k``: the reference accelerations k agent steps ahead (m/s^2, scaled by 3 m/s^2)."""
+    return tuple(f"d_ref_ddot{i}_ahead{j}" for j in range(1, k + 1) for i in (1, 2, 3))
+
+
 def obs_names(config: EnvConfig) -> tuple[str, ...]:
-    """The observation's entries under ``config``: :data:`OBS_NAMES`, then the optional blocks."""
-    return OBS_NAMES + (PREV_ACTION_NAMES if config.obs_previous_action else ())
+    """The observation's entries under ``config``: :data:`OBS_NAMES`, then the optional blocks in this order."""
+    return (OBS_NAMES + (PREV_ACTION_NAMES if config.obs_previous_action else ())
+            + (ERR_INT_NAMES if config.obs_error_integral else ()) + preview_names(config.obs_reference_preview))
 
 
 #: Observations are clipped to +-OBS_CLIP (only reached far outside normal operation,
@@ -178,7 +190,8 @@ class TrackingCore(servo.LayoutFields):
         hm, hc = config.meas_ring, config.command_ring
         task = S.pack_task(config.error_scale, config.action_cost, config.max_step_cost, config.termination_penalty,
                            OBS_CLIP, POS_SCALE, VEL_SCALE, ACC_SCALE, FORCE_SCALE, config.integrator,
-                           config.integrator_substeps, config.action_rate_cost, config.cost_shape)
+                           config.integrator_substeps, config.action_rate_cost, config.cost_shape,
+                           config.obs_previous_action)
         # the kernel runs the baseline if it describes its compiled form (the built-in controllers, None);
         # a user's Controller runs on the generic Python path
         self.compiled = not generic and (self.baseline is None or self.baseline.kernel_form() is not None)
@@ -226,13 +239,18 @@ class TrackingCore(servo.LayoutFields):
         self._work = np.empty(servo.NW * servo.BLOCK)  # the serial kernel's scratch
         self._loop_noise = config.loop_noise
         self._obs_noise = config.obs_noise_position > 0 or config.obs_noise_velocity > 0
+        # the observation is written in Python after the kernel: noise of its own, the servo's measurement, extra blocks
+        self._python_obs = config.python_obs
+        # the observation draws 6 normals per robot and step: its own noise, or the measurement's (obs_measured)
+        self._obs_draws = self._obs_noise or (config.obs_measured and config.meas_noise_possible)
         self._delay = config.action_delay > 0
         # per-robot noise draws of one agent step: the servo loop's (n_sub x 9), then the observation's (6)
-        self._noise_width = (9 * config.n_sub if self._loop_noise else 0, 6 if self._obs_noise else 0)
+        self._noise_width = (9 * config.n_sub if self._loop_noise else 0, 6 if self._obs_draws else 0)
         self._noise_buf = np.zeros((n, sum(self._noise_width)))
-        # nothing to do in Python around the kernel: no action delay, pushes, noise or custom controller
-        self._kernel_only = (self.compiled and not self._delay and not self._loop_noise and not self._obs_noise
-                             and not self.n_pushes)
+        # nothing to do in Python around the kernel: no action delay, pushes, noise, custom controller,
+        # observation written in Python or slow-mean action cost
+        self._kernel_only = (self.compiled and not self._delay and not self._loop_noise and not self._python_obs
+                             and not self.n_pushes and not config.action_mean_cost)
         self._paper: ViaPointTrajectory | None = None
         self._seed_cursor = 0
         self._fallback_rng = np.random.default_rng(0)
@@ -366,20 +384,40 @@ class TrackingCore(servo.LayoutFields):
             seed = training_seed(rng)
         return _seeded_trajectory(int(seed), cfg.n_via_points, params, cfg.segment_time)
 
-    def _sample_params(self, rng: np.random.Generator) -> RobotParams:
+    def _draw_choice(self, rng: np.random.Generator) -> str | None:
+        """``randomize_mode="one"``: the entry of ``randomize`` this episode varies ("" for a nominal episode), else None."""
+        keys = tuple(self.cfg.randomize or ())
+        if self.cfg.randomize_mode != "one" or not keys:
+            return None
+        k = int(rng.integers(len(keys) + 1))
+        return keys[k] if k < len(keys) else ""
+
+    def _sample_params(self, rng: np.random.Generator, choice: str | None = None) -> RobotParams:
         cfg = self.cfg
-        fractions = {k: f for k, f in (cfg.randomize or {}).items() if k not in SERVO_RANDOMIZABLE}
+        fractions = {k: f for k, f in (cfg.randomize or {}).items()
+                     if k not in SERVO_RANDOMIZABLE and (choice is None or k == choice)}
         if not fractions:
             return cast(RobotParams, cfg.params)
         changes = {k: getattr(cfg.params, k) * (1.0 + rng.uniform(-f, f)) for k, f in fractions.items()}
         return cast(RobotParams, cfg.params).replace(**changes)
 
-    def _draw_servo(self, i: int, rng: np.random.Generator) -> None:
-        """Robot ``i``'s servo-loop perturbations for this episode, uniform in their ``randomize`` ranges (SI)."""
+    def _draw_servo(self, i: int, rng: np.random.Generator, choice: str | None = None) -> None:
+        """Robot ``i``'s servo-loop perturbations for this episode, uniform in their ``randomize`` ranges (SI).
+
+        With ``choice`` (``randomize_mode="one"``) only that one is drawn; the others take their configured values.
+        """
         s = self.state
-        fs = self.cfg.sim_freq
+        cfg = self.cfg
+        fs = cfg.sim_freq
+        if choice is not None:
+            s.lag[i] = cfg.actuator_lag
+            s.meas_delay[i] = cfg.meas_delay_steps
+            s.cmd_delay[i] = cfg.command_delay_steps
+            s.sigma_pos[i] = cfg.meas_noise_position
+            s.sigma_vel[i] = cfg.meas_noise_velocity
+            s.sigma_act[i] = cfg.actuator_noise
         for key, (lo, hi) in self._servo_ranges.items():
-            if key == "push_force":
+            if key == "push_force" or (choice is not None and key != choice):
                 continue
             v = rng.uniform(lo, hi)
             if key == "actuator_lag":
@@ -415,7 +453,8 @@ class TrackingCore(servo.LayoutFields):
         s = self.state
         for i in idx:
             rng = rngs[i]
-            params = self._sample_params(rng)
+            choice = self._draw_choice(rng)
+            params = self._sample_params(rng, choice)
             # planned on the configured robot, before randomisation (only geometry and travel matter)
             traj = given if given is not None else self._trajectory(rng, cast(RobotParams, cfg.params), options)
             vp, kt = traj.via_points, traj.knot_times
@@ -438,10 +477,11 @@ class TrackingCore(servo.LayoutFields):
                 self.push_sched[i, :, 1] = starts + self.push_duration
                 force = self.push_force
                 if "push_force" in self._servo_ranges:  # drawn after the directions: other draws keep their order
-                    force = rng.uniform(*self._servo_ranges["push_force"])
+                    force = (rng.uniform(*self._servo_ranges["push_force"]) if choice in (None, "push_force")
+                             else 0.0)  # "one": an episode that varies something else has no push
                 self.push_sched[i, :, 2:] = force * direction
             if self._servo_ranges:
-                self._draw_servo(i, rng)
+                self._draw_servo(i, rng, choice)
         # what every reset robot starts from, for all of them at once
         idx = np.asarray(idx, dtype=np.int64)
         s.v[idx] = 0.0
@@ -450,6 +490,8 @@ class TrackingCore(servo.LayoutFields):
         s.q_act[idx] = 0.0
         s.action[idx] = 0.0  # the residual starts at zero: the first step's "previous action"
         s.prev_action[idx] = 0.0
+        s.err_int[idx] = 0.0
+        s.act_mean[idx] = 0.0
         d0 = s.d[idx]
         s.filter_state[idx, :3] = d0  # the filter and the measurement ring start at the true state, at rest
         s.filter_state[idx, 3:] = 0.0
@@ -532,7 +574,7 @@ class TrackingCore(servo.LayoutFields):
             on = (s.t[:, None] >= ps[:, :, 0]) & (s.t[:, None] < ps[:, :, 1])
             s.push[:] = np.einsum("np,npk->nk", on.astype(np.float64), ps[:, :, 2:])
         noise, obs_nz = self._no_noise, None
-        if self._loop_noise or self._obs_noise:
+        if self._loop_noise or self._obs_draws:
             if not np.isfinite(a).all():  # before any draw: a refused action changes nothing
                 self._check_finite(a, stepping)
             noise, obs_nz = self._draw_noise(np.flatnonzero(stepping), rngs, noise_rng)
@@ -551,10 +593,23 @@ class TrackingCore(servo.LayoutFields):
             self._step_generic(idx, noise)
             s.steps[idx] += 1
             self._reward_generic(idx, ac)
-            if not self._obs_noise:
+            if not self._python_obs:
                 self._write_obs(idx)
-        if self._obs_noise:
-            self._write_obs(np.flatnonzero(stepping), nz=obs_nz)
+        if self.cfg.action_mean_cost:
+            self._slow_mean_cost(np.flatnonzero(stepping))
+        if self._python_obs:
+            self._write_obs(np.flatnonzero(stepping), nz=obs_nz, stepped=True)
+
+    def _slow_mean_cost(self, idx: NDArray[np.integer]) -> None:
+        """``action_mean_cost``: charge the action's deviation from the slow mean of the actions before it.
+
+        The mean is exponential with time constant ``action_mean_tau`` (s) at the agent's rate, 0 after a reset.
+        """
+        cfg = self.cfg
+        s = self.state
+        a, m = s.action[idx], s.act_mean[idx]
+        s.reward[idx] -= cfg.action_mean_cost * np.mean((a - m) ** 2, axis=1)
+        s.act_mean[idx] = m + (1.0 - np.exp(-1.0 / (cfg.control_freq * cfg.action_mean_tau))) * (a - m)
 
     def step(
         self,
@@ -733,35 +788,86 @@ class TrackingCore(servo.LayoutFields):
 
     # ------------------------------------------------------------------ observation
     def _write_obs(self, idx: NDArray[np.integer], rngs: Sequence[np.random.Generator] | None = None,
-                   noise_rng: np.random.Generator | None = None, nz: Array | None = None) -> None:
-        """Observations of robots ``idx`` (the numpy form of the kernel's); observation noise ``nz`` (len(idx), 6), or drawn here."""
+                   noise_rng: np.random.Generator | None = None, nz: Array | None = None, stepped: bool = False) -> None:
+        """Observations of robots ``idx`` (the numpy form of the kernel's, and the blocks only Python writes).
+
+        ``nz`` (len(idx), 6) are the observation's normal draws (its own noise, or the measurement's with
+        ``obs_measured``), or drawn here; ``stepped``: after an agent step (the error integral advances).
+        """
         cfg = self.cfg
         s = self.state
         idx = np.asarray(idx, dtype=np.int64)
         r, rv, ra = self.reference(idx)
         d = s.d[idx]
         v = s.v[idx]
-        if cfg.obs_noise_position > 0 or cfg.obs_noise_velocity > 0:
-            if nz is None:
-                if noise_rng is not None or rngs is None:
-                    nz = (noise_rng if noise_rng is not None else self._fallback_rng).standard_normal((len(idx), 6))
-                else:
-                    nz = np.stack([rngs[i].standard_normal(6) for i in idx]) if len(idx) else np.zeros((0, 6))
+        if self._obs_draws and nz is None:
+            if noise_rng is not None or rngs is None:
+                nz = (noise_rng if noise_rng is not None else self._fallback_rng).standard_normal((len(idx), 6))
+            else:
+                nz = np.stack([rngs[i].standard_normal(6) for i in idx]) if len(idx) else np.zeros((0, 6))
+        base = s.base_force[idx]
+        if cfg.obs_measured:
+            d, v = self._measured(idx, d, v, nz)
+            base = self._baseline_on(d, v, r, rv, ra)
+        elif self._obs_noise:
+            assert nz is not None
             d = d + cfg.obs_noise_position * nz[:, :3]
             v = v + cfg.obs_noise_velocity * nz[:, 3:]
         s.err_now[idx] = r - s.d[idx]
+        e = r - d
         o = self.obs
         o[idx, 0:3] = d / POS_SCALE
         o[idx, 3:6] = v / VEL_SCALE
         o[idx, 6:9] = r / POS_SCALE
         o[idx, 9:12] = rv / VEL_SCALE
         o[idx, 12:15] = ra / ACC_SCALE
-        o[idx, 15:18] = (r - d) / cfg.error_scale
-        o[idx, 18:21] = s.base_force[idx] / FORCE_SCALE
+        o[idx, 15:18] = e / cfg.error_scale
+        o[idx, 18:21] = base / FORCE_SCALE
         o[idx, 21] = np.clip(s.t[idx] / s.duration[idx], 0.0, 1.0)
+        col = OBS_DIM
         if cfg.obs_previous_action:
-            o[idx, 22:25] = s.action[idx]
+            o[idx, col:col + 3] = s.action[idx]
+            col += 3
+        if cfg.obs_error_integral:
+            if stepped:
+                s.err_int[idx] += e / cfg.control_freq
+            o[idx, col:col + 3] = s.err_int[idx] / (cfg.error_scale * ERR_INT_TIME)
+            col += 3
+        for k in range(1, cfg.obs_reference_preview + 1):
+            _, _, ak = quintic_reference(s.t[idx] + k / cfg.control_freq, s.knots, s.via, s.nseg[idx], rows=idx)
+            o[idx, col:col + 3] = ak / ACC_SCALE
+            col += 3
         o[idx] = np.clip(o[idx], -OBS_CLIP, OBS_CLIP)
+
+    def _measured(self, idx: NDArray[np.integer], d: Array, v: Array, nz: Array | None) -> tuple[Array, Array]:
+        """``obs_measured``: the servo's measurement of robots ``idx`` at their current state (m, m/s).
+
+        What the controller's next measurement reads (:meth:`_measure_generic`, the kernel's ``_measure_blk``),
+        without advancing the filter or the ring: with a measurement delay, the sample the ring hands out next;
+        without, the filtered state plus the measurement noise, with draws ``nz`` of its own.
+        """
+        s = self.state
+        y = np.concatenate([d, v], axis=1)
+        if nz is not None:
+            y[:, :3] += s.sigma_pos[idx, None] * nz[:, :3]
+            y[:, 3:] += s.sigma_vel[idx, None] * nz[:, 3:]
+        alpha = s.filter_alpha[idx]
+        on = alpha > 0.0
+        if on.any():
+            f = s.filter_state[idx[on]]
+            y[on] = f + alpha[on, None] * (y[on] - f)
+        md = s.meas_delay[idx]
+        on = md > 0
+        if on.any():
+            a, ring = idx[on], s.hist_meas
+            y[on] = ring[a, (s.ring_head[a] + 1 - md[on]) % ring.shape[1]]
+        return y[:, :3], y[:, 3:]
+
+    def _baseline_on(self, y: Array, yv: Array, r: Array, rv: Array, ra: Array) -> Array:
+        """The baseline's force (N) on a measured state ``y``, ``yv`` against the reference."""
+        if self.baseline is None:
+            return np.zeros_like(y)
+        return np.asarray(self.baseline(y, yv, r, rv, ra), dtype=np.float64).reshape(y.shape)
 
     def info_arrays(self, idx: NDArray[np.integer] | slice = slice(None)) -> dict[str, Any]:
         """The per-robot info entries (copies: later steps do not change them)."""

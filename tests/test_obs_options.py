@@ -1,0 +1,179 @@
+"""The agent's view of the servo (``obs_measured``), the extra observation blocks (error integral, reference
+preview), the slow-mean action cost and ``randomize_mode="one"`` (issues #14, #15): each against a hand
+computation from the true state, the kernel against the numpy path, a vector env against single envs."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import pdr_gym  # noqa: F401
+from pdr_gym.controllers import make_controller
+from pdr_gym.envs.config import EnvConfig
+from pdr_gym.envs.core import ACC_SCALE, ERR_INT_TIME, OBS_DIM, POS_SCALE, VEL_SCALE, TrackingCore, obs_names
+from pdr_gym.errors import ConfigError
+
+BASE = dict(trajectory="random", n_via_points=2, control_freq=250.0, residual_scale=30.0)
+
+
+def _core(n: int = 3, baseline="fuzzy", seed: int = 100, **kw) -> tuple[TrackingCore, list[np.random.Generator]]:
+    core = TrackingCore(n, EnvConfig(baseline=baseline, **{**BASE, **kw}))
+    rngs = [np.random.default_rng(seed + i) for i in range(n)]
+    core.reset_envs(np.arange(n), rngs, None)
+    return core, rngs
+
+
+def _roll(core: TrackingCore, rngs, steps: int, seed: int = 7):
+    n = core.n
+    acts = np.random.default_rng(seed).uniform(-1, 1, (steps, n, 3)) * 0.3
+    obs, rew, d, v = [core.obs.copy()], [], [core.d.copy()], [core.v.copy()]
+    for a in acts:
+        r, _, _ = core.step(a, np.ones(n, bool), rngs)
+        obs.append(core.obs.copy())
+        rew.append(r.copy())
+        d.append(core.d.copy())
+        v.append(core.v.copy())
+    return np.array(obs), np.array(rew), np.array(d), np.array(v), acts
+
+
+def test_measured_observation_without_perturbations_is_the_true_state():
+    a = _roll(*_core(), 60)
+    b = _roll(*_core(obs_measured=True), 60)
+    np.testing.assert_array_equal(b[0], a[0])
+    np.testing.assert_array_equal(b[1], a[1])
+
+
+def test_measured_observation_under_delay_is_the_state_one_delay_earlier():
+    # 4 ms of measurement delay at 250 Hz (4 plant steps an agent step): the agent sees the state of the step before
+    core, rngs = _core(obs_measured=True, meas_delay=0.004)
+    obs, _, d, v, _ = _roll(core, rngs, 40)
+    np.testing.assert_allclose(obs[1:, :, 0:3], (d[:-1] / POS_SCALE).astype(np.float32), rtol=0, atol=1e-7)
+    np.testing.assert_allclose(obs[1:, :, 3:6], (v[:-1] / VEL_SCALE).astype(np.float32), rtol=0, atol=1e-7)
+    assert np.abs(d[1:] - d[:-1]).max() > 1e-4  # the robots moved: the test can tell the two apart
+    # the default observes the true state, delay or not
+    core, rngs = _core(meas_delay=0.004)
+    obs, _, d, _, _ = _roll(core, rngs, 40)
+    np.testing.assert_allclose(obs[:, :, 0:3], (d / POS_SCALE).astype(np.float32), rtol=0, atol=1e-7)
+
+
+def test_measured_observation_error_and_baseline_are_on_the_measurement():
+    core, rngs = _core(obs_measured=True, meas_delay=0.008, obs_previous_action=True)
+    _roll(core, rngs, 30)
+    o = core.obs.astype(np.float64)
+    y, yv = o[:, 0:3] * POS_SCALE, o[:, 3:6] * VEL_SCALE
+    r, rv, ra = core.reference()
+    np.testing.assert_allclose(o[:, 15:18] * core.cfg.error_scale, r - y, atol=1e-5 * core.cfg.error_scale * 20)
+    fz = make_controller("fuzzy")
+    np.testing.assert_allclose(o[:, 18:21] * 50.0, fz(y, yv, r, rv, ra), rtol=1e-5, atol=1e-3)
+    assert np.abs(o[:, 18:21] * 50.0 - core.base_force).max() > 1e-3  # not the baseline on the true state
+
+
+@pytest.mark.parametrize("kw", [
+    dict(meas_filter_cutoff=40.0, meas_noise_position=2e-4, meas_noise_velocity=5e-3),
+    dict(meas_delay=0.003, meas_noise_position=2e-4, actuator_lag=0.004),
+    dict(randomize={"meas_delay": [0.0, 0.01], "meas_noise_position": [0.0, 3e-4], "meas_noise_velocity": [0.0, 0.01]}),
+])
+def test_measured_observation_kernel_equals_numpy_path(kw, user_controller):
+    runs = [_roll(*_core(baseline=b, obs_measured=True, obs_error_integral=True, obs_reference_preview=2, **kw), 50)
+            for b in ("fuzzy", user_controller(make_controller("fuzzy")))]
+    np.testing.assert_allclose(runs[1][0], runs[0][0], rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(runs[1][1], runs[0][1], rtol=1e-7, atol=1e-9)
+
+
+def test_measured_observation_noise_has_the_measurement_std():
+    sigma = 3e-4
+    core, rngs = _core(n=64, obs_measured=True, meas_noise_position=sigma)
+    obs, _, d, _, _ = _roll(core, rngs, 30)
+    dev = obs[1:, :, 0:3].astype(np.float64) * POS_SCALE - d[1:]
+    assert abs(dev.std() / sigma - 1.0) < 0.05 and abs(dev.mean()) < 0.05 * sigma
+
+
+def test_vector_env_equals_single_envs_with_the_new_options():
+    kw = dict(BASE, obs_measured=True, obs_error_integral=True, obs_reference_preview=3, action_mean_cost=0.2,
+              randomize_mode="one", pushes={"count": 2, "duration": 0.1},
+              randomize={"meas_delay": [0.0, 0.01], "meas_noise_position": [0.0, 2e-4], "actuator_lag": [0.0, 0.01],
+                         "push_force": [0.0, 10.0], "m_MP": 0.3})
+    n = 4
+    vec = gym.make_vec("PDR-Track-v1", num_envs=n, vectorization_mode="vector_entry_point", **kw)
+    singles = [gym.make("PDR-Track-v1", **kw) for _ in range(n)]
+    ov, _ = vec.reset(seed=5)
+    np.testing.assert_array_equal(ov, np.stack([e.reset(seed=5 + i)[0] for i, e in enumerate(singles)]))
+    assert ov.shape[1] == OBS_DIM + 3 + 9
+    acts = np.random.default_rng(0).uniform(-1, 1, (520, n, 3)).astype(np.float32)  # past an episode end (500)
+    pending = [False] * n
+    for a in acts:
+        ov, rv, tv, uv, _ = vec.step(a)
+        for i, e in enumerate(singles):
+            if pending[i]:
+                o, _ = e.reset()
+                r, t, u, pending[i] = 0.0, False, False, False
+            else:
+                o, r, t, u, _ = e.step(a[i])
+                pending[i] = t or u
+            np.testing.assert_array_equal(ov[i], o)
+            assert (rv[i], tv[i], uv[i]) == (r, t, u)
+
+
+def test_error_integral_is_the_sum_of_observed_errors():
+    core, rngs = _core(obs_error_integral=True)
+    obs, _, _, _, _ = _roll(core, rngs, 40)
+    es = core.cfg.error_scale
+    e = obs[1:, :, 15:18].astype(np.float64) * es  # the observed error after each step
+    integral = np.cumsum(e, axis=0) / core.cfg.control_freq
+    np.testing.assert_allclose(obs[1:, :, OBS_DIM:OBS_DIM + 3] * es * ERR_INT_TIME, integral, rtol=1e-4, atol=1e-9)
+    np.testing.assert_array_equal(obs[0, :, OBS_DIM:OBS_DIM + 3], 0.0)
+    assert obs_names(core.cfg)[OBS_DIM:] == ("error_int1", "error_int2", "error_int3")
+
+
+def test_reference_preview_is_the_acceleration_k_steps_ahead():
+    k = 3
+    core, rngs = _core(obs_reference_preview=k, obs_previous_action=True)
+    obs, _, _, _, _ = _roll(core, rngs, 40)
+    c = OBS_DIM + 3
+    for j in range(1, k + 1):
+        ahead = obs[:-j, :, c + 3 * (j - 1):c + 3 * j]
+        np.testing.assert_allclose(ahead, obs[j:, :, 12:15], rtol=1e-6, atol=1e-6)
+    assert np.abs(obs[:, :, 12:15]).max() * ACC_SCALE > 0.1  # the reference accelerates: not all zeros
+
+
+def test_slow_mean_action_cost_is_the_documented_formula():
+    c, tau = 0.3, 0.02
+    _, r0, _, _, acts = _roll(*_core(), 30)
+    _, r1, _, _, _ = _roll(*_core(action_mean_cost=c, action_mean_tau=tau), 30)
+    beta = 1.0 - np.exp(-1.0 / (250.0 * tau))
+    m = np.zeros_like(acts[0])
+    for k, a in enumerate(acts):
+        np.testing.assert_allclose(r0[k] - r1[k], c * np.mean((a - m) ** 2, axis=1), rtol=1e-9, atol=1e-12)
+        m = m + beta * (a - m)
+
+
+def test_randomize_one_varies_one_entry_an_episode():
+    rand = {"actuator_lag": [0.01, 0.02], "meas_delay": [0.004, 0.01], "actuator_noise": [1.0, 2.0], "m_MP": 0.4}
+    n = 400
+    core = TrackingCore(n, EnvConfig(**BASE, randomize=rand, randomize_mode="one"))
+    core.reset_envs(np.arange(n), [np.random.default_rng(i) for i in range(n)], None)
+    s = core.state
+    mp = np.array([p.m_MP for p in core.plant_params]) != EnvConfig().params.m_MP  # type: ignore[union-attr]
+    varied = np.stack([s.lag > 0, s.meas_delay > 0, s.sigma_act > 0, mp], axis=1)
+    assert varied.sum(axis=1).max() == 1  # never two at once
+    counts = np.bincount(np.where(varied.any(axis=1), varied.argmax(axis=1), 4), minlength=5)
+    assert counts.min() > 50  # each entry and the nominal episode about a fifth of the time
+    # "all" varies every entry in every episode
+    core = TrackingCore(8, EnvConfig(**BASE, randomize=rand))
+    core.reset_envs(np.arange(8), [np.random.default_rng(i) for i in range(8)], None)
+    assert (core.state.lag > 0).all() and (core.state.sigma_act > 0).all()
+
+
+@pytest.mark.parametrize("kw, match", [
+    (dict(obs_measured=True, obs_noise_position=1e-4), "obs_noise_position / obs_noise_velocity .* must be 0"),
+    (dict(obs_measured=1), "obs_measured must be true or false"),
+    (dict(obs_reference_preview=-1), r"obs_reference_preview must be an integer .* \[0, 50\], got -1"),
+    (dict(obs_reference_preview=2.5), "obs_reference_preview"),
+    (dict(action_mean_tau=0.0), "action_mean_tau must be a finite number > 0 s, got 0.0"),
+    (dict(action_mean_cost=-1.0), "action_mean_cost must be a finite number >= 0"),
+    (dict(randomize_mode="some"), r"randomize_mode must be one of \('all', 'one'\), got 'some'"),
+])
+def test_bad_options_are_named(kw, match):
+    with pytest.raises(ConfigError, match=match):
+        EnvConfig(**kw)
