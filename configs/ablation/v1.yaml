@@ -81,3 +81,17 @@ arms:
     factor: agent rate (log cost)
     change: "v1a_log at 500 Hz"
     env_kwargs: {residual_scale: 30, action_cost: 0.0, error_scale: 0.00005, cost_shape: log, control_freq: 500}
+  # third round: the factors round one left out (the observation's error integral and reference preview, the
+  # action cost on the deviation from a slow mean), one at a time from v1a as in round one
+  v1a_mean:
+    factor: action cost
+    change: "v1a + 0.1 mean((a - slow mean)^2), tau 0.1 s"
+    env_kwargs: {residual_scale: 30, action_cost: 0.0, error_scale: 0.001, action_mean_cost: 0.1, action_mean_tau: 0.1}
+  v1a_int:
+    factor: observation
+    change: "v1a + the error integral in the observation"
+    env_kwargs: {residual_scale: 30, action_cost: 0.0, error_scale: 0.001, obs_error_integral: true}
+  v1a_preview:
+    factor: observation
+    change: "v1a + the reference accelerations 1-3 steps ahead"
+    env_kwargs: {residual_scale: 30, action_cost: 0.0, error_scale: 0.001, obs_reference_preview: 3}
