@@ -89,6 +89,21 @@ def test_measured_observation_noise_has_the_measurement_std():
     assert abs(dev.std() / sigma - 1.0) < 0.05 and abs(dev.mean()) < 0.05 * sigma
 
 
+def test_measured_observation_leaves_the_servo_loops_noise_as_it_was():
+    """The agent's sample draws from a generator of its own: under noise, a zero-action rollout (the baseline alone)
+    is the same plant trajectory with and without obs_measured, so controllers compare under equal noise."""
+    kw = dict(meas_noise_position=3e-4, meas_noise_velocity=0.01, actuator_noise=2.0)
+    runs = []
+    for measured in (False, True):
+        core, rngs = _core(obs_measured=measured, **kw)
+        for _ in range(40):
+            core.step(np.zeros((core.n, 3)), np.ones(core.n, bool), rngs)
+        runs.append((core.d.copy(), core.v.copy(), core.obs.copy()))
+    np.testing.assert_array_equal(runs[1][0], runs[0][0])
+    np.testing.assert_array_equal(runs[1][1], runs[0][1])
+    assert not np.array_equal(runs[1][2], runs[0][2])  # the observations differ: one is measured
+
+
 def test_vector_env_equals_single_envs_with_the_new_options():
     kw = dict(BASE, obs_measured=True, obs_error_integral=True, obs_reference_preview=3, action_mean_cost=0.2,
               randomize_mode="one", pushes={"count": 2, "duration": 0.1},

@@ -159,10 +159,15 @@ def test_a_zero_residual_agent_scores_exactly_as_its_baseline(tmp_path, capsys):
     assert "randomize" in capsys.readouterr().err  # says what it dropped
     report = json.loads((out / "leaderboard.json").read_text())
     agent = report["controllers"]["PDR-Track-v0_1/best_model"]
-    assert agent["env"] == {"baseline": "pd", "n_via_points": 2}
+    # the agent observes what the servo measures (a measurement delay delays its view too)
+    assert agent["env"] == {"baseline": "pd", "n_via_points": 2, "obs_measured": True}
     assert agent["scores"] == report["controllers"]["pd"]["scores"]
     assert agent["categories"] == report["controllers"]["pd"]["categories"]
     assert "PDR-Track-v0_1/best_model" in (out / "leaderboard.md").read_text()
+    # --agent-observes true: its training setting (here the true state)
+    entry = rb.model_entry(str(run_dir / "best_model.zip"), {}, None, observes="true")
+    assert "obs_measured" not in entry.env
+    assert rb.model_entry(str(run_dir / "best_model.zip"), {}, None).env["obs_measured"] is True
 
 
 # --------------------------------------------------------------------------- resume

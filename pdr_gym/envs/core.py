@@ -241,11 +241,13 @@ class TrackingCore(servo.LayoutFields):
         self._obs_noise = config.obs_noise_position > 0 or config.obs_noise_velocity > 0
         # the observation is written in Python after the kernel: noise of its own, the servo's measurement, extra blocks
         self._python_obs = config.python_obs
-        # the observation draws 6 normals per robot and step: its own noise, or the measurement's (obs_measured)
-        self._obs_draws = self._obs_noise or (config.obs_measured and config.meas_noise_possible)
+        # obs_measured with measurement noise: the agent's sample draws 6 normals per robot and step from a generator
+        # of its own, spawned from the robot's at each reset (the servo loop's draws stay those of obs_measured=False)
+        self._measured_draws = config.obs_measured and config.meas_noise_possible
+        self._meas_rngs: list[np.random.Generator | None] = [None] * n
         self._delay = config.action_delay > 0
         # per-robot noise draws of one agent step: the servo loop's (n_sub x 9), then the observation's (6)
-        self._noise_width = (9 * config.n_sub if self._loop_noise else 0, 6 if self._obs_draws else 0)
+        self._noise_width = (9 * config.n_sub if self._loop_noise else 0, 6 if self._obs_noise else 0)
         self._noise_buf = np.zeros((n, sum(self._noise_width)))
         # nothing to do in Python around the kernel: no action delay, pushes, noise, custom controller,
         # observation written in Python or slow-mean action cost
@@ -482,6 +484,8 @@ class TrackingCore(servo.LayoutFields):
                 self.push_sched[i, :, 2:] = force * direction
             if self._servo_ranges:
                 self._draw_servo(i, rng, choice)
+            if self._measured_draws:
+                self._meas_rngs[i] = rng.spawn(1)[0]  # consumes nothing of rng's stream
         # what every reset robot starts from, for all of them at once
         idx = np.asarray(idx, dtype=np.int64)
         s.v[idx] = 0.0
@@ -574,7 +578,7 @@ class TrackingCore(servo.LayoutFields):
             on = (s.t[:, None] >= ps[:, :, 0]) & (s.t[:, None] < ps[:, :, 1])
             s.push[:] = np.einsum("np,npk->nk", on.astype(np.float64), ps[:, :, 2:])
         noise, obs_nz = self._no_noise, None
-        if self._loop_noise or self._obs_draws:
+        if self._loop_noise or self._obs_noise:
             if not np.isfinite(a).all():  # before any draw: a refused action changes nothing
                 self._check_finite(a, stepping)
             noise, obs_nz = self._draw_noise(np.flatnonzero(stepping), rngs, noise_rng)
@@ -791,8 +795,8 @@ class TrackingCore(servo.LayoutFields):
                    noise_rng: np.random.Generator | None = None, nz: Array | None = None, stepped: bool = False) -> None:
         """Observations of robots ``idx`` (the numpy form of the kernel's, and the blocks only Python writes).
 
-        ``nz`` (len(idx), 6) are the observation's normal draws (its own noise, or the measurement's with
-        ``obs_measured``), or drawn here; ``stepped``: after an agent step (the error integral advances).
+        ``nz`` (len(idx), 6) are the observation noise's normal draws, or drawn here; ``stepped``: after an agent
+        step (the error integral advances).
         """
         cfg = self.cfg
         s = self.state
@@ -800,14 +804,18 @@ class TrackingCore(servo.LayoutFields):
         r, rv, ra = self.reference(idx)
         d = s.d[idx]
         v = s.v[idx]
-        if self._obs_draws and nz is None:
+        if self._obs_noise and nz is None:
             if noise_rng is not None or rngs is None:
                 nz = (noise_rng if noise_rng is not None else self._fallback_rng).standard_normal((len(idx), 6))
             else:
                 nz = np.stack([rngs[i].standard_normal(6) for i in idx]) if len(idx) else np.zeros((0, 6))
         base = s.base_force[idx]
         if cfg.obs_measured:
-            d, v = self._measured(idx, d, v, nz)
+            mz = None
+            if self._measured_draws:
+                mz = np.stack([cast(np.random.Generator, self._meas_rngs[i]).standard_normal(6) for i in idx]) \
+                    if len(idx) else np.zeros((0, 6))
+            d, v = self._measured(idx, d, v, mz)
             base = self._baseline_on(d, v, r, rv, ra)
         elif self._obs_noise:
             assert nz is not None
@@ -844,7 +852,7 @@ class TrackingCore(servo.LayoutFields):
 
         What the controller's next measurement reads (:meth:`_measure_generic`, the kernel's ``_measure_blk``),
         without advancing the filter or the ring: with a measurement delay, the sample the ring hands out next;
-        without, the filtered state plus the measurement noise, with draws ``nz`` of its own.
+        without, the filtered state plus the measurement noise (normal draws ``nz``, (len(idx), 6)).
         """
         s = self.state
         y = np.concatenate([d, v], axis=1)

@@ -60,7 +60,7 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
 
     ## Observation Space
 
-    ``Box(-20, 20, (22,), float32)`` (25 with ``obs_previous_action``), each block scaled to order 1
+    ``Box(-20, 20, (22,), float32)`` (25 with ``obs_previous_action``, more with the blocks below), each block scaled to order 1
     (clipped to +-20):
 
     | index | observation                         | scale (divided by) |
@@ -74,10 +74,17 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     | 18-20 | baseline force command now (N)      | 50 N               |
     | 21    | phase t / duration                  | 1                  |
     | 22-24 | previous action (``obs_previous_action``; 0 after a reset) | 1 |
+    | next 3 | error integral (``obs_error_integral``; m s)            | ``error_scale`` x 1 s |
+    | next 3k | reference accelerations 1..k agent steps ahead (``obs_reference_preview=k``) | 3 m/s^2 |
 
-    Positions and velocities carry ``obs_noise_position`` / ``obs_noise_velocity``
-    Gaussian noise (m, m/s) when set (the agent's measurement; the servo loop's
-    baseline sees the true state).
+    The optional blocks follow in this order, each only when its option is on.
+    Positions and velocities are the true state by default, with ``obs_noise_position`` /
+    ``obs_noise_velocity`` Gaussian noise (m, m/s) when set (a sensor of the agent's own).
+    With ``obs_measured=True`` they are what the servo measures at the step's end, as the
+    baseline in the loop sees it: the sample its delay line hands out next (``meas_delay``),
+    or, without delay, the low-pass-filtered state plus ``meas_noise_*`` noise (a draw of its
+    own); the error block is ``d_ref`` minus that, the baseline-force block the baseline on it.
+    Without servo perturbations both are the true state.
 
     ## Rewards
 
@@ -85,7 +92,7 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     step, ``a`` the action and ``a'`` the action of the step before::
 
         r = -min(f(mean(e^2) / error_scale^2), max_step_cost) - action_cost * mean(a^2)
-            - action_rate_cost * mean((a - a')^2)
+            - action_rate_cost * mean((a - a')^2) - action_mean_cost * mean((a - a_bar)^2)
 
     with ``f(m) = m`` (``cost_shape="quadratic"``), ``log(1 + m)`` (``"log"``) or
     ``sqrt(1 + m) - 1`` (``"huber"``). v0: quadratic, ``error_scale = 5 mm``,
@@ -159,6 +166,12 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     | ``cost_shape``          | str                                | ``"quadratic"`` | the tracking cost ``f``: ``"quadratic"``, ``"log"`` or ``"huber"`` |
     | ``action_rate_cost``    | float                              | 0.0           | weight of ``mean((a - a')^2)`` |
     | ``obs_previous_action`` | bool                               | False         | append the previous action to the observation |
+    | ``obs_measured``        | bool                               | False         | the agent observes the servo's measurement (delay, filter, noise of ``meas_*``) instead of the true state; the error and baseline-force blocks follow it |
+    | ``obs_error_integral``  | bool                               | False         | append the observed error's integral since the reset (m s, rectangle rule at the agent's rate), divided by ``error_scale`` x 1 s |
+    | ``obs_reference_preview`` | int (agent steps)                | 0             | append the reference accelerations 1..k agent steps ahead (m/s^2, divided by 3 m/s^2) |
+    | ``action_mean_cost``    | float                              | 0.0           | weight of ``mean((a - a_bar)^2)``, ``a_bar`` the exponential mean of the actions before (0 after a reset) |
+    | ``action_mean_tau``     | float (s)                          | 0.1           | time constant of ``a_bar`` |
+    | ``randomize_mode``      | str                                | ``"all"``     | ``"all"``: every ``randomize`` entry drawn each episode; ``"one"``: one entry, or none, chosen uniformly per episode and robot (the others at their configured values; no push unless ``push_force`` is the one) |
     | ``render_mode``         | str or None                        | None          | ``"rgb_array"`` or ``"human"`` |
 
     Numbers may be Python or numpy scalars. A wrong name, type or value raises
