@@ -92,7 +92,7 @@ from pdr_gym.agents.robustness_plots import plot_category
 from pdr_gym.agents.robustness_scores import point_metrics, score_entry  # noqa: F401  (rb.point_metrics)
 from pdr_gym.config import configs_dir
 from pdr_gym.envs.config import BASELINES, EnvConfig
-from pdr_gym.envs.core import test_seeds
+from pdr_gym.envs.core import test_seeds, validation_seeds
 from pdr_gym.errors import ConfigError, PDRError
 
 __all__ = ["main", "build_parser", "load_config", "build_sweeps", "run_point", "ResultCache", "Sweep", "CATEGORIES"]
@@ -238,6 +238,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--conf", default=str(DEFAULT_CONF), help="sweep definitions (default: configs/robustness/default.yaml)")
     p.add_argument("--n-trajectories", type=int, default=None, help="test random trajectories (default: the config's, 20)")
     p.add_argument("--trajectory", default="both", choices=["paper", "random", "both"], help="trajectory suite(s)")
+    p.add_argument("--split", default="test", choices=["test", "validation"],
+                   help="trajectories: the held-out test set, for reporting (default), or the validation set, for "
+                        "choosing between agents (random trajectories only: the paper trajectory is reported, "
+                        "never chosen on)")
     p.add_argument("--threshold", type=float, default=None, help="success threshold on max |error| (m; default: the config's, 0.005)")
     add_seed(p, "noise / push seed", default=None, default_text="the config's, 1234 as pdr-eval")
     add_output(p, "results/robustness", "leaderboard, figures and cache")
@@ -289,10 +293,13 @@ def _run(args: argparse.Namespace) -> int:
     if any(v > 1 for v in seen.values()):
         raise PDRError(f"controller names must be unique, got {[n for n, v in seen.items() if v > 1]}")
     suites: dict[str, list[int] | None] = {}
-    if args.trajectory in ("paper", "both"):
-        suites["paper"] = None
-    if args.trajectory in ("random", "both"):
-        suites["random"] = test_seeds(n_traj)
+    if args.split == "validation":
+        suites["validation"] = validation_seeds(n_traj)
+    else:
+        if args.trajectory in ("paper", "both"):
+            suites["paper"] = None
+        if args.trajectory in ("random", "both"):
+            suites["random"] = test_seeds(n_traj)
 
     # every grid point of every controller, validated before anything runs
     points = [("nominal", None, {})] + [(f"{sw.category}/{sw.name}/{j}", sw, ov)

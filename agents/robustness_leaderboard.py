@@ -44,7 +44,7 @@ def suite_description(suites: Mapping[str, Sequence[int] | None]) -> str:
         if seeds is None:
             parts.append("the paper trajectory (Table 1)")
         else:
-            parts.append(f"{len(seeds)} test random trajectories (seeds {seeds[0]}..{seeds[-1]})")
+            parts.append(f"{len(seeds)} {s if s == 'validation' else 'test'} random trajectories (seeds {seeds[0]}..{seeds[-1]})")
     return " and ".join(parts)
 
 

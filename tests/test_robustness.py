@@ -284,3 +284,15 @@ def test_bad_input_is_a_clear_error(case, word, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "pdr-robustness: error:" in err and word in err, err
     assert not (tmp_path / "out" / "leaderboard.json").exists()
+
+
+def test_validation_split_runs_the_validation_trajectories_only(tmp_path):
+    """--split validation: for choosing between agents; never the test set, never the paper trajectory."""
+    from pdr_gym.envs.core import test_seeds, validation_seeds
+
+    out = tmp_path / "val"
+    assert rb.main(FAST + ["--controllers", "fuzzy", "--split", "validation", "--n-trajectories", "2", "--no-plots",
+                           "-o", str(out)]) == 0
+    report = json.loads((out / "leaderboard.json").read_text())
+    assert report["suites"] == {"validation": validation_seeds(2)}
+    assert not set(validation_seeds(2)) & set(test_seeds(50))
