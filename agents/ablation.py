@@ -388,3 +388,7 @@ def _main(argv: list[str] | None) -> int:
         print(f"pdr-ablate: failed: {f}", file=sys.stderr)
     return 1 if failures else 0
 
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -76,6 +76,8 @@ gains, tables and model parameters; this module imports no controller class.
 from __future__ import annotations
 
 import math
+import os
+import time
 
 import numba as nb
 import numpy as np
@@ -122,6 +124,8 @@ __all__ = [
     "r_layout",
     "servo_steps",
     "kernel_for",
+    "ChosenKernel",
+    "KERNEL_POLICIES",
     "CTRL_NONE",
     "CTRL_FUZZY",
     "CTRL_PD",
@@ -193,13 +197,86 @@ def _servo_parallel(X, Z, R, C, obs, act, stepping, noise, work):
     m = _index_stepping(Z, stepping)
     vo, ko = _layout(R)
     for b in nb.prange((m + BLOCK - 1) // BLOCK):
-        _servo_block(b, m, np.empty(NW * BLOCK), X, Z, R, C, obs, noise, vo, ko)
+        # prange's index is unsigned: cast, so that the serial and the parallel entry share one _servo_block
+        _servo_block(np.int64(b), m, np.empty(NW * BLOCK), X, Z, R, C, obs, noise, vo, ko)
     return -1
 
 
+class ChosenKernel:
+    """The servo loop of a batch larger than :data:`SERIAL_MAX`: parallel or serial, chosen at run time.
+
+    Both kernels give identical results (the blocks of robots are independent). A parallel step ends at a
+    barrier that waits for every thread: when another process keeps a core busy, one descheduled thread
+    makes the step many times slower than the serial kernel on the calling thread alone. So the kernel
+    times its own calls (``time.perf_counter``) and runs the faster of the two, measuring the other again
+    now and then: ``probe`` calls after ``first`` calls, the interval doubling up to ``longest`` while the
+    other stays slower, back to ``first`` after a switch. A kernel's first call (its compilation) is not
+    timed. ``policy`` = ``"serial"`` or ``"parallel"`` fixes the choice (``PDR_GYM_KERNEL`` sets the
+    default policy, ``"auto"``).
+    """
+
+    def __init__(self, policy: str | None = None, first: int = 32, longest: int = 4096, probe: int = 3) -> None:
+        policy = policy or os.environ.get("PDR_GYM_KERNEL", "auto")
+        if policy not in KERNEL_POLICIES:
+            raise ValueError(f"kernel policy (PDR_GYM_KERNEL) must be one of {KERNEL_POLICIES}, got {policy!r}")
+        self.policy = policy
+        self.kernels = (_servo_serial, _servo_parallel)
+        self.current = 0 if policy == "serial" else 1
+        self.first, self.longest, self.probe = first, longest, probe
+        self.interval = first
+        self.countdown = first
+        self.probing = 0
+        self.seconds: list[float | None] = [None, None]  # per call: the current's running mean, the other's probe minimum
+        self.called = [False, False]
+        self.switches = 0
+
+    def __call__(self, X, Z, R, C, obs, act, stepping, noise, work) -> int:
+        if self.policy != "auto":
+            return self.kernels[self.current](X, Z, R, C, obs, act, stepping, noise, work)
+        k = 1 - self.current if self.probing else self.current
+        t0 = time.perf_counter()
+        bad = self.kernels[k](X, Z, R, C, obs, act, stepping, noise, work)
+        dt = time.perf_counter() - t0
+        if not self.called[k]:  # compiled (or loaded from the cache) just now
+            self.called[k] = True
+            return int(bad)
+        old = self.seconds[k]
+        if self.probing:
+            self.seconds[k] = dt if self.probing == self.probe or old is None else min(old, dt)
+            self.probing -= 1
+            if not self.probing:
+                self._decide()
+        else:
+            self.seconds[k] = dt if old is None else 0.9 * old + 0.1 * dt
+            self.countdown -= 1
+            if self.countdown <= 0:
+                self.probing = self.probe
+        return int(bad)
+
+    def _decide(self) -> None:
+        cur, other = self.seconds[self.current], self.seconds[1 - self.current]
+        if cur is not None and other is not None and other < 0.95 * cur:
+            self.current = 1 - self.current
+            self.seconds[self.current] = other
+            self.interval = self.first
+            self.switches += 1
+        else:
+            self.interval = min(2 * self.interval, self.longest)
+        self.countdown = self.interval
+
+    def __repr__(self) -> str:
+        names = ("serial", "parallel")
+        return f"ChosenKernel(policy={self.policy!r}, running {names[self.current]}, switches={self.switches})"
+
+
+#: Choices of :class:`ChosenKernel`'s policy (and of the ``PDR_GYM_KERNEL`` environment variable).
+KERNEL_POLICIES = ("auto", "serial", "parallel")
+
+
 def kernel_for(n: int):
-    """The compiled :func:`servo_steps` for a batch of n robots (serial up to :data:`SERIAL_MAX`)."""
-    return _servo_serial if n <= SERIAL_MAX else _servo_parallel
+    """The compiled :func:`servo_steps` for a batch of n robots: serial up to :data:`SERIAL_MAX`, else a
+    :class:`ChosenKernel` (parallel or serial, whichever runs faster here and now)."""
+    return _servo_serial if n <= SERIAL_MAX else ChosenKernel()
 
 
 def servo_steps(X, Z, R, C, obs, act, stepping, noise, work=None) -> int:

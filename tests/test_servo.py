@@ -118,12 +118,14 @@ def test_actions_are_clipped_and_dtype_does_not_matter():
     np.testing.assert_allclose(runs[0], runs[2], rtol=0, atol=1e-12)  # 0.25 is exact in float32
 
 
-def test_blocks_and_parallel_build_equal_one_robot_at_a_time():
-    """150 robots (3 blocks, parallel build, randomised plants, some idle) against 150 single cores."""
+@pytest.mark.parametrize("policy", ["parallel", "serial", "auto"])
+def test_blocks_and_parallel_build_equal_one_robot_at_a_time(policy):
+    """150 robots (3 blocks, parallel or serial build, randomised plants, some idle) against 150 single cores."""
     n = 150
     kw = dict(randomize={"m_MP": 0.4, "viscous_friction": 0.4, "m_c": 0.3})
     big = _core(n, **kw)
-    assert S.kernel_for(n) is S._servo_parallel and S.kernel_for(1) is S._servo_serial
+    assert isinstance(S.kernel_for(n), S.ChosenKernel) and S.kernel_for(1) is S._servo_serial
+    big._kernel = S.ChosenKernel(policy, first=2, probe=1)  # auto: switches back and forth on this machine's noise
     singles = []
     for i in range(n):
         c = TrackingCore(1, EnvConfig(trajectory="random", n_via_points=2, **kw))
@@ -140,6 +142,39 @@ def test_blocks_and_parallel_build_equal_one_robot_at_a_time():
         np.testing.assert_array_equal(big.X[i, :S.NX], singles[i].X[0, :S.NX])
         np.testing.assert_array_equal(big.obs[i], singles[i].obs[0])
         assert big.steps[i] == singles[i].steps[0]
+
+
+def test_chosen_kernel_runs_the_faster_and_measures_the_other_now_and_then():
+    """With stand-in kernels of known cost: it moves to the faster, and probes the slower ever more rarely."""
+    import time
+
+    cost = {"serial": 0.0002, "parallel": 0.002}  # the parallel kernel stalls, as with a busy core
+    calls: list[str] = []
+
+    def fake(name):
+        def run(*args):
+            calls.append(name)
+            time.sleep(cost[name])
+            return -1
+        return run
+
+    k = S.ChosenKernel("auto", first=4, longest=64, probe=2)
+    k.kernels = (fake("serial"), fake("parallel"))
+    for _ in range(300):
+        assert k(*[None] * 9) == -1
+    assert k.current == 0 and k.switches == 1  # serial, after one switch
+    probes = [i for i, c in enumerate(calls) if c == "parallel"][8:]  # after the first measurements
+    assert 0 < len(probes) <= 12  # intervals doubling to 64 calls: few probes of the slow kernel
+    assert calls[-60:].count("parallel") <= 2
+    # a fixed policy never probes
+    k = S.ChosenKernel("parallel")
+    k.kernels = (fake("serial"), fake("parallel"))
+    calls.clear()
+    for _ in range(20):
+        k(*[None] * 9)
+    assert set(calls) == {"parallel"}
+    with pytest.raises(ValueError, match=r"PDR_GYM_KERNEL\) must be one of \('auto', 'serial', 'parallel'\), got 'fast'"):
+        S.ChosenKernel("fast")
 
 
 def test_perturbation_stages_at_zero_are_transparent():
