@@ -144,9 +144,9 @@ class EnvConfig:
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise ConfigError(f"{name} must be true or false, got {getattr(self, name)!r}")
             object.__setattr__(self, name, bool(getattr(self, name)))
-        k = self.obs_reference_preview
-        if isinstance(k, bool) or not isinstance(k, int) or not 0 <= k <= 50:
-            raise ConfigError(f"obs_reference_preview must be an integer number of agent steps in [0, 50], got {k!r}")
+        ahead = self.obs_reference_preview
+        if isinstance(ahead, bool) or not isinstance(ahead, int) or not 0 <= ahead <= 50:
+            raise ConfigError(f"obs_reference_preview must be an integer number of agent steps in [0, 50], got {ahead!r}")
         self._nonneg("action_mean_cost")
         self._positive("action_mean_tau", "s")
         if self.randomize_mode not in RANDOMIZE_MODES:
