@@ -13,9 +13,10 @@ reports), all robots in one batched core through
 * the timesteps and the wall-clock seconds of training so far (evaluations
   excluded), for time-to-target;
 
-keeps ``best_model.zip`` (and ``best_model_vecnormalize.pkl``) at the lowest
-validation RMSE among the evaluations without a termination (a terminating
-policy is never preferred to one that does not), and writes ``evaluations.npz``
+keeps ``best_model.zip`` (and ``best_model_vecnormalize.pkl``) at the fewest
+terminations, then the lowest validation RMSE (a terminating policy is never
+preferred to one that terminates less; under randomised perturbations some draws
+may defeat every policy), and writes ``evaluations.npz``
 (SB3's keys ``timesteps``, ``results``, ``ep_lengths``, plus ``rmse``,
 ``walltime``, ``terminated``). A resumed run appends to its evaluations.
 Because the last evaluation is taken when training ends, every run with
@@ -81,6 +82,7 @@ class ValidationCallback(BaseCallback):
         self.eval_seed = int(eval_seed)
         self.history: dict[str, list[Any]] = {k: [] for k in _KEYS}
         self.best_rmse = np.inf
+        self.best_terminated = np.inf  # terminations of the best evaluation: first key of the choice
         self._last_eval = -1
         self._train_time = 0.0
         self._t_mark = 0.0
@@ -89,9 +91,9 @@ class ValidationCallback(BaseCallback):
             if old is not None and "rmse" in old:
                 for k in _KEYS:
                     self.history[k] = list(old[k])
-                ok = old["terminated"] == 0
-                if ok.any():
-                    self.best_rmse = float(old["rmse"][ok].mean(axis=1).min())
+                if len(old["terminated"]):
+                    keys = sorted(zip(old["terminated"].tolist(), old["rmse"].mean(axis=1).tolist()))
+                    self.best_terminated, self.best_rmse = float(keys[0][0]), float(keys[0][1])
                 self._train_time = float(old["walltime"][-1]) if len(old["walltime"]) else 0.0
 
     # ------------------------------------------------------------------ SB3 hooks
@@ -138,11 +140,12 @@ class ValidationCallback(BaseCallback):
         self.logger.record("eval/mean_reward", float(batch.returns.mean()))
         self.logger.record("eval/rmse_mm", 1e3 * mean_rmse)
         self.logger.record("eval/terminated", n_term)
-        if n_term == 0 and mean_rmse < self.best_rmse:
-            self.best_rmse = mean_rmse
+        if (n_term, mean_rmse) < (self.best_terminated, self.best_rmse):
+            self.best_terminated, self.best_rmse = n_term, mean_rmse
             self._save_best()
             if self.verbose >= 1:
-                print(f"Eval num_timesteps={self.num_timesteps}: validation RMSE {1e3 * mean_rmse:.4f} mm, new best")
+                print(f"Eval num_timesteps={self.num_timesteps}: validation RMSE {1e3 * mean_rmse:.4f} mm"
+                      f"{f', {n_term} terminated' if n_term else ''}, new best")
         elif self.verbose >= 1:
             print(f"Eval num_timesteps={self.num_timesteps}: validation RMSE {1e3 * mean_rmse:.4f} mm"
                   f"{f', {n_term} terminated' if n_term else ''} (best {1e3 * self.best_rmse:.4f} mm)")

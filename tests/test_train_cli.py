@@ -397,3 +397,19 @@ def test_a_run_shorter_than_eval_freq_still_has_a_best_model(tmp_path):
     final = ALGOS["ppo"].load(run / f"{ENV}.zip", device="cpu")
     assert list(ev["timesteps"]) == [0, final.num_timesteps]
     assert ev["rmse"].shape == (2, 3) and np.all(ev["rmse"] > 0) and np.all(np.diff(ev["walltime"]) > 0)
+
+
+def test_validation_choice_is_fewest_terminations_then_rmse(tmp_path):
+    """A resumed run's best: the fewest terminations first (under randomisation some draws defeat every policy),
+    then the lowest RMSE; never a terminating evaluation over one that terminates less."""
+    from pdr_gym.agents.callbacks import EVAL_FILE, ValidationCallback
+
+    rmse = np.array([[3e-3, 3e-3], [1e-3, 1e-3], [2e-3, 2e-3], [0.5e-3, 0.5e-3]])
+    np.savez(tmp_path / EVAL_FILE, timesteps=np.array([1, 2, 3, 4]), results=np.zeros((4, 2)),
+             ep_lengths=np.ones((4, 2)), rmse=rmse, walltime=np.arange(4.0), terminated=np.array([1, 1, 1, 2]))
+    cb = ValidationCallback({}, [0, 1], 10, tmp_path, resume=True)
+    assert (cb.best_terminated, cb.best_rmse) == (1, pytest.approx(1e-3))
+    np.savez(tmp_path / EVAL_FILE, timesteps=np.array([1, 2]), results=np.zeros((2, 2)), ep_lengths=np.ones((2, 2)),
+             rmse=rmse[:2], walltime=np.arange(2.0), terminated=np.array([0, 1]))
+    cb = ValidationCallback({}, [0, 1], 10, tmp_path, resume=True)
+    assert (cb.best_terminated, cb.best_rmse) == (0, pytest.approx(3e-3))
