@@ -75,7 +75,8 @@ def test_measured_observation_error_and_baseline_are_on_the_measurement():
     dict(randomize={"meas_delay": [0.0, 0.01], "meas_noise_position": [0.0, 3e-4], "meas_noise_velocity": [0.0, 0.01]}),
 ])
 def test_measured_observation_kernel_equals_numpy_path(kw, user_controller):
-    runs = [_roll(*_core(baseline=b, obs_measured=True, obs_error_integral=True, obs_reference_preview=2, **kw), 50)
+    runs = [_roll(*_core(baseline=b, obs_measured=True, obs_error_integral=True, obs_reference_preview=2, obs_history=2,
+                         **kw), 50)
             for b in ("fuzzy", user_controller(make_controller("fuzzy")))]
     np.testing.assert_allclose(runs[1][0], runs[0][0], rtol=1e-6, atol=1e-6)
     np.testing.assert_allclose(runs[1][1], runs[0][1], rtol=1e-7, atol=1e-9)
@@ -105,7 +106,7 @@ def test_measured_observation_leaves_the_servo_loops_noise_as_it_was():
 
 
 def test_vector_env_equals_single_envs_with_the_new_options():
-    kw = dict(BASE, obs_measured=True, obs_error_integral=True, obs_reference_preview=3, action_mean_cost=0.2,
+    kw = dict(BASE, obs_measured=True, obs_error_integral=True, obs_reference_preview=3, obs_history=2, action_mean_cost=0.2,
               randomize_mode="one", pushes={"count": 2, "duration": 0.1},
               randomize={"meas_delay": [0.0, 0.01], "meas_noise_position": [0.0, 2e-4], "actuator_lag": [0.0, 0.01],
                          "push_force": [0.0, 10.0], "m_MP": 0.3})
@@ -114,7 +115,7 @@ def test_vector_env_equals_single_envs_with_the_new_options():
     singles = [gym.make("PDR-Track-v1", **kw) for _ in range(n)]
     ov, _ = vec.reset(seed=5)
     np.testing.assert_array_equal(ov, np.stack([e.reset(seed=5 + i)[0] for i, e in enumerate(singles)]))
-    assert ov.shape[1] == OBS_DIM + 3 + 9
+    assert ov.shape[1] == OBS_DIM + 3 + 9 + 18
     acts = np.random.default_rng(0).uniform(-1, 1, (520, n, 3)).astype(np.float32)  # past an episode end (500)
     pending = [False] * n
     for a in acts:
@@ -186,9 +187,32 @@ def test_randomize_one_varies_one_entry_an_episode():
     (dict(obs_reference_preview=-1), r"obs_reference_preview must be an integer .* \[0, 50\], got -1"),
     (dict(obs_reference_preview=2.5), "obs_reference_preview"),
     (dict(action_mean_tau=0.0), "action_mean_tau must be a finite number > 0 s, got 0.0"),
+    (dict(obs_history=21), r"obs_history must be an integer number of agent steps in \[0, 20\], got 21"),
     (dict(action_mean_cost=-1.0), "action_mean_cost must be a finite number >= 0"),
     (dict(randomize_mode="some"), r"randomize_mode must be one of \('all', 'one'\), got 'some'"),
 ])
 def test_bad_options_are_named(kw, match):
     with pytest.raises(ConfigError, match=match):
         EnvConfig(**kw)
+
+
+def test_history_holds_the_observations_before_and_the_actions_taken_on_them():
+    k = 3
+    core, rngs = _core(obs_history=k, obs_measured=True, meas_delay=0.004)
+    obs, _, _, _, acts = _roll(core, rngs, 20)
+    c = OBS_DIM
+    assert obs.shape[-1] == OBS_DIM + 9 * k
+    assert obs_names(core.cfg)[c:c + 9] == tuple(f"hist1_{x}" for x in ("error1", "error2", "error3", "d_dot1", "d_dot2",
+                                                                         "d_dot3", "action1", "action2", "action3"))
+    for t in range(1, len(obs)):
+        for j in range(1, k + 1):
+            block = obs[t, :, c + 9 * (j - 1):c + 9 * j]
+            if t - j < 0:
+                np.testing.assert_array_equal(block, 0.0)  # before the episode
+                continue
+            np.testing.assert_array_equal(block[:, :3], obs[t - j, :, 15:18])
+            np.testing.assert_array_equal(block[:, 3:6], obs[t - j, :, 3:6])
+            np.testing.assert_allclose(block[:, 6:], acts[t - j], rtol=1e-6)  # the action taken on obs[t - j]
+    # a reset clears it
+    core.reset_envs(np.arange(core.n), rngs, None)
+    np.testing.assert_array_equal(core.obs[:, c:], 0.0)

@@ -79,6 +79,7 @@ class EnvConfig:
     obs_measured: bool = False
     obs_error_integral: bool = False
     obs_reference_preview: int = 0
+    obs_history: int = 0
     action_mean_cost: float = 0.0
     action_mean_tau: float = 0.1
     randomize_mode: str = "all"
@@ -147,6 +148,9 @@ class EnvConfig:
         ahead = self.obs_reference_preview
         if isinstance(ahead, bool) or not isinstance(ahead, int) or not 0 <= ahead <= 50:
             raise ConfigError(f"obs_reference_preview must be an integer number of agent steps in [0, 50], got {ahead!r}")
+        hist = self.obs_history
+        if isinstance(hist, bool) or not isinstance(hist, int) or not 0 <= hist <= 20:
+            raise ConfigError(f"obs_history must be an integer number of agent steps in [0, 20], got {hist!r}")
         self._nonneg("action_mean_cost")
         self._positive("action_mean_tau", "s")
         if self.randomize_mode not in RANDOMIZE_MODES:
@@ -295,7 +299,7 @@ class EnvConfig:
     def python_obs(self) -> bool:
         """Whether the observation is (re)written in Python after the kernel's step (noise, measured, extra blocks)."""
         return bool(self.obs_noise_position > 0 or self.obs_noise_velocity > 0 or self.obs_measured
-                    or self.obs_error_integral or self.obs_reference_preview)
+                    or self.obs_error_integral or self.obs_reference_preview or self.obs_history)
 
     @property
     def loop_perturbed(self) -> bool:

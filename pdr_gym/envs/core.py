@@ -84,10 +84,18 @@ def preview_names(k: int) -> tuple[str, ...]:
     return tuple(f"d_ref_ddot{i}_ahead{j}" for j in range(1, k + 1) for i in (1, 2, 3))
 
 
+def history_names(k: int) -> tuple[str, ...]:
+    """``obs_history=k``: for each of the k observations before this one, most recent first, its error and
+    velocity blocks (as observed, scaled) and the action taken on it."""
+    return tuple(f"hist{j}_{name}" for j in range(1, k + 1)
+                 for name in (*OBS_NAMES[15:18], *OBS_NAMES[3:6], "action1", "action2", "action3"))
+
+
 def obs_names(config: EnvConfig) -> tuple[str, ...]:
     """The observation's entries under ``config``: :data:`OBS_NAMES`, then the optional blocks in this order."""
     return (OBS_NAMES + (PREV_ACTION_NAMES if config.obs_previous_action else ())
-            + (ERR_INT_NAMES if config.obs_error_integral else ()) + preview_names(config.obs_reference_preview))
+            + (ERR_INT_NAMES if config.obs_error_integral else ()) + preview_names(config.obs_reference_preview)
+            + history_names(config.obs_history))
 
 
 #: Observations are clipped to +-OBS_CLIP (only reached far outside normal operation,
@@ -245,6 +253,10 @@ class TrackingCore(servo.LayoutFields):
         # of its own, spawned from the robot's at each reset (the servo loop's draws stay those of obs_measured=False)
         self._measured_draws = config.obs_measured and config.meas_noise_possible
         self._meas_rngs: list[np.random.Generator | None] = [None] * n
+        # obs_history: the (error, velocity, action) rows of the observations before (most recent first), and the
+        # latest observation's (error, velocity) blocks
+        self._hist = np.zeros((n, config.obs_history, 9))
+        self._last_ev = np.zeros((n, 6))
         self._delay = config.action_delay > 0
         # per-robot noise draws of one agent step: the servo loop's (n_sub x 9), then the observation's (6)
         self._noise_width = (9 * config.n_sub if self._loop_noise else 0, 6 if self._obs_noise else 0)
@@ -496,6 +508,7 @@ class TrackingCore(servo.LayoutFields):
         s.prev_action[idx] = 0.0
         s.err_int[idx] = 0.0
         s.act_mean[idx] = 0.0
+        self._hist[idx] = 0.0
         d0 = s.d[idx]
         s.filter_state[idx, :3] = d0  # the filter and the measurement ring start at the true state, at rest
         s.filter_state[idx, 3:] = 0.0
@@ -845,7 +858,17 @@ class TrackingCore(servo.LayoutFields):
             _, _, ak = quintic_reference(s.t[idx] + k / cfg.control_freq, s.knots, s.via, s.nseg[idx], rows=idx)
             o[idx, col:col + 3] = ak / ACC_SCALE
             col += 3
+        if cfg.obs_history:
+            h = self._hist
+            if stepped:
+                h[idx, 1:] = h[idx, :-1]
+                h[idx, 0, :6] = self._last_ev[idx]
+                h[idx, 0, 6:] = s.action[idx]
+            o[idx, col:] = h[idx].reshape(len(idx), 9 * cfg.obs_history)
         o[idx] = np.clip(o[idx], -OBS_CLIP, OBS_CLIP)
+        if cfg.obs_history:
+            self._last_ev[idx, :3] = o[idx, 15:18]
+            self._last_ev[idx, 3:] = o[idx, 3:6]
 
     def _measured(self, idx: NDArray[np.integer], d: Array, v: Array, nz: Array | None) -> tuple[Array, Array]:
         """``obs_measured``: the servo's measurement of robots ``idx`` at their current state (m, m/s).

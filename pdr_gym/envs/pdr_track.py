@@ -76,6 +76,7 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     | 22-24 | previous action (``obs_previous_action``; 0 after a reset) | 1 |
     | next 3 | error integral (``obs_error_integral``; m s)            | ``error_scale`` x 1 s |
     | next 3k | reference accelerations 1..k agent steps ahead (``obs_reference_preview=k``) | 3 m/s^2 |
+    | next 9k | history (``obs_history=k``): per observation before this one, most recent first, its error and velocity blocks as observed and the action taken on it (0 before the episode) | as observed |
 
     The optional blocks follow in this order, each only when its option is on.
     Positions and velocities are the true state by default, with ``obs_noise_position`` /
@@ -169,6 +170,7 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     | ``obs_measured``        | bool                               | False         | the agent observes the servo's measurement (delay, filter, noise of ``meas_*``) instead of the true state; the error and baseline-force blocks follow it |
     | ``obs_error_integral``  | bool                               | False         | append the observed error's integral since the reset (m s, rectangle rule at the agent's rate), divided by ``error_scale`` x 1 s |
     | ``obs_reference_preview`` | int (agent steps)                | 0             | append the reference accelerations 1..k agent steps ahead (m/s^2, divided by 3 m/s^2) |
+    | ``obs_history``         | int (agent steps)                  | 0             | append the k observations before this one (error and velocity blocks) and the actions taken on them |
     | ``action_mean_cost``    | float                              | 0.0           | weight of ``mean((a - a_bar)^2)``, ``a_bar`` the exponential mean of the actions before (0 after a reset) |
     | ``action_mean_tau``     | float (s)                          | 0.1           | time constant of ``a_bar`` |
     | ``randomize_mode``      | str                                | ``"all"``     | ``"all"``: every ``randomize`` entry drawn each episode; ``"one"``: one entry, or none, chosen uniformly per episode and robot (the others at their configured values; no push unless ``push_force`` is the one) |
