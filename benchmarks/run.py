@@ -8,8 +8,8 @@
 
 Rows:
 
-* ``single``: ``gym.make("PDR-Track-v0")`` (fuzzy baseline, 10 plant steps per agent
-  step, RK4) stepped with random actions, ``env.step`` only, against
+* ``single``: ``gym.make("PDR-Track-v0")`` and ``gym.make("PDR-Track-v1")`` (fuzzy baseline, RK4; 10 plant steps
+  per agent step in v0, 2 in v1) stepped with random actions, ``env.step`` only, against
   ``gym.make("Pendulum-v1")`` timed the same way in the same run.
 * ``vector N``: ``gym.make_vec("PDR-Track-v0", num_envs=N)`` agent steps per second,
   ns per env step, and peak memory of a fresh process at that N. "Steady state"
@@ -76,16 +76,25 @@ def _best(fn: Any, repeats: int = 3) -> float:
     return best
 
 
-def bench_single(steps: int, repeats: int = 5) -> dict[str, Any]:
-    """Steps per second of PDR-Track-v0 and Pendulum-v1, random actions, env.step only.
+SINGLE_ENVS = ("PDR-Track-v0", "PDR-Track-v1")
 
-    The two loops alternate ``repeats`` times and each keeps its best, so that a
-    noisy machine slows both alike.
+
+def bench_single(steps: int, repeats: int = 5, env_ids: tuple[str, ...] = SINGLE_ENVS) -> list[dict[str, Any]]:
+    """Steps per second of each of ``env_ids`` and of Pendulum-v1, random actions, env.step only.
+
+    The loops alternate ``repeats`` times and each keeps its best, so that a noisy machine slows all
+    alike. One row per env id, each with its ratio to Pendulum-v1 of the same run. An agent step of v0
+    is 10 plant steps (100 Hz), of v1 2 (500 Hz): both are rows, neither stands for the other.
     """
+    import warnings
+
     rng = np.random.default_rng(0)
-    envs = {"PDR-Track-v0": gym.make("PDR-Track-v0"), "Pendulum-v1": gym.make("Pendulum-v1")}
-    acts = {"PDR-Track-v0": rng.uniform(-1, 1, (steps, 3)).astype(np.float32),
-            "Pendulum-v1": rng.uniform(-2, 2, (steps, 1)).astype(np.float32)}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)  # gym.make's note that v0 is not the newest
+        envs = {k: gym.make(k) for k in env_ids}
+    envs["Pendulum-v1"] = gym.make("Pendulum-v1")
+    acts = {k: rng.uniform(-1, 1, (steps, 3)).astype(np.float32) for k in env_ids}
+    acts["Pendulum-v1"] = rng.uniform(-2, 2, (steps, 1)).astype(np.float32)
     for k, env in envs.items():
         env.reset(seed=0)
         env.step(acts[k][0])  # warm-up / JIT
@@ -104,9 +113,13 @@ def bench_single(steps: int, repeats: int = 5) -> dict[str, Any]:
             best[k] = min(best[k], loop(env, acts[k]))
     for env in envs.values():
         env.close()
-    pdr, pend = steps / best["PDR-Track-v0"], steps / best["Pendulum-v1"]
-    return {"name": "single env", "steps_per_s": pdr, "ns_per_env_step": 1e9 / pdr,
-            "reference": "Pendulum-v1", "reference_steps_per_s": pend, "ratio": pdr / pend}
+    pend = steps / best["Pendulum-v1"]
+    rows = []
+    for k in env_ids:
+        rate = steps / best[k]
+        rows.append({"name": f"single env {k}", "env_id": k, "steps_per_s": rate, "ns_per_env_step": 1e9 / rate,
+                     "reference": "Pendulum-v1", "reference_steps_per_s": pend, "ratio": rate / pend})
+    return rows
 
 
 _MEM_SNIPPET = """
@@ -217,14 +230,14 @@ def machine() -> str:
             f"Python {platform.python_version()}{load}")
 
 
-def format_table(single: dict[str, Any] | None, vec: list[dict[str, Any]], dyn: list[dict[str, Any]],
+def format_table(single: list[dict[str, Any]] | None, vec: list[dict[str, Any]], dyn: list[dict[str, Any]],
                  fz: list[dict[str, Any]], pool: list[dict[str, Any]] | None = None,
                  busy: list[dict[str, Any]] | None = None) -> str:
     lines = ["| benchmark | steps/s | ns per env step | steady state with resets | reference | ratio | peak memory |",
              "|---|---|---|---|---|---|---|"]
-    if single is not None:
-        lines.append(f"| {single['name']} | {single['steps_per_s']:,.0f} | {single['ns_per_env_step']:,.0f} | | "
-                     f"Pendulum-v1 {single['reference_steps_per_s']:,.0f}/s | {single['ratio']:.2f} | |")
+    for row in single or []:
+        lines.append(f"| {row['name']} | {row['steps_per_s']:,.0f} | {row['ns_per_env_step']:,.0f} | | "
+                     f"Pendulum-v1 {row['reference_steps_per_s']:,.0f}/s | {row['ratio']:.2f} | |")
     for r in vec:
         mem = r["peak_memory_bytes"]
         ms = "" if not np.isfinite(mem) else f"{mem / 2**20:,.0f} MiB"
@@ -311,7 +324,8 @@ def main(argv: list[str] | None = None) -> int:
 
     steps = 200_000 if args.quick else 2_000_000
     ns = [1, 16, 256, 1024, 4096, 16384, 65536]
-    single, vec, dyn, fz = None, [], [], []
+    single: list[dict[str, Any]] | None = None
+    vec, dyn, fz = [], [], []
     if not args.no_core:
         single = bench_single(2000 if args.quick else 10000)
         vec = bench_vector(ns, steps, not args.no_memory)
