@@ -293,6 +293,10 @@ def format_cold_start(rows: list[dict[str, Any]], threads: dict[str, Any] | None
     return "\n".join(lines)
 
 
+#: The README block ``--readme`` rewrites.
+README_MARKERS = ("<!-- speed:begin -->", "<!-- speed:end -->")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true")
@@ -317,6 +321,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cold-start", action="store_true",
                     help="fresh-process start with an empty and a warm numba cache (a cold one compiles: ~10-30 s)")
     ap.add_argument("--cold-start-n", type=int, default=1024, help="N of the vector cold start (default 1024)")
+    ap.add_argument("--readme", default=None, metavar="FILE",
+                    help=f"rewrite the block between {README_MARKERS[0]} and {README_MARKERS[1]} in FILE with the tables")
     args = ap.parse_args(argv)
     if str(HERE) not in sys.path:
         sys.path.insert(0, str(HERE))
@@ -344,10 +350,17 @@ def main(argv: list[str] | None = None) -> int:
     cold: list[dict[str, Any]] = []
     if args.cold_start or args.all:
         cold = bench_system.bench_cold_start(args.cold_start_n, warm_repeats=1 if args.quick else 3)
-    print(f"machine: {machine()}")
-    print(format_table(single, vec, dyn, fz, pool, busy))
+    command = "python benchmarks/run.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    tables = [f"`{command.strip()}` on {machine()}; every ratio is measured in the same run:", "",
+              format_table(single, vec, dyn, fz, pool, busy)]
     if threads is not None or cold:
-        print(format_cold_start(cold, threads))
+        tables += ["", format_cold_start(cold, threads)]
+    print(f"machine: {machine()}")
+    print("\n".join(tables[2:]))
+    if args.readme:
+        from pdr_gym.agents.results import update_readme
+
+        update_readme(args.readme, "\n".join(tables), *README_MARKERS)
     if args.json:
         out: dict[str, Any] = {"machine": machine()}
         if not args.no_core:
