@@ -109,3 +109,21 @@ def test_a_randomised_lag_does_what_the_fixed_option_does():
 def test_bad_ranges_are_named(rand, match):
     with pytest.raises(ConfigError, match=match):
         EnvConfig(randomize=rand)
+
+
+def test_a_randomised_filter_cutoff_does_what_the_fixed_option_does():
+    """meas_filter_cutoff drawn per episode: a range [x, x] is the fixed option x; draws differ between robots."""
+    a = gym.make("PDR-Track-v0", meas_filter_cutoff=40.0)
+    b = gym.make("PDR-Track-v0", randomize={"meas_filter_cutoff": [40.0, 40.0]})
+    oa, _ = a.reset(seed=0)
+    ob, _ = b.reset(seed=0)
+    for _ in range(50):
+        x = np.full(3, 0.3, np.float32)
+        ra, rb = a.step(x), b.step(x)
+        np.testing.assert_array_equal(ra[0], rb[0])
+        assert ra[1] == rb[1]
+    core = TrackingCore(16, EnvConfig(randomize={"meas_filter_cutoff": [25.0, 100.0]}))
+    core.reset_envs(np.arange(16), [np.random.default_rng(i) for i in range(16)], None)
+    alpha = np.asarray(core.state.filter_alpha)
+    lo, hi = 1 - np.exp(-2 * np.pi * 25.0 / 1000.0), 1 - np.exp(-2 * np.pi * 100.0 / 1000.0)
+    assert (alpha >= lo - 1e-12).all() and (alpha <= hi + 1e-12).all() and len(np.unique(alpha)) == 16

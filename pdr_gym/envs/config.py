@@ -26,7 +26,7 @@ RANDOMIZABLE = ("m_c", "m_L", "m_MP", "viscous_friction", "coulomb_friction", "g
 #: (SI units, as the option of the same name): lags and delays in s, noise stds in m, m/s and N, the push force
 #: in N (with ``pushes``). Their values replace the fixed option for the episode.
 SERVO_RANDOMIZABLE = {"actuator_lag": "s", "meas_delay": "s", "command_delay": "s", "meas_noise_position": "m",
-                      "meas_noise_velocity": "m/s", "actuator_noise": "N", "push_force": "N"}
+                      "meas_noise_velocity": "m/s", "actuator_noise": "N", "push_force": "N", "meas_filter_cutoff": "Hz"}
 #: Shapes of the per-step tracking cost ``f(m)``, ``m = mean(e^2) / error_scale^2``: ``m``, ``log(1 + m)``,
 #: ``sqrt(1 + m) - 1`` (pseudo-Huber).
 COST_SHAPES = ("quadratic", "log", "huber")
@@ -304,7 +304,7 @@ class EnvConfig:
     @property
     def loop_perturbed(self) -> bool:
         """Whether any servo-loop perturbation is on (noise, filter, delays, lag), fixed or randomised."""
-        return bool(self.loop_noise or self.meas_filter_cutoff > 0 or self.meas_ring > 1
+        return bool(self.loop_noise or self._most("meas_filter_cutoff") > 0 or self.meas_ring > 1
                     or self.command_ring > 1 or self._most("actuator_lag") > 0)
 
     @classmethod

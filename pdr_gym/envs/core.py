@@ -229,8 +229,7 @@ class TrackingCore(servo.LayoutFields):
         s.sigma_vel[:] = config.meas_noise_velocity
         s.sigma_act[:] = config.actuator_noise
         s.lag[:] = config.actuator_lag
-        fc = config.meas_filter_cutoff
-        s.filter_alpha[:] = 1.0 - np.exp(-2.0 * np.pi * fc * config.dt) if fc > 0 else 0.0
+        s.filter_alpha[:] = self._filter_alpha(config.meas_filter_cutoff)
         s.meas_delay[:] = config.meas_delay_steps
         s.cmd_delay[:] = config.command_delay_steps
         self._no_noise = np.zeros((n, 0, 9))
@@ -415,6 +414,10 @@ class TrackingCore(servo.LayoutFields):
         changes = {k: getattr(cfg.params, k) * (1.0 + rng.uniform(-f, f)) for k, f in fractions.items()}
         return cast(RobotParams, cfg.params).replace(**changes)
 
+    def _filter_alpha(self, cutoff: float) -> float:
+        """The measurement low-pass filter's coefficient per plant step for a cutoff in Hz (0: off)."""
+        return float(1.0 - np.exp(-2.0 * np.pi * cutoff * self.cfg.dt)) if cutoff > 0 else 0.0
+
     def _draw_servo(self, i: int, rng: np.random.Generator, choice: str | None = None) -> None:
         """Robot ``i``'s servo-loop perturbations for this episode, uniform in their ``randomize`` ranges (SI).
 
@@ -430,6 +433,7 @@ class TrackingCore(servo.LayoutFields):
             s.sigma_pos[i] = cfg.meas_noise_position
             s.sigma_vel[i] = cfg.meas_noise_velocity
             s.sigma_act[i] = cfg.actuator_noise
+            s.filter_alpha[i] = self._filter_alpha(cfg.meas_filter_cutoff)
         for key, (lo, hi) in self._servo_ranges.items():
             if key == "push_force" or (choice is not None and key != choice):
                 continue
@@ -444,6 +448,8 @@ class TrackingCore(servo.LayoutFields):
                 s.sigma_pos[i] = v
             elif key == "meas_noise_velocity":
                 s.sigma_vel[i] = v
+            elif key == "meas_filter_cutoff":
+                s.filter_alpha[i] = self._filter_alpha(v)
             else:  # actuator_noise
                 s.sigma_act[i] = v
 

@@ -151,7 +151,7 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     | ``action_cost``         | float                              | 0.01          | weight of ``mean(a^2)`` |
     | ``max_step_cost``       | float                              | 10.0          | cap of the per-step tracking cost |
     | ``termination_penalty`` | float                              | 500.0         | charged once on termination |
-    | ``randomize``           | dict or None                       | None          | per episode and robot: plant parameters as fractions (``{"m_MP": 0.3}``: uniform +-30 %); servo-loop perturbations as ranges ``[low, high]`` (SI): ``actuator_lag``, ``meas_delay``, ``command_delay`` (s), ``meas_noise_position`` (m), ``meas_noise_velocity`` (m/s), ``actuator_noise`` (N), ``push_force`` (N, with ``pushes``) |
+    | ``randomize``           | dict or None                       | None          | per episode and robot: plant parameters as fractions (``{"m_MP": 0.3}``: uniform +-30 %); servo-loop perturbations as ranges ``[low, high]`` (SI): ``actuator_lag``, ``meas_delay``, ``command_delay`` (s), ``meas_noise_position`` (m), ``meas_noise_velocity`` (m/s), ``actuator_noise`` (N), ``push_force`` (N, with ``pushes``), ``meas_filter_cutoff`` (Hz; 0 is off, a low cutoff a heavy lag: draw from e.g. [25, 100]) |
     | ``obs_noise_position``  | float (m)                          | 0.0           | std of the agent's position measurement noise |
     | ``obs_noise_velocity``  | float (m/s)                        | 0.0           | std of the agent's velocity measurement noise |
     | ``action_delay``        | int (agent steps)                  | 0             | steps between an action and its effect |
