@@ -252,6 +252,10 @@ def test_default_yaml_equals_the_env_defaults():
     from pdr_gym.envs.config import EnvConfig
 
     assert EnvConfig.from_yaml(configs_dir() / "env" / "default.yaml") == EnvConfig()
+    # every option is in the file (it mirrors the defaults; nothing left to the dataclass alone)
+    from pdr_gym.config import load_yaml
+
+    assert set(load_yaml(configs_dir() / "env" / "default.yaml")) == set(EnvConfig.field_names())
     assert EnvConfig.from_yaml(configs_dir() / "env" / "default.yaml", segment_time=2.0).segment_time == 2.0
 
 

@@ -35,3 +35,10 @@ pushes: null                 # e.g. {count: 3, force: 5.0, duration: 0.1}: rando
 action_rate_cost: 0.0        # weight of mean((action - previous action)^2)
 cost_shape: quadratic        # quadratic | log | huber: the tracking cost f(m), m = mean(e^2) / error_scale^2
 obs_previous_action: false   # append the previous action (3 entries) to the observation
+obs_measured: false          # the agent observes the servo's measurement (delay, filter, noise) instead of the true state
+obs_error_integral: false    # append the observed error's integral since the reset (m s / (error_scale x 1 s))
+obs_reference_preview: 0     # append the reference accelerations 1..k agent steps ahead (m/s^2 / 3 m/s^2)
+obs_history: 0               # append the k observations before (error and velocity blocks) with the actions taken on them
+action_mean_cost: 0.0        # weight of mean((action - a_bar)^2), a_bar the exponential mean of the actions before
+action_mean_tau: 0.1         # s, time constant of a_bar
+randomize_mode: all          # all | one: every randomize entry each episode, or one of them (or none) chosen uniformly
