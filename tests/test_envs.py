@@ -271,3 +271,19 @@ def test_record_video_wrapper_writes_a_video(tmp_path):
     env.close()
     videos = list(tmp_path.glob("*.mp4"))
     assert len(videos) == 1 and videos[0].stat().st_size > 10_000
+
+
+def test_every_option_is_in_the_docstring_arguments_table_and_in_readme():
+    import re
+    from pathlib import Path
+
+    from pdr_gym.envs.config import EnvConfig
+    from pdr_gym.envs.pdr_track import PDRTrackEnv
+
+    doc = PDRTrackEnv.__doc__ or ""
+    table = doc[doc.index("## Arguments"):]
+    documented = set(re.findall(r"^\s*\| ``(\w+)``", table, flags=re.M))
+    assert set(EnvConfig.field_names()) <= documented, set(EnvConfig.field_names()) - documented
+    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+    missing = [n for n in EnvConfig.field_names() if f"`{n}`" not in readme]
+    assert not missing, missing
