@@ -217,6 +217,15 @@ class ResultCache:
         with self.path.open("a") as fh:
             fh.write(json.dumps(record) + "\n")
 
+    def keep(self, keys: set[str]) -> int:
+        """Drop every record but those of ``keys`` (and rewrite the file); returns how many were dropped."""
+        stale = [k for k in self.records if k not in keys]
+        for k in stale:
+            del self.records[k]
+        if stale:
+            self.path.write_text("".join(json.dumps(r) + "\n" for r in self.records.values()))
+        return len(stale)
+
 
 def point_key(entry: Entry, suite: str, seeds: Sequence[int] | None, seed: int, overrides: Mapping[str, Any]) -> str:
     """Hash of everything a grid point's result depends on (that the benchmark can see)."""
@@ -251,6 +260,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     add_no_progress(p)
     p.add_argument("--fresh", action="store_true", help="ignore and overwrite the cache of the output dir")
+    p.add_argument("--prune", action="store_true",
+                   help="after the run, drop the cache's records of other controllers and settings (a committed cache "
+                        "keeps what its leaderboard shows)")
     add_readme(p, "robustness")  # the leaderboard and the graded scores
     return p
 
@@ -315,6 +327,7 @@ def _run(args: argparse.Namespace) -> int:
 
     computed = cached = 0
     compute_time = 0.0
+    used: set[str] = set()
     records: dict[str, dict[tuple[str, str], dict[str, Any]]] = {e.name: {} for e in entries}
     with tqdm(total=len(entries) * len(suites) * len(points), unit="point", desc=PROG,
               disable=args.no_progress, file=sys.stderr) as bar:
@@ -322,6 +335,7 @@ def _run(args: argparse.Namespace) -> int:
             for suite, seeds in suites.items():
                 for pid, sw, ov in points:
                     key = point_key(e, suite, seeds, seed, ov)
+                    used.add(key)
                     if key in cache:
                         cached += 1
                     else:
@@ -335,6 +349,9 @@ def _run(args: argparse.Namespace) -> int:
                     compute_time += float(cache[key].get("seconds", 0.0))
                     bar.update(1)
     wall = time.perf_counter() - t_start
+    if args.prune:
+        dropped = cache.keep(used)
+        print(f"{PROG}: --prune: dropped {dropped} cached grid points of other controllers or settings", file=sys.stderr)
 
     report: dict[str, Any] = {
         "benchmark": PROG,

@@ -296,3 +296,16 @@ def test_validation_split_runs_the_validation_trajectories_only(tmp_path):
     report = json.loads((out / "leaderboard.json").read_text())
     assert report["suites"] == {"validation": validation_seeds(2)}
     assert not set(validation_seeds(2)) & set(test_seeds(50))
+
+
+def test_prune_keeps_the_cache_records_of_this_run_only(tmp_path, counted):
+    out = tmp_path / "p"
+    assert rb.main(RESUME + ["--controllers", "fuzzy", "pd", "-o", str(out)]) == 0
+    n_two = len((out / rb.CACHE_NAME).read_text().splitlines())
+    assert rb.main(RESUME + ["--controllers", "fuzzy", "-o", str(out)]) == 0  # without --prune: kept
+    assert len((out / rb.CACHE_NAME).read_text().splitlines()) == n_two
+    calls = counted["calls"]
+    assert rb.main(RESUME + ["--controllers", "fuzzy", "--prune", "-o", str(out)]) == 0
+    assert counted["calls"] == calls  # all cached
+    lines = (out / rb.CACHE_NAME).read_text().splitlines()
+    assert len(lines) == n_two // 2 and all(json.loads(x)["controller"] == "fuzzy" for x in lines)
