@@ -11,7 +11,8 @@ Rows:
 * ``single``: ``gym.make("PDR-Track-v0")`` and ``gym.make("PDR-Track-v1")`` (fuzzy baseline, RK4; 10 plant steps
   per agent step in v0, 2 in v1) stepped with random actions, ``env.step`` only, against
   ``gym.make("Pendulum-v1")`` timed the same way in the same run.
-* ``vector N``: ``gym.make_vec("PDR-Track-v0", num_envs=N)`` agent steps per second,
+* ``vector N``: ``gym.make_vec("PDR-Track-v0", num_envs=N)`` agent steps per second (and one row of
+  ``PDR-Track-v1`` at N = 4096: 2 plant steps per agent step, not v0's 10),
   ns per env step, and peak memory of a fresh process at that N. "Steady state"
   adds the autoreset of each robot (a new random trajectory, timed) amortised
   over its episode (500 agent steps), as in training.
@@ -140,11 +141,13 @@ def peak_memory(n: int) -> float:
     return float(out.stdout.strip().splitlines()[-1])
 
 
-def bench_vector(ns: list[int], min_env_steps: int, memory: bool) -> list[dict[str, Any]]:
+def bench_vector(ns: list[int], min_env_steps: int, memory: bool, env_id: str = "PDR-Track-v0") -> list[dict[str, Any]]:
+    """Agent steps/s of ``env_id``'s native vector env at each N (v0's rows carry the peak memory too)."""
     rows = []
+    memory = memory and env_id == "PDR-Track-v0"
     base_mem = peak_memory(1) if memory else float("nan")
     for n in ns:
-        v = gym.make_vec("PDR-Track-v0", num_envs=n, trajectory="random")
+        v = gym.make_vec(env_id, num_envs=n, trajectory="random")
         v.reset(seed=0)
         a = np.random.default_rng(0).uniform(-1, 1, (n, 3))
         v.step(a)
@@ -167,7 +170,8 @@ def bench_vector(ns: list[int], min_env_steps: int, memory: bool) -> list[dict[s
         t_reset = _best(reset) / m
         ep = float(core.max_steps[0])
         steady = 1.0 / (1.0 / rate + t_reset / ep)
-        rows.append({"name": f"vector N={n}", "n": n, "steps_per_s": rate, "ns_per_env_step": 1e9 / rate,
+        name = f"vector N={n}" if env_id == "PDR-Track-v0" else f"vector {env_id} N={n}"
+        rows.append({"name": name, "env_id": env_id, "n": n, "steps_per_s": rate, "ns_per_env_step": 1e9 / rate,
                      "reset_us": t_reset * 1e6, "episode_steps": ep, "steady_steps_per_s": steady,
                      "peak_memory_bytes": peak_memory(n) if memory else float("nan"),
                      "baseline_memory_bytes": base_mem})
@@ -335,6 +339,7 @@ def main(argv: list[str] | None = None) -> int:
     if not args.no_core:
         single = bench_single(2000 if args.quick else 10000)
         vec = bench_vector(ns, steps, not args.no_memory)
+        vec += bench_vector([4096], steps, False, "PDR-Track-v1")  # 2 plant steps per agent step (500 Hz)
         dyn = bench_dynamics(2000 if args.quick else 10000)
         fz = bench_fuzzy(args.quick)
     loop_s = args.loop_time or (0.5 if args.quick else 2.0)
@@ -372,15 +377,16 @@ def main(argv: list[str] | None = None) -> int:
         if cold:
             out["cold_start"] = cold
         Path(args.json).write_text(json.dumps(out, indent=2))
-    if args.plot and vec:
+    vec_v0 = [r for r in vec if r["env_id"] == "PDR-Track-v0"]
+    if args.plot and vec_v0:
         import matplotlib
 
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
         fig, ax = plt.subplots(figsize=(6, 4))
-        ax.loglog([r["n"] for r in vec], [r["ns_per_env_step"] for r in vec], "o-", label="stepping")
-        ax.loglog([r["n"] for r in vec], [1e9 / r["steady_steps_per_s"] for r in vec], "s--",
+        ax.loglog([r["n"] for r in vec_v0], [r["ns_per_env_step"] for r in vec_v0], "o-", label="stepping")
+        ax.loglog([r["n"] for r in vec_v0], [1e9 / r["steady_steps_per_s"] for r in vec_v0], "s--",
                   label="steady state (with autoresets)")
         ax.axhline(1e9 / 1e6, color="gray", ls="--", label="1M agent steps/s")
         ax.set_xlabel("number of robots N")
