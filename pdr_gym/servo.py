@@ -210,23 +210,25 @@ class ChosenKernel:
     makes the step many times slower than the serial kernel on the calling thread alone. So the kernel
     times its own calls (``time.perf_counter``) and runs the faster of the two, measuring the other again
     now and then: ``probe`` calls after ``first`` calls, the interval doubling up to ``longest`` while the
-    other stays slower, back to ``first`` after a switch. A kernel's first call (its compilation) is not
-    timed. ``policy`` = ``"serial"`` or ``"parallel"`` fixes the choice (``PDR_GYM_KERNEL`` sets the
-    default policy, ``"auto"``).
+    other stays slower, back to ``first`` after a switch. Each kernel's estimate is the median of its
+    latest ``window`` timings (the probe's own, for the other), and it switches when the other's is at
+    least ``margin`` faster. A kernel's first call (its compilation) is not timed. ``policy`` =
+    ``"serial"`` or ``"parallel"`` fixes the choice (``PDR_GYM_KERNEL`` sets the default policy, ``"auto"``).
     """
 
-    def __init__(self, policy: str | None = None, first: int = 32, longest: int = 4096, probe: int = 3) -> None:
+    def __init__(self, policy: str | None = None, first: int = 32, longest: int = 4096, probe: int = 3,
+                 window: int = 9, margin: float = 0.05) -> None:
         policy = policy or os.environ.get("PDR_GYM_KERNEL", "auto")
         if policy not in KERNEL_POLICIES:
             raise ValueError(f"kernel policy (PDR_GYM_KERNEL) must be one of {KERNEL_POLICIES}, got {policy!r}")
         self.policy = policy
         self.kernels = (_servo_serial, _servo_parallel)
         self.current = 0 if policy == "serial" else 1
-        self.first, self.longest, self.probe = first, longest, probe
+        self.first, self.longest, self.probe, self.window, self.margin = first, longest, probe, window, margin
         self.interval = first
         self.countdown = first
         self.probing = 0
-        self.seconds: list[float | None] = [None, None]  # per call: the current's running mean, the other's probe minimum
+        self.times: tuple[list[float], list[float]] = ([], [])  # the latest timings (s per call) of each kernel
         self.called = [False, False]
         self.switches = 0
 
@@ -240,24 +242,24 @@ class ChosenKernel:
         if not self.called[k]:  # compiled (or loaded from the cache) just now
             self.called[k] = True
             return int(bad)
-        old = self.seconds[k]
+        times = self.times[k]
+        times.append(dt)
+        del times[:-self.window]
         if self.probing:
-            self.seconds[k] = dt if self.probing == self.probe or old is None else min(old, dt)
             self.probing -= 1
             if not self.probing:
                 self._decide()
         else:
-            self.seconds[k] = dt if old is None else 0.9 * old + 0.1 * dt
             self.countdown -= 1
             if self.countdown <= 0:
                 self.probing = self.probe
+                self.times[1 - k].clear()  # the other's estimate: this probe's timings only
         return int(bad)
 
     def _decide(self) -> None:
-        cur, other = self.seconds[self.current], self.seconds[1 - self.current]
-        if cur is not None and other is not None and other < 0.95 * cur:
+        cur, other = self.times[self.current], self.times[1 - self.current]
+        if cur and other and float(np.median(other)) < (1.0 - self.margin) * float(np.median(cur)):
             self.current = 1 - self.current
-            self.seconds[self.current] = other
             self.interval = self.first
             self.switches += 1
         else:
