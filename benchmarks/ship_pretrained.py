@@ -33,13 +33,15 @@ def best_validation_rmse(run: Path) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("folder", help="folder of pdr-train runs of one configuration (<log>/<algo>; searched recursively)")
+    ap.add_argument("folder", nargs="?", default=None, help="folder of pdr-train runs of one configuration (<log>/<algo>; searched recursively)")
     ap.add_argument("--name", default="ppo_residual", help="name of the shipped model")
     ap.add_argument("--model", default=None, help="ship this model .zip of the folder's runs (chosen on validation)")
     args = ap.parse_args()
     if args.model is not None:
         ship(Path(args.model), args.name)
         return
+    if args.folder is None:
+        ap.error("give the folder of runs, or --model")
     runs = sorted(p for p in Path(args.folder).rglob("*") if p.is_dir() and (p / "best_model.zip").is_file()
                   and any(p.glob("PDR-Track-v*.zip")))  # finished runs of any version
     scores = {run: best_validation_rmse(run) for run in runs}
