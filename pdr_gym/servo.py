@@ -210,14 +210,15 @@ class ChosenKernel:
     makes the step many times slower than the serial kernel on the calling thread alone. So the kernel
     times its own calls (``time.perf_counter``) and runs the faster of the two, measuring the other again
     now and then: ``probe`` calls after ``first`` calls, the interval doubling up to ``longest`` while the
-    other stays slower, back to ``first`` after a switch. Each kernel's estimate is the median of its
-    latest ``window`` timings (the probe's own, for the other), and it switches when the other's is at
-    least ``margin`` faster. A kernel's first call (its compilation) is not timed. ``policy`` =
+    other stays slower, back to ``first`` after a switch. Each kernel's estimate is the mean of its
+    latest ``window`` timings (the probe's own, for the other: a parallel kernel's cost under contention is
+    its occasional stalls, which a median would hide), and it switches when the other's is at least
+    ``margin`` faster. A kernel's first call (its compilation) is not timed. ``policy`` =
     ``"serial"`` or ``"parallel"`` fixes the choice (``PDR_GYM_KERNEL`` sets the default policy, ``"auto"``).
     """
 
-    def __init__(self, policy: str | None = None, first: int = 32, longest: int = 4096, probe: int = 3,
-                 window: int = 9, margin: float = 0.05) -> None:
+    def __init__(self, policy: str | None = None, first: int = 32, longest: int = 4096, probe: int = 4,
+                 window: int = 32, margin: float = 0.05) -> None:
         policy = policy or os.environ.get("PDR_GYM_KERNEL", "auto")
         if policy not in KERNEL_POLICIES:
             raise ValueError(f"kernel policy (PDR_GYM_KERNEL) must be one of {KERNEL_POLICIES}, got {policy!r}")
@@ -258,7 +259,7 @@ class ChosenKernel:
 
     def _decide(self) -> None:
         cur, other = self.times[self.current], self.times[1 - self.current]
-        if cur and other and float(np.median(other)) < (1.0 - self.margin) * float(np.median(cur)):
+        if cur and other and sum(other) / len(other) < (1.0 - self.margin) * sum(cur) / len(cur):
             self.current = 1 - self.current
             self.interval = self.first
             self.switches += 1

@@ -158,7 +158,7 @@ def test_chosen_kernel_runs_the_faster_and_measures_the_other_now_and_then():
             return -1
         return run
 
-    k = S.ChosenKernel("auto", first=4, longest=64, probe=2)
+    k = S.ChosenKernel("auto", first=4, longest=64, probe=2, window=4)
     k.kernels = (fake("serial"), fake("parallel"))
     for _ in range(300):
         assert k(*[None] * 9) == -1
