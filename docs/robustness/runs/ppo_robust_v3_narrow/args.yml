@@ -1,11 +1,11 @@
 algo: ppo
-conf_file: /tmp/snap3/pdr_gym/configs/agents/ppo_robust.yaml
+conf_file: pdr_gym/configs/agents/ppo_robust_v3_narrow.yaml
 device: auto
 env: PDR-Track-v1
 env_kwargs: {}
 eval_episodes: 20
-eval_freq: 100000
-log_folder: /work/main/logs/robust
+eval_freq: 500000
+log_folder: /work/main/logs/robust_conf_v3_narrow
 n_envs: null
 n_timesteps: null
 num_threads: 1
@@ -16,4 +16,4 @@ save_freq: -1
 seed: 0
 tensorboard_log: ''
 trained_agent: ''
-verbose: 0
+verbose: 1
