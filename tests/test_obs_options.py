@@ -216,3 +216,23 @@ def test_history_holds_the_observations_before_and_the_actions_taken_on_them():
     # a reset clears it
     core.reset_envs(np.arange(core.n), rngs, None)
     np.testing.assert_array_equal(core.obs[:, c:], 0.0)
+
+
+def test_copies_and_pickles_of_an_env_with_the_new_options_step_identically():
+    import copy
+    import pickle
+
+    kw = dict(obs_measured=True, obs_history=2, obs_error_integral=True, obs_reference_preview=2, meas_noise_position=1e-4,
+              meas_delay=0.004, action_mean_cost=0.1, randomize_mode="one", randomize={"actuator_lag": [0.0, 0.01]})
+    env = gym.make("PDR-Track-v1", **kw)
+    env.reset(seed=3)
+    for _ in range(10):
+        env.step(np.full(3, 0.1, np.float32))
+    twins = [copy.deepcopy(env), pickle.loads(pickle.dumps(env.unwrapped))]
+    for _ in range(20):
+        a = np.full(3, 0.2, np.float32)
+        o, r, *_ = env.step(a)
+        for t in twins:
+            ot, rt, *_ = t.step(a)
+            np.testing.assert_array_equal(ot, o)
+            assert rt == r
