@@ -53,7 +53,7 @@ def test_every_constant_is_its_tables_offset():
         vo, ko = S._layout(np.zeros((1, rl.width)))
         assert (vo, ko) == rl.start("via", "knots") and rl.start("plant", "model") == (0, S.N_PARAMS)
     assert S.C_LAYOUT.width == S.NC and S.C_LAYOUT.cols("gains").start == S.C_GAINS
-    assert S.C_TASK == slice(S.C_ERR, S.C_SHAPE + 1) and S.C_RATEC == S.C_NINT + 1 and S.C_FZSAMPLED == S.C_GAINS + 3 and S.C_FZM == S.C_GAINS + 4
+    assert S.C_TASK == slice(S.C_ERR, S.C_PREVOBS + 1) and S.C_PREVOBS == S.C_SHAPE + 1 and S.C_RATEC == S.C_NINT + 1 and S.C_FZSAMPLED == S.C_GAINS + 3 and S.C_FZM == S.C_GAINS + 4
     assert S.W_LAYOUT.width == S.NW and S.W_YV == S.W_Y + 3
     assert S.PARAMS.names == ("rho", "L", "l", "carriage_mass", "platform_mass", "g", "viscous_friction",
                               "coulomb_friction", "coulomb_velocity_eps", "force_limit", "d_min", "d_max")
