@@ -132,3 +132,37 @@ class _UserController(Controller):
 def user_controller():
     """``user_controller(inner)``: a user's :class:`Controller` running ``inner``'s law on the generic path."""
     return _UserController
+
+
+def _vector_equals_singles(env_id: str, kw: dict, n: int, seed: int, steps: int) -> int:
+    """Step ``gym.make_vec(env_id, n)`` and n single envs (seeds ``seed + i``) with the same random actions for
+    ``steps`` steps and assert equal observations, rewards and flags throughout (next-step autoreset: a robot resets
+    on the step after its episode ended). Returns how many episode ends the singles went through."""
+    import gymnasium as gym
+
+    vec = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **kw)
+    singles = [gym.make(env_id, **kw) for _ in range(n)]
+    ov, _ = vec.reset(seed=seed)
+    np.testing.assert_array_equal(ov, np.stack([e.reset(seed=seed + i)[0] for i, e in enumerate(singles)]))
+    acts = np.random.default_rng(0).uniform(-1, 1, (steps, n, 3)).astype(np.float32)
+    pending = [False] * n
+    ends = 0
+    for a in acts:
+        ov, rv, tv, uv, _ = vec.step(a)
+        for i, e in enumerate(singles):
+            if pending[i]:
+                o, _ = e.reset()
+                r, t, u, pending[i] = 0.0, False, False, False
+            else:
+                o, r, t, u, _ = e.step(a[i])
+                pending[i] = t or u
+                ends += int(t or u)
+            np.testing.assert_array_equal(ov[i], o)
+            assert (rv[i], tv[i], uv[i]) == (r, t, u)
+    return ends
+
+
+@pytest.fixture
+def vector_equals_singles():
+    """``vector_equals_singles(env_id, kw, n, seed, steps) -> episode ends``: a vector env against n single envs."""
+    return _vector_equals_singles

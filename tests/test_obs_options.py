@@ -105,30 +105,13 @@ def test_measured_observation_leaves_the_servo_loops_noise_as_it_was():
     assert not np.array_equal(runs[1][2], runs[0][2])  # the observations differ: one is measured
 
 
-def test_vector_env_equals_single_envs_with_the_new_options():
+def test_vector_env_equals_single_envs_with_the_new_options(vector_equals_singles):
     kw = dict(BASE, obs_measured=True, obs_error_integral=True, obs_reference_preview=3, obs_history=2, action_mean_cost=0.2,
               randomize_mode="one", pushes={"count": 2, "duration": 0.1},
               randomize={"meas_delay": [0.0, 0.01], "meas_noise_position": [0.0, 2e-4], "actuator_lag": [0.0, 0.01],
                          "push_force": [0.0, 10.0], "m_MP": 0.3})
-    n = 4
-    vec = gym.make_vec("PDR-Track-v1", num_envs=n, vectorization_mode="vector_entry_point", **kw)
-    singles = [gym.make("PDR-Track-v1", **kw) for _ in range(n)]
-    ov, _ = vec.reset(seed=5)
-    np.testing.assert_array_equal(ov, np.stack([e.reset(seed=5 + i)[0] for i, e in enumerate(singles)]))
-    assert ov.shape[1] == OBS_DIM + 3 + 9 + 18
-    acts = np.random.default_rng(0).uniform(-1, 1, (520, n, 3)).astype(np.float32)  # past an episode end (500)
-    pending = [False] * n
-    for a in acts:
-        ov, rv, tv, uv, _ = vec.step(a)
-        for i, e in enumerate(singles):
-            if pending[i]:
-                o, _ = e.reset()
-                r, t, u, pending[i] = 0.0, False, False, False
-            else:
-                o, r, t, u, _ = e.step(a[i])
-                pending[i] = t or u
-            np.testing.assert_array_equal(ov[i], o)
-            assert (rv[i], tv[i], uv[i]) == (r, t, u)
+    assert gym.make("PDR-Track-v1", **kw).observation_space.shape == (OBS_DIM + 3 + 9 + 18,)
+    assert vector_equals_singles("PDR-Track-v1", kw, 4, 5, 520) >= 4  # past an episode end (500 steps)
 
 
 def test_error_integral_is_the_sum_of_observed_errors():

@@ -44,28 +44,9 @@ def test_draws_are_per_robot_per_episode_and_inside_their_ranges():
     assert not np.array_equal(before, np.asarray(s.lag))  # a new draw each episode
 
 
-def test_randomised_vector_env_equals_single_envs():
-    n = 4
-    vec = gym.make_vec("PDR-Track-v0", num_envs=n, vectorization_mode="vector_entry_point", **KW)
-    singles = [gym.make("PDR-Track-v0", **KW) for _ in range(n)]
-    ov, _ = vec.reset(seed=20)
-    np.testing.assert_array_equal(ov, np.stack([e.reset(seed=20 + i)[0] for i, e in enumerate(singles)]))
-    acts = np.random.default_rng(0).uniform(-1, 1, (220, n, 3)).astype(np.float32)  # past one episode end (200 steps)
-    pending = [False] * n  # the vector env resets a robot on the step after its episode ended (next-step autoreset)
-    ends = 0
-    for a in acts:
-        ov, rv, tv, uv, _ = vec.step(a)
-        for i, e in enumerate(singles):
-            if pending[i]:
-                o, _ = e.reset()
-                r, t, u, pending[i] = 0.0, False, False, False
-            else:
-                o, r, t, u, _ = e.step(a[i])
-                pending[i] = t or u
-                ends += int(t or u)
-            np.testing.assert_array_equal(ov[i], o)
-            assert (rv[i], tv[i], uv[i]) == (r, t, u)
-    assert ends >= n  # every robot went through an episode end and a new draw
+def test_randomised_vector_env_equals_single_envs(vector_equals_singles):
+    # 220 steps: past one episode end (200 steps), so every robot goes through a new draw
+    assert vector_equals_singles("PDR-Track-v0", KW, 4, 20, 220) >= 4
 
 
 def test_generic_path_equals_the_kernel_under_randomised_perturbations(user_controller):

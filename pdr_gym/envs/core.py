@@ -256,6 +256,8 @@ class TrackingCore(servo.LayoutFields):
         # latest observation's (error, velocity) blocks
         self._hist = np.zeros((n, config.obs_history, 9))
         self._last_ev = np.zeros((n, 6))
+        # action_mean_cost: the slow mean's update coefficient per agent step
+        self._mean_beta = 1.0 - np.exp(-1.0 / (config.control_freq * config.action_mean_tau))
         self._delay = config.action_delay > 0
         # per-robot noise draws of one agent step: the servo loop's (n_sub x 9), then the observation's (6)
         self._noise_width = (9 * config.n_sub if self._loop_noise else 0, 6 if self._obs_noise else 0)
@@ -632,7 +634,7 @@ class TrackingCore(servo.LayoutFields):
         s = self.state
         a, m = s.action[idx], s.act_mean[idx]
         s.reward[idx] -= cfg.action_mean_cost * np.mean((a - m) ** 2, axis=1)
-        s.act_mean[idx] = m + (1.0 - np.exp(-1.0 / (cfg.control_freq * cfg.action_mean_tau))) * (a - m)
+        s.act_mean[idx] = m + self._mean_beta * (a - m)
 
     def step(
         self,
