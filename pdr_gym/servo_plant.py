@@ -27,6 +27,7 @@ from numba.core.caching import FunctionCache
 from numba.core.dispatcher import Dispatcher
 
 from pdr_gym import _compile_notice  # noqa: F401  (says so on stderr when the kernels compile: a cold cache)
+from pdr_gym import kernel_cache
 from pdr_gym.servo_layout import (
     _B, _FC, _G, _L, _LOFF, _MC, _MP, _RHO, _VEPS, BLOCK, W_BOK, W_EL, W_FR, W_IA, W_IV, W_KA, W_KS, W_MP, W_ND,
     W_NV, W_OK, W_P, W_QC, W_SD, W_SV, W_Y, W_B, W_F,
@@ -62,10 +63,22 @@ class _ServoCache(FunctionCache):
     the layout constants of :mod:`pdr_gym.servo_layout` and call each other across the servo modules, so
     each entry's key also holds the digest of all of them: an edit of any servo module recompiles every
     kernel, as when they were one file, and a cache entry never outlives the constants it was compiled with.
+
+    The compiled code shipped in the package (:mod:`pdr_gym.kernel_cache`, built with the wheel for portable CPU
+    targets) comes first where this host can run it, then numba's cache of what was compiled here: a fresh installation
+    starts without compiling, and every process of an installation runs the same code.
     """
 
     def _index_key(self, sig: Any, codegen: Any) -> tuple[Any, ...]:
         return (*super()._index_key(sig, codegen), _SOURCES_DIGEST)
+
+    def _load_overload(self, sig: Any, target_context: Any) -> Any:
+        data = kernel_cache.load(self, sig, target_context) if self._enabled else None
+        return super()._load_overload(sig, target_context) if data is None else data
+
+    def _save_overload(self, sig: Any, data: Any) -> None:
+        super()._save_overload(sig, data)
+        kernel_cache.save(self, sig, data)
 
 
 def cached_njit(**options: Any) -> Callable[[Callable[..., Any]], Any]:
@@ -75,6 +88,7 @@ def cached_njit(**options: Any) -> Callable[[Callable[..., Any]], Any]:
         if isinstance(disp, Dispatcher):  # not with NUMBA_DISABLE_JIT (then the Python function itself)
             # what cache=True does (Dispatcher.enable_caching), with our key; numba's annotations omit the attribute
             disp._cache = _ServoCache(disp.py_func)  # type: ignore[attr-defined]
+            kernel_cache.register(disp)
         return disp
     return decorate
 

@@ -6,11 +6,13 @@ dependencies is a ``.pth`` line to this environment's site-packages. The
 checkout itself is not importable there: ``pdr_gym`` must come from the wheel
 (asserted), so a missing package, module, config file or asset shows up here.
 Every console script then runs on its defaults with short budgets, in an empty
-temporary folder, and must exit 0 and write what it says.
+temporary folder, and must exit 0 and write what it says; with numba's cache empty,
+none of them compiles a kernel (the wheel ships them compiled, pdr_gym.kernel_cache).
 """
 
 from __future__ import annotations
 
+import json
 import os
 import site
 import subprocess
@@ -21,8 +23,13 @@ from pathlib import Path
 
 import pytest
 
+from pdr_gym import kernel_cache
+from pdr_gym._compile_notice import MESSAGE as COMPILING
+
 REPO = Path(__file__).resolve().parent.parent
 SCRIPTS = ("pdr-eval", "pdr-train", "pdr-results", "pdr-robustness", "pdr-tune", "pdr-sweep")
+#: whether this machine can run one of the shipped kernel targets (else everything compiles here, as before)
+SHIPS = bool(kernel_cache.host_targets())
 
 
 def _run(cmd: list[str], cwd: Path, env: dict[str, str], timeout: float = 600) -> subprocess.CompletedProcess[str]:
@@ -41,7 +48,13 @@ def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture(scope="module")
-def installed(wheel: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
+def numba_cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """numba's cache of the installed runs, empty at first: what compiles there is what the wheel did not ship."""
+    return tmp_path_factory.mktemp("numba_cache")
+
+
+@pytest.fixture(scope="module")
+def installed(wheel: Path, numba_cache: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
     """A fresh venv with the wheel installed; returns the environment to run its scripts with."""
     venv = tmp_path_factory.mktemp("venv") / "v"
     _run([sys.executable, "-m", "venv", "--without-pip", str(venv)], cwd=venv.parent, env=dict(os.environ))
@@ -53,7 +66,9 @@ def installed(wheel: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str
     _run([sys.executable, "-m", "pip", "--python", str(py), "install", "--no-deps", "-q", str(wheel)],
          cwd=venv.parent, env=dict(os.environ))
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
-    env.update(PATH=f"{venv / 'bin'}{os.pathsep}{env.get('PATH', '')}", MPLBACKEND="Agg", PYTHONUNBUFFERED="1")
+    env.update(PATH=f"{venv / 'bin'}{os.pathsep}{env.get('PATH', '')}", MPLBACKEND="Agg", PYTHONUNBUFFERED="1",
+               NUMBA_CACHE_DIR=str(numba_cache))
+    env.pop(kernel_cache.DISABLE_ENV, None)
     where = _run([str(py), "-c", "import pdr_gym, pdr_gym.agents; print(pdr_gym.__file__); print(pdr_gym.agents.__file__)"],
                  cwd=venv.parent, env=env).stdout.split()
     assert all(Path(w).is_relative_to(purelib) for w in where), where  # from the wheel, not the checkout
@@ -67,6 +82,10 @@ def test_wheel_carries_the_package_the_clis_and_their_data(wheel: Path) -> None:
                      "pdr_gym/configs/robustness/default.yaml", "pdr_gym/configs/tune/sac.yaml",
                      "pdr_gym/configs/env/default.yaml", "pdr_gym/assets/pretrained/ppo_residual/model.zip"):
         assert required in names, required
+    manifest = json.loads(zipfile.ZipFile(wheel).read("pdr_gym/_kernel_cache/manifest.json"))  # the build hook ran
+    assert [t["name"] for t in manifest["targets"]] == [t.name for t in kernel_cache.TARGETS]
+    assert sum(n.startswith("pdr_gym/_kernel_cache/") and n.endswith(".nbc") for n in names) >= 20 * len(kernel_cache.TARGETS)
+    assert not any("__pycache__" in n for n in names)
     assert not any(n.startswith(("agents/", "configs/", "tests/")) for n in names)  # no generic top-level names
     top = {n.split("/", 1)[0] for n in names}
     assert top == {"pdr_gym", next(t for t in top if t.endswith(".dist-info"))}
@@ -81,24 +100,78 @@ def test_every_console_script_runs_on_its_defaults_from_an_empty_folder(installe
     env = installed
     work = tmp_path / "empty"
     work.mkdir()
-    _run(["pdr-eval", "--no-progress"], work, env)
+    said: list[str] = []
+
+    def cli(cmd: list[str], cwd: Path, env: dict[str, str]) -> subprocess.CompletedProcess[str]:
+        proc = _run(cmd, cwd, env)
+        said.append(proc.stderr)
+        return proc
+
+    cli(["pdr-eval", "--no-progress"], work, env)
     assert (work / "results" / "eval" / "metrics.json").is_file()
 
-    _run(["pdr-train", "--algo", "ppo", "-n", "2000", "--verbose", "0"], work, env)
+    cli(["pdr-train", "--algo", "ppo", "-n", "2000", "--verbose", "0"], work, env)
     run = work / "logs" / "ppo" / "PDR-Track-v0_1"
     assert (run / "best_model.zip").is_file() and (run / "PDR-Track-v0.zip").is_file()
 
-    _run(["pdr-eval", "--model", str(run / "best_model.zip"), "--no-plots", "--no-progress", "-o", "eval_agent"], work, env)
-    _run(["pdr-results", "logs", "--n-trajectories", "2", "--bootstrap-reps", "50", "-o", "res"], work, env)
+    cli(["pdr-eval", "--model", str(run / "best_model.zip"), "--no-plots", "--no-progress", "-o", "eval_agent"], work, env)
+    cli(["pdr-results", "logs", "--n-trajectories", "2", "--bootstrap-reps", "50", "-o", "res"], work, env)
     assert (work / "res" / "results.json").is_file()
 
-    _run(["pdr-robustness", "--controllers", "fuzzy", "--trajectory", "paper", "--no-plots", "--no-progress",
+    cli(["pdr-robustness", "--controllers", "fuzzy", "--trajectory", "paper", "--no-plots", "--no-progress",
           "-o", "rob"], work, env)
     assert (work / "rob" / "leaderboard.json").is_file()
 
-    _run(["pdr-tune", "--algo", "ppo", "-n", "2000", "--n-trials", "1", "--eval-episodes", "2", "-f", "tune"], work, env)
-    _run(["pdr-sweep", "--algo", "ppo", "--seeds", "0", "-n", "2000", "-f", "sweep", "--n-trajectories", "2"], work, env)
+    cli(["pdr-tune", "--algo", "ppo", "-n", "2000", "--n-trials", "1", "--eval-episodes", "2", "-f", "tune"], work, env)
+    cli(["pdr-sweep", "--algo", "ppo", "--seeds", "0", "-n", "2000", "-f", "sweep", "--n-trajectories", "2"], work, env)
     assert sorted(p.name for p in work.iterdir()) == ["eval_agent", "logs", "res", "results", "rob", "sweep", "tune"]
 
     for script in SCRIPTS:  # each one's --help works too (argparse, entry point)
         assert "usage" in _run([script, "--help"], work, env).stdout
+    if SHIPS:  # the wheel's compiled kernels served every script: numba's empty cache compiled nothing
+        assert not any(COMPILING in err for err in said), [err[-500:] for err in said if COMPILING in err]
+
+
+_COLD_START = """
+import json, sys, time
+t0 = time.perf_counter()
+import numpy as np, gymnasium as gym, pdr_gym
+from numba.core import event
+compiled = []
+class Count(event.Listener):
+    def on_start(self, ev):
+        compiled.append(getattr(ev.data.get("dispatcher"), "py_func", None).__qualname__)
+    def on_end(self, ev):
+        pass
+event.register("numba:compile", Count())
+env = gym.make("PDR-Track-v1", trajectory="random")
+obs, _ = env.reset(seed=3)
+first_step = time.perf_counter() - t0
+rng = np.random.default_rng(0)
+out = []
+for _ in range(40):
+    obs, reward, *_ = env.step(rng.uniform(-1, 1, 3).astype(np.float32))
+out += obs.tolist() + [reward]
+for n in (8, 100):
+    venv = gym.make_vec("PDR-Track-v0", num_envs=n, vectorization_mode="vector_entry_point")
+    obs, _ = venv.reset(seed=5)
+    for _ in range(30):
+        obs, reward, *_ = venv.step(rng.uniform(-1, 1, (n, 3)))
+    out += obs[:3].ravel().tolist() + reward[:3].tolist()
+print(json.dumps({"compiled": compiled, "out": out, "first_step_s": first_step}))
+"""
+
+
+@pytest.mark.skipif(not SHIPS, reason="this CPU runs none of the shipped kernel targets (they compile here)")
+def test_a_fresh_installation_runs_the_shipped_kernels_without_compiling(installed: dict[str, str], tmp_path: Path) -> None:
+    runs = {}
+    for mode in ("1", *(t.name for t in kernel_cache.host_targets()), "0"):  # best target, each target, none
+        env = {**installed, "NUMBA_CACHE_DIR": str(tmp_path / f"cache_{mode}"), kernel_cache.DISABLE_ENV: mode}
+        runs[mode] = json.loads(_run([installed["PDR_TEST_PY"], "-c", _COLD_START], tmp_path, env).stdout.splitlines()[-1])
+    for mode, run in runs.items():
+        if mode == "0":  # nothing shipped: numba compiles the kernels on first use (what the wheel saves)
+            assert len(run["compiled"]) >= 10, run["compiled"]
+        else:
+            assert run["compiled"] == [], (mode, run["compiled"])
+        # every target computes what the host build computes, to the bit (no reassociation in the kernels' fastmath)
+        assert run["out"] == runs["0"]["out"], mode

@@ -1,0 +1,178 @@
+"""Compiled kernels shipped with the package: numba cache entries built ahead of time, for portable CPU targets.
+
+A cold start used to spend 8-10 s of its 9-11 s compiling the servo kernels (issue #17). numba's own cache
+(``cache=True``) only helps from the second process on, on the machine that compiled. This module adds a second,
+read-only cache in the package, ``pdr_gym/_kernel_cache/``, which the wheel build fills
+(``python -m pdr_gym.envs.precompile``, run by ``setup.py``'s build hook) for CPU *targets* named by LLVM
+rather than for the build machine, so that a wheel built on one machine starts fast on another:
+
+======================  ===============================  ==========================================================
+target                  LLVM CPU, features               host needs
+======================  ===============================  ==========================================================
+``x86-64-v4-512``       ``x86-64-v4``, ``-prefer-256-bit``  AVX-512 F/BW/CD/DQ/VL (x86-64-v4), 512-bit vectors
+``x86-64-v3``           ``x86-64-v3``                     AVX2, FMA, BMI1/2, F16C, LZCNT, MOVBE (x86-64-v3)
+======================  ===============================  ==========================================================
+
+The first target the host supports (checked against llvmlite's host CPU features) is used; a host that supports
+none (or another numba, another Python, another architecture) compiles on first use as before (numba's cache).
+Measured on the project's 2-core AVX-512 machine, PDR-Track-v0, 1024 robots, one thread: the host target
+(``rocketlake``, which prefers 256-bit vectors) 1310 ns a robot step, ``x86-64-v4-512`` 1080-1140 ns,
+``x86-64-v3`` with AVX2 only 1310 ns; ``generic`` x86-64 (SSE2) 3500 ns, which is why no generic target is shipped.
+
+How a lookup works (:func:`load`): numba's cache is tried first (the host target: entries compiled on this machine).
+On a miss, the shipped index of the same function is read with the shipped target's machine description in the key
+in place of the host's; the rest of the key (signature, the bytecode's hash, the servo sources' digest of
+:mod:`pdr_gym.servo_plant`) is the same, so an entry never outlives the code it was compiled from. The index
+carries its own stamp (the SHA-256 of the function's source file), so it survives an installation (numba < 0.62
+stamps its cache with the file's modification time). ``PDR_GYM_SHIPPED_KERNELS``: ``0`` ignores the shipped cache,
+a target's name uses only that target (where the host can run it), unset or ``1`` the best one.
+
+Writing (:func:`save`) happens only in the build (``PDR_GYM_KERNEL_CACHE_BUILD`` names the folder).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import inspect
+import json
+import os
+import sys
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import numba
+from numba.core.caching import IndexDataCacheFile
+
+__all__ = ["SHIPPED_DIR", "TARGETS", "Target", "host_targets", "load", "save", "shipped_targets", "write_manifest",
+           "register", "DISPATCHERS", "BUILD_ENV", "DISABLE_ENV"]
+
+#: The folder of the shipped cache inside the installed package.
+SHIPPED_DIR = Path(__file__).resolve().parent / "_kernel_cache"
+#: Environment variable naming the folder the build writes the shipped cache to (set by the build only).
+BUILD_ENV = "PDR_GYM_KERNEL_CACHE_BUILD"
+#: Environment variable: ``0`` ignores the shipped cache (every kernel compiles here, or comes from numba's cache).
+DISABLE_ENV = "PDR_GYM_SHIPPED_KERNELS"
+MANIFEST = "manifest.json"
+
+# x86-64 micro-architecture levels (x86-64 psABI), in llvmlite's host-feature names
+_X86_V2 = ("cx16", "popcnt", "sahf", "sse3", "sse4.1", "sse4.2", "ssse3")
+_X86_V3 = _X86_V2 + ("avx", "avx2", "bmi", "bmi2", "f16c", "fma", "lzcnt", "movbe", "xsave")
+_X86_V4 = _X86_V3 + ("avx512f", "avx512bw", "avx512cd", "avx512dq", "avx512vl")
+
+
+@dataclass(frozen=True)
+class Target:
+    """A CPU target of the shipped kernels: LLVM's CPU name and feature string, and what the host must have."""
+
+    name: str
+    cpu: str                      # NUMBA_CPU_NAME of the build
+    features: str                 # NUMBA_CPU_FEATURES of the build ("" = the CPU's own)
+    requires: tuple[str, ...]     # host CPU features (llvmlite names) the code may use
+    arch: str = "x86_64"          # the triple's architecture
+
+
+#: The targets the build compiles, best first (the first one a host supports is used).
+TARGETS: tuple[Target, ...] = (
+    Target("x86-64-v4-512", "x86-64-v4", "-prefer-256-bit", _X86_V4),
+    Target("x86-64-v3", "x86-64-v3", "", _X86_V3),
+)
+
+
+#: Every dispatcher made by :func:`pdr_gym.servo_plant.cached_njit` (what the build compiles), by
+#: ``(module, qualname)``.
+DISPATCHERS: dict[tuple[str, str], Any] = {}
+
+
+def register(dispatcher: Any) -> None:
+    """Note a compiled function whose code the build ships (called by ``cached_njit``)."""
+    f = dispatcher.py_func
+    DISPATCHERS[(f.__module__, f.__qualname__)] = dispatcher
+
+
+def _disabled() -> bool:
+    return os.environ.get(DISABLE_ENV, "1").strip().lower() in ("0", "false", "no", "off")
+
+
+@lru_cache(maxsize=None)
+def _source_stamp(path: str) -> str:
+    """SHA-256 of a source file (the shipped index's freshness stamp)."""
+    try:
+        return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    except OSError:
+        return ""
+
+
+def _manifest(folder: Path) -> dict[str, Any] | None:
+    try:
+        return json.loads((folder / MANIFEST).read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def _python_tag() -> str:
+    return f"py{sys.version_info[0]}{sys.version_info[1]}{getattr(sys, 'abiflags', '')}"
+
+
+def host_targets(features: dict[str, bool] | None = None, triple: str | None = None) -> list[Target]:
+    """The :data:`TARGETS` this host can run, best first (``features``/``triple`` default to the host's)."""
+    if features is None or triple is None:
+        import llvmlite.binding as ll
+
+        features = dict(ll.get_host_cpu_features()) if features is None else features
+        triple = ll.get_process_triple() if triple is None else triple
+    arch = triple.split("-", 1)[0]
+    return [t for t in TARGETS if t.arch == arch and all(features.get(f, False) for f in t.requires)]
+
+
+@lru_cache(maxsize=1)
+def shipped_targets() -> tuple[tuple[Target, tuple[str, str, str]], ...]:
+    """The shipped targets usable in this process, best first, each with its codegen magic tuple (possibly empty).
+
+    Usable: the folder's manifest was written by this numba version for this Python, and the host supports the
+    target (:func:`host_targets`).
+    """
+    man = _manifest(SHIPPED_DIR)
+    if _disabled() or man is None or man.get("numba") != numba.__version__ or man.get("python") != _python_tag():
+        return ()
+    built = {t["name"]: tuple(t["magic"]) for t in man.get("targets", [])}
+    only = os.environ.get(DISABLE_ENV, "").strip()
+    return tuple((t, built[t.name]) for t in host_targets()  # type: ignore[misc]
+                 if t.name in built and only in ("", "1", t.name))
+
+
+def _index(cache: Any, folder: Path) -> IndexDataCacheFile:
+    source = inspect.getfile(cache._py_func)
+    return IndexDataCacheFile(cache_path=str(folder), filename_base=cache._impl.filename_base,
+                              source_stamp=_source_stamp(source))
+
+
+def load(cache: Any, sig: Any, target_context: Any) -> Any:
+    """The shipped compile result of ``cache``'s function for ``sig`` (a numba ``FunctionCache``), or None."""
+    targets = shipped_targets()
+    if not targets:
+        return None
+    host_key = cache._index_key(sig, target_context.codegen())
+    index = _index(cache, SHIPPED_DIR)
+    for _, magic in targets:
+        data = index.load((host_key[0], magic, *host_key[2:]))
+        if data is not None:
+            return cache._impl.rebuild(target_context, data)
+    return None
+
+
+def save(cache: Any, sig: Any, cres: Any) -> None:
+    """In the build (``PDR_GYM_KERNEL_CACHE_BUILD`` set): also write ``cres`` to the shipped cache being built."""
+    folder = os.environ.get(BUILD_ENV)
+    if not folder or not cache._impl.check_cachable(cres):
+        return
+    Path(folder).mkdir(parents=True, exist_ok=True)
+    _index(cache, Path(folder)).save(cache._index_key(sig, cres.codegen), cache._impl.reduce(cres))
+
+
+def write_manifest(folder: Path, built: list[tuple[Target, tuple[str, str, str]]]) -> None:
+    """The shipped cache's manifest: numba version, Python tag, and each target's codegen magic tuple."""
+    man = {"numba": numba.__version__, "python": _python_tag(),
+           "targets": [{"name": t.name, "cpu": t.cpu, "features": t.features, "magic": list(m)} for t, m in built]}
+    (folder / MANIFEST).write_text(json.dumps(man, indent=1) + "\n")
