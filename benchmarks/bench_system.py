@@ -41,6 +41,7 @@ try:
     import pdr_gym  # noqa: F401
 except ImportError:  # a source checkout without installing
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+from pdr_gym import kernel_cache  # noqa: E402
 
 __all__ = ["ENVPOOL_HINT", "envpool_module", "bench_envpool", "thread_settings", "bench_contention",
            "bench_cold_start", "import_profile"]
@@ -268,12 +269,16 @@ phase = "first step"
 env.step(np.zeros(env.action_space.shape, dtype=np.float32))
 marks["first step"] = time.perf_counter() - t
 marks["total in process"] = time.perf_counter() - T0
-print(json.dumps({"phases_s": marks, "compiled": compiled}))
+from pdr_gym import kernel_cache
+shipped = [t.name for t, _ in kernel_cache.shipped_targets()][:1]
+print(json.dumps({"phases_s": marks, "compiled": compiled, "shipped": shipped[0] if shipped else "none"}))
 """
 
 
-def _cold_run(mode: str, n: int, cache_dir: str) -> dict[str, Any]:
+def _cold_run(mode: str, n: int, cache_dir: str, shipped: bool = True) -> dict[str, Any]:
     env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
+    if not shipped:
+        env[kernel_cache.DISABLE_ENV] = "0"
     t0 = time.perf_counter()
     out = subprocess.run([sys.executable, "-W", "ignore", "-c", _COLD_SNIPPET, mode, str(n)],
                          capture_output=True, text=True, env=env, check=True)
@@ -329,26 +334,38 @@ def bench_cold_start(n_vector: int = 1024, warm_repeats: int = 1, top: int = 8,
     """A fresh process: import, make, reset, first step; empty numba cache, then warm (same cache directory).
 
     One row per (mode, cache): ``wall_s`` (the whole subprocess, interpreter start included),
-    ``phases_s``, and for the cold runs the numba compilations (:func:`_summarise_compiles`). The warm
-    time is the best of ``warm_repeats`` runs. The first mode's cold row also carries the import
-    profile (:func:`import_profile`, run on the warm cache).
+    ``phases_s``, ``shipped`` (the shipped kernels' target the process ran, :mod:`pdr_gym.kernel_cache`, or
+    ``"none"``), and the numba compilations (:func:`_summarise_compiles`). Where the package ships compiled
+    kernels (an installed wheel, or a checkout after ``python -m pdr_gym.envs.precompile``), a third row per mode
+    has them switched off (``PDR_GYM_SHIPPED_KERNELS=0``): what the start costs without them. The warm time is
+    the best of ``warm_repeats`` runs. The first mode's first row also carries the import profile
+    (:func:`import_profile`, run on the warm cache).
     """
     rows = []
+    ships = bool(kernel_cache.shipped_targets())
     for mode in modes:
         what = ("import pdr_gym; gym.make; reset; first step" if mode == "single" else
                 f"import pdr_gym; gym.make_vec(num_envs={n_vector}, vector_entry_point); reset; first step")
+        runs: list[tuple[str, dict[str, Any]]] = []
         cache = tempfile.mkdtemp(prefix="pdr-numba-cache-")
         try:
-            cold = _cold_run(mode, n_vector, cache)
-            warm = min((_cold_run(mode, n_vector, cache) for _ in range(max(1, warm_repeats))),
-                       key=lambda r: r["wall_s"])
+            runs.append(("empty", _cold_run(mode, n_vector, cache)))
+            runs.append(("warm", min((_cold_run(mode, n_vector, cache) for _ in range(max(1, warm_repeats))),
+                                     key=lambda r: r["wall_s"])))
             prof = import_profile(mode, n_vector, cache, top) if not rows else None
         finally:
             shutil.rmtree(cache, ignore_errors=True)
-        for label, res in (("empty", cold), ("warm", warm)):
+        if ships:
+            cache = tempfile.mkdtemp(prefix="pdr-numba-cache-")
+            try:
+                runs.append(("empty, shipped kernels off", _cold_run(mode, n_vector, cache, shipped=False)))
+            finally:
+                shutil.rmtree(cache, ignore_errors=True)
+        for label, res in runs:
             row: dict[str, Any] = {"name": f"cold start ({mode}), {label} numba cache", "mode": mode,
                                    "what": what, "cache": label, "n": 1 if mode == "single" else n_vector,
-                                   "wall_s": res["wall_s"], "phases_s": res["phases_s"], "goal_s": 3.0}
+                                   "wall_s": res["wall_s"], "phases_s": res["phases_s"], "goal_s": 3.0,
+                                   "shipped": res.get("shipped", "none")}
             row.update(_summarise_compiles(res["compiled"], top))
             if prof is not None and label == "empty":
                 row["import_profile"] = prof

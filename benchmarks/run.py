@@ -33,6 +33,9 @@ Rows:
   ``--cold-start-n``), ``reset`` and first step, with an empty numba cache
   (``NUMBA_CACHE_DIR`` a new temporary directory) and warm (the same directory again):
   seconds per phase, the numba functions compiled, the slowest imports (goal: <= 3 s cold).
+  The kernels the package ships compiled (``pdr_gym.kernel_cache``: an installed wheel, or a
+  checkout after ``python -m pdr_gym.envs.precompile``) serve the empty-cache start; a third row
+  has them switched off, which is what the start costs where the CPU runs none of their targets.
 
 ``--all`` turns on every optional part; ``--no-core`` leaves out the rows above the
 optional ones (single, vector, dynamics, fuzzy). The rows of the optional parts are in
@@ -272,18 +275,19 @@ def format_cold_start(rows: list[dict[str, Any]], threads: dict[str, Any] | None
         lines.append("threads: " + ", ".join(f"{k}={v}" for k, v in threads.items()))
     if not rows:
         return "\n".join(lines)
-    lines += ["", "| cold start | numba cache | wall s (goal 3) | import | make | reset | first step | "
-              "compilations | compile s |", "|---|---|---|---|---|---|---|---|---|"]
+    lines += ["", "| cold start | numba cache | shipped kernels | wall s (goal 3) | import | make | reset | first step | "
+              "compilations | compile s |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         ph = r["phases_s"]
-        lines.append(f"| {r['what']} | {r['cache']} | {r['wall_s']:.2f} | {ph['import']:.2f} | {ph['make']:.2f} | "
+        lines.append(f"| {r['what']} | {r['cache']} | {r.get('shipped', 'none')} | {r['wall_s']:.2f} | "
+                     f"{ph['import']:.2f} | {ph['make']:.2f} | "
                      f"{ph['reset']:.2f} | {ph['first step']:.2f} | {r['n_compiled']} ({r['n_functions']} functions) | "
                      f"{r['compile_s']:.2f} |")
     for r in rows:
-        if r["cache"] != "empty" or not r["n_compiled"]:
+        if not r["cache"].startswith("empty") or not r["n_compiled"]:
             continue
         by = ", ".join(f"{k} {v:.2f} s" for k, v in r["compile_s_by_phase"].items())
-        lines.append(f"\ncompiled in the {r['mode']} cold start, by phase: {by}; outermost: "
+        lines.append(f"\ncompiled in the {r['mode']} cold start ({r['cache']} cache), by phase: {by}; outermost: "
                      + ", ".join(f"{c['function'].removeprefix('pdr_gym.')} {c['inclusive_s']:.2f} s"
                                  for c in r["outermost"]))
         lines.append("  slowest (exclusive): " + ", ".join(

@@ -16,6 +16,8 @@ from typing import Any
 
 import pytest
 
+from pdr_gym import kernel_cache
+
 BENCH = Path(__file__).resolve().parent.parent / "benchmarks"
 
 
@@ -79,8 +81,10 @@ def test_cold_start_rows(run_py: Any, tmp_path: Path, monkeypatch: pytest.Monkey
     assert run_py.main(["--quick", "--no-core", "--no-envpool", "--cold-start", "--cold-start-n", "8",
                         "--json", str(out)]) == 0
     rows = json.loads(out.read_text())["cold_start"]
-    assert [(r["mode"], r["cache"]) for r in rows] == [("single", "empty"), ("single", "warm"),
-                                                       ("vector", "empty"), ("vector", "warm")]
+    off = [("empty, shipped kernels off",)] if kernel_cache.shipped_targets() else []  # a checkout after precompile
+    assert [(r["mode"], r["cache"]) for r in rows] == [
+        (m, c) for m in ("single", "vector") for c in ("empty", "warm", *(o[0] for o in off))]
+    assert {r["shipped"] for r in rows if "off" in r["cache"]} <= {"none"}
     for r in rows:
         assert _positive(r["wall_s"]) and r["goal_s"] == 3.0
         assert set(r["phases_s"]) >= {"import", "make", "reset", "first step"}
