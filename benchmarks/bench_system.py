@@ -129,7 +129,8 @@ def thread_settings() -> dict[str, Any]:
             "numba_config_num_threads": int(numba.config.NUMBA_NUM_THREADS),
             "numba_get_num_threads": int(numba.get_num_threads()),
             "NUMBA_THREADING_LAYER": str(numba.config.THREADING_LAYER),
-            "serial_max": int(servo.SERIAL_MAX), "block": int(servo.BLOCK)}
+            "serial_max": int(servo.SERIAL_MAX), "block": int(servo.BLOCK),
+            "kernels": next((f"shipped {t.name}" for t, _ in kernel_cache.shipped_targets()), "compiled for this machine")}
 
 
 _RATE_SNIPPET = """

@@ -164,6 +164,47 @@ def test_randomize_one_varies_one_entry_an_episode():
     assert (core.state.lag > 0).all() and (core.state.sigma_act > 0).all()
 
 
+@pytest.mark.parametrize("delay", [0, 2])
+def test_residual_damping_adds_the_velocity_term_of_the_observation_the_agent_saw(delay):
+    """residual = scale clip(a) + K (v_ref - v) from the velocity blocks of the observation before the step,
+    then delayed like the action (action_delay agent steps)."""
+    k = 120.0
+    core, rngs = _core(residual_damping=k, obs_measured=True, meas_delay=0.004, action_delay=delay)
+    acts = np.random.default_rng(3).uniform(-1.5, 1.5, (30, core.n, 3))
+    sent = []
+    for a in acts:
+        o = core.obs.astype(np.float64)
+        sent.append(np.clip(a, -1, 1) * core.residual_scale + k * VEL_SCALE * (o[:, 9:12] - o[:, 3:6]))
+        core.step(a, np.ones(core.n, bool), rngs)
+        expect = sent[-1 - delay] if len(sent) > delay else np.zeros_like(sent[-1])
+        np.testing.assert_allclose(core.state.residual, expect, rtol=1e-12, atol=1e-12)
+        np.testing.assert_array_equal(core.state.action, np.clip(a, -1, 1))  # the agent's own action, as observed
+    assert np.abs(np.array(sent) - np.clip(acts, -1, 1) * core.residual_scale).max() > 1.0  # the term mattered
+
+
+def test_residual_damping_kernel_equals_numpy_path_and_vector_equals_singles(user_controller, vector_equals_singles):
+    kw = dict(residual_damping=150.0, obs_measured=True, actuator_lag=0.01, obs_previous_action=True)
+    runs = [_roll(*_core(baseline=b, **kw), 50) for b in ("fuzzy", user_controller(make_controller("fuzzy")))]
+    np.testing.assert_allclose(runs[1][0], runs[0][0], rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(runs[1][1], runs[0][1], rtol=1e-7, atol=1e-9)
+    assert vector_equals_singles("PDR-Track-v1", dict(BASE, **kw, randomize={"actuator_lag": [0.0, 0.02]}), 3, 5, 510) >= 3
+
+
+def test_residual_damping_holds_the_fuzzy_loop_under_actuator_lag():
+    """What the option is for (README, robust agents): 20 ms of actuator lag drives the fuzzy law into a limit
+    cycle (max error > 10 mm on the paper trajectory); K = 150 N s/m at 200 Hz, with zero policy output, holds it."""
+    worst = {}
+    for k in (0.0, 150.0):
+        env = gym.make("PDR-Track-v1", control_freq=200.0, residual_scale=50.0, actuator_lag=0.02, residual_damping=k)
+        env.reset(seed=0)
+        done, mx = False, 0.0
+        while not done:
+            _, _, te, tr, info = env.step(np.zeros(3, np.float32))
+            mx, done = max(mx, float(np.max(info["max_error"]))), te or tr
+        worst[k] = mx
+    assert worst[0.0] > 0.010 and worst[150.0] < 0.005, worst
+
+
 @pytest.mark.parametrize("kw, match", [
     (dict(obs_measured=True, obs_noise_position=1e-4), "obs_noise_position / obs_noise_velocity .* must be 0"),
     (dict(obs_measured=1), "obs_measured must be true or false"),
@@ -173,6 +214,8 @@ def test_randomize_one_varies_one_entry_an_episode():
     (dict(obs_history=21), r"obs_history must be an integer number of agent steps in \[0, 20\], got 21"),
     (dict(action_mean_cost=-1.0), "action_mean_cost must be a finite number >= 0"),
     (dict(randomize_mode="some"), r"randomize_mode must be one of \('all', 'one'\), got 'some'"),
+    (dict(residual_damping=-5.0), "residual_damping must be a finite number >= 0"),
+    (dict(residual_damping=float("nan")), "residual_damping"),
 ])
 def test_bad_options_are_named(kw, match):
     with pytest.raises(ConfigError, match=match):

@@ -41,4 +41,5 @@ obs_reference_preview: 0     # append the reference accelerations 1..k agent ste
 obs_history: 0               # append the k observations before (error and velocity blocks) with the actions taken on them
 action_mean_cost: 0.0        # weight of mean((action - a_bar)^2), a_bar the exponential mean of the actions before
 action_mean_tau: 0.1         # s, time constant of a_bar
+residual_damping: 0.0        # N s/m: K (v_ref - v) from the observed velocities added to the residual force (a fixed linear term)
 randomize_mode: all          # all | one: every randomize entry each episode, or one of them (or none) chosen uniformly

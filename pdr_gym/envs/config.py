@@ -83,6 +83,7 @@ class EnvConfig:
     action_mean_cost: float = 0.0
     action_mean_tau: float = 0.1
     randomize_mode: str = "all"
+    residual_damping: float = 0.0
 
     def __post_init__(self) -> None:
         # a numpy scalar (np.int64(5), np.float32(1000), in pushes or randomize too) is the Python number it holds
@@ -153,6 +154,7 @@ class EnvConfig:
             raise ConfigError(f"obs_history must be an integer number of agent steps in [0, 20], got {hist!r}")
         self._nonneg("action_mean_cost")
         self._positive("action_mean_tau", "s")
+        self._nonneg("residual_damping")
         if self.randomize_mode not in RANDOMIZE_MODES:
             raise ConfigError(f"randomize_mode must be one of {RANDOMIZE_MODES}, got {self.randomize_mode!r}")
         self._positive("max_step_cost", "")

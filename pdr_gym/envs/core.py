@@ -205,8 +205,8 @@ class TrackingCore(servo.LayoutFields):
         self.compiled = not generic and (self.baseline is None or self.baseline.kernel_form() is not None)
         self.C, model_row = S.pack_constants(self.baseline if self.compiled else None, task, config.dt, config.n_sub,
                                              config.min_elevation, self.residual_scale, hm, hc, perturbed)
-        if config.action_delay:
-            self.C[S.C_OWNRES] = 0.0  # the residual is the delayed action, written here
+        if config.action_delay or config.residual_damping:
+            self.C[S.C_OWNRES] = 0.0  # the residual (delayed, or with the damping term) is written here
         self.nominal_row = S.pack_params(p)
         n = self.n
         # the batch lives in packed arrays handed to the kernel: R (per-robot constants: plant and controller-model
@@ -259,13 +259,14 @@ class TrackingCore(servo.LayoutFields):
         # action_mean_cost: the slow mean's update coefficient per agent step
         self._mean_beta = 1.0 - np.exp(-1.0 / (config.control_freq * config.action_mean_tau))
         self._delay = config.action_delay > 0
+        self._damping = float(config.residual_damping)
         # per-robot noise draws of one agent step: the servo loop's (n_sub x 9), then the observation's (6)
         self._noise_width = (9 * config.n_sub if self._loop_noise else 0, 6 if self._obs_noise else 0)
         self._noise_buf = np.zeros((n, sum(self._noise_width)))
         # nothing to do in Python around the kernel: no action delay, pushes, noise, custom controller,
         # observation written in Python or slow-mean action cost
         self._kernel_only = (self.compiled and not self._delay and not self._loop_noise and not self._python_obs
-                             and not self.n_pushes and not config.action_mean_cost)
+                             and not self.n_pushes and not config.action_mean_cost and not self._damping)
         self._paper: ViaPointTrajectory | None = None
         self._seed_cursor = 0
         self._fallback_rng = np.random.default_rng(0)
@@ -587,9 +588,15 @@ class TrackingCore(servo.LayoutFields):
                 self._raise_non_finite(a, bad)
             return
         s = self.state
+        if self._damping:
+            self._check_finite(a, stepping)
+            res = np.clip(a, -1.0, 1.0) * self.residual_scale + self._damping_force()
+            if not self._delay:
+                s.residual[stepping] = res[stepping]
         if self._delay:
             self._check_finite(a, stepping)
-            res = np.clip(a, -1.0, 1.0) * self.residual_scale
+            if not self._damping:
+                res = np.clip(a, -1.0, 1.0) * self.residual_scale
             applied_res = self.delay_buf[0].copy()
             self.delay_buf[:-1] = self.delay_buf[1:]
             self.delay_buf[-1] = np.where(stepping[:, None], res, self.delay_buf[-1])
@@ -613,7 +620,7 @@ class TrackingCore(servo.LayoutFields):
             ac = np.clip(a[idx], -1.0, 1.0)
             s.prev_action[idx] = s.action[idx]
             s.action[idx] = ac
-            if not self._delay:
+            if not self._delay and not self._damping:
                 s.residual[idx] = ac * self.residual_scale
             self._step_generic(idx, noise)
             s.steps[idx] += 1
@@ -624,6 +631,11 @@ class TrackingCore(servo.LayoutFields):
             self._slow_mean_cost(np.flatnonzero(stepping))
         if self._python_obs:
             self._write_obs(np.flatnonzero(stepping), nz=obs_nz, stepped=True)
+
+    def _damping_force(self) -> Array:
+        """``residual_damping``: ``K (v_ref - v)`` (N, (N, 3)) from the velocity blocks of the observation the agent saw."""
+        o = self.obs.astype(np.float64)
+        return self._damping * VEL_SCALE * (o[:, 9:12] - o[:, 3:6])
 
     def _slow_mean_cost(self, idx: NDArray[np.integer]) -> None:
         """``action_mean_cost``: charge the action's deviation from the slow mean of the actions before it.

@@ -173,6 +173,7 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     | ``obs_history``         | int (agent steps)                  | 0             | append the k observations before this one (error and velocity blocks) and the actions taken on them |
     | ``action_mean_cost``    | float                              | 0.0           | weight of ``mean((a - a_bar)^2)``, ``a_bar`` the exponential mean of the actions before (0 after a reset) |
     | ``action_mean_tau``     | float (s)                          | 0.1           | time constant of ``a_bar`` |
+    | ``residual_damping``    | float (N s/m)                      | 0.0           | a fixed linear term of the policy: ``K (v_ref - v)`` from the observation's velocity blocks (what the agent saw) is added to the residual force of the step, held like it (before ``action_delay``, beyond ``residual_scale``; the actuator limit still saturates) |
     | ``randomize_mode``      | str                                | ``"all"``     | ``"all"``: every ``randomize`` entry drawn each episode; ``"one"``: one entry, or none, chosen uniformly per episode and robot (the others at their configured values; no push unless ``push_force`` is the one) |
     | ``render_mode``         | str or None                        | None          | ``"rgb_array"`` or ``"human"`` |
 
