@@ -410,7 +410,8 @@ def test_a_cold_numba_cache_is_announced_once_and_a_warm_one_is_silent(tmp_path)
     code = ("import numpy as np, pdr_gym.servo as s\n"
             "s._layout(np.zeros((1, 32)))\n"
             "s._index_stepping(np.zeros((2, s.NZ), dtype=np.int64), np.ones(2, dtype=np.bool_))\n")
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
+    # numba's cache empty and the shipped kernels (pdr_gym.kernel_cache; a checkout may have them built in place) off
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba"), "PDR_GYM_SHIPPED_KERNELS": "0"}
     env.pop("NUMBA_DISABLE_JIT", None)
     root = Path(__file__).resolve().parent.parent
     def run() -> subprocess.CompletedProcess[str]:
