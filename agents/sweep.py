@@ -44,7 +44,8 @@ does not know itself is passed through to ``pdr-train`` unchanged (``-conf``,
   log file, error), left out of the mean, and makes the exit status 1; the next
   ``pdr-sweep`` started on the study tries it again.
 * Ctrl-C (or SIGTERM, SIGHUP) stops every running training of this process with
-  one SIGINT (each saves its model, as pdr-train does on Ctrl-C; the trainings
+  one SIGTERM (each saves its model, as pdr-train does on Ctrl-C; SIGTERM because a
+  sweep started as a background job, SIGINT ignored, passes that on to its trainings; the trainings
   run in their own sessions, so that a terminal's Ctrl-C reaches them only
   through pdr-sweep), claims no new job, and writes the table; exit status 130.
   An interrupted job is enqueued again (not counted as done): running the same

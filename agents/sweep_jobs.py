@@ -8,7 +8,8 @@ not in this process, because the sweep needs what only a process gives:
   buffer and statistics: the job is resumed later), and Python delivers signals to
   the main thread only, while the workers here are threads; each training runs in
   its own session, so a terminal's Ctrl-C reaches it only through pdr-sweep, which
-  sends exactly one SIGINT;
+  sends exactly one SIGTERM (not SIGINT: a process started with SIGINT ignored, as a
+  shell's background job is, passes that on, and its trainings would never stop);
 * survival and identity: the training of a worker that died (SIGKILL) goes on in its
   own process; another worker on the same machine finds it (``/proc/<pid>/cmdline``)
   and stops it with SIGTERM before it continues the run with ``pdr-train --resume``;
@@ -160,7 +161,7 @@ class _Jobs:
         self.base = Path(args.log_folder) / args.algo
         self.stop = threading.Event()
         self.procs: dict[int, subprocess.Popen] = {}
-        self.proc_lock = threading.Lock()  # a job is either never started or gets its SIGINT
+        self.proc_lock = threading.Lock()  # a job is either never started or gets its SIGTERM
         self.eval_lock = threading.Lock()  # one evaluation at a time in this process
         self.taken: set[Path] = set()  # run folders of this process's jobs
         self.worker = f"{_host()}:{os.getpid()}"
@@ -241,7 +242,7 @@ class _Jobs:
                 self.queue.finish(tid, number, seed, TrialState.FAIL, None, retry=True)
                 return
             fh = log.open("a" if resume_dir is not None else "w")
-            try:  # own session: a Ctrl-C at the terminal reaches pdr-sweep only, which then sends exactly one SIGINT
+            try:  # own session: a Ctrl-C at the terminal reaches pdr-sweep only, which then sends exactly one SIGTERM
                 proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=self.env, start_new_session=True)
             except BaseException:
                 fh.close()
@@ -317,7 +318,7 @@ class _Jobs:
             procs = list(self.procs.values())
         for proc in procs:
             if proc.poll() is None:
-                try:
-                    proc.send_signal(signal.SIGINT)
+                try:  # SIGTERM, not SIGINT: a training started where SIGINT is ignored (a background job) ignores it too
+                    proc.send_signal(signal.SIGTERM)
                 except ProcessLookupError:
                     pass

@@ -85,9 +85,11 @@ def _no_worker_left_behind():
             pass
 
 
-def start_sweep(args: list[str], cwd: Path) -> subprocess.Popen:
+def start_sweep(args: list[str], cwd: Path, ignore_sigint: bool = False) -> subprocess.Popen:
+    """``ignore_sigint``: start it as a shell's background job is started (``cmd &``, ``nohup``): SIGINT ignored."""
+    pre = (lambda: signal.signal(signal.SIGINT, signal.SIG_IGN)) if ignore_sigint else None
     p = subprocess.Popen([sys.executable, "-m", "pdr_gym.agents.sweep", *args], cwd=cwd, env=CHILD_ENV,
-                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, preexec_fn=pre)
     _STARTED.append(p)
     return p
 
@@ -168,18 +170,21 @@ def test_sweep_trains_seeds_in_parallel_reports_a_failed_seed_and_retries_it(tmp
     assert numbers(json.loads((out / "sweep.json").read_text())) == numbers(data)
 
 
-def test_sweep_ctrl_c_stops_the_trainings_and_reports_them(tmp_path, conf):
+@pytest.mark.parametrize("background", [False, True], ids=["ctrl-c", "sigterm-to-a-background-job"])
+def test_sweep_ctrl_c_stops_the_trainings_and_reports_them(tmp_path, conf, background):
+    """Ctrl-C at a terminal; or SIGTERM to a sweep started as a background job (SIGINT ignored, which its
+    trainings inherit: they must be stopped by a signal they do not ignore, or they run on, orphaned)."""
     log, out = tmp_path / "logs", tmp_path / "sweep"
     p = start_sweep(["--algo", "ppo", "--seeds", "0", "1", "--workers", "1", "-f", str(log), "-o", str(out),
-                     *train_args(conf, n=10_000_000, eval_freq=64)], tmp_path)
+                     *train_args(conf, n=10_000_000, eval_freq=64)], tmp_path, ignore_sigint=background)
     evaluations = log / "ppo" / f"{ENV}_1" / "evaluations.npz"
     wait_for(evaluations.is_file, [p], timeout=90)  # seed 0 is inside learn()
-    p.send_signal(signal.SIGINT)
+    p.send_signal(signal.SIGTERM if background else signal.SIGINT)
     ((rc, text),) = finish([p], timeout=60)
     assert rc == 130, text
     runs = {r["seed"]: r for r in json.loads((out / "sweep.json").read_text())["runs"]}
     assert runs[0]["status"] == "interrupted" and runs[0]["returncode"] == 130
-    assert (Path(runs[0]["run_dir"]) / f"{ENV}.zip").is_file()  # pdr-train saved its model on the SIGINT
+    assert (Path(runs[0]["run_dir"]) / f"{ENV}.zip").is_file()  # pdr-train saved its model on the SIGTERM
     assert runs[1]["status"] == "not started" and not (log / "ppo" / f"{ENV}_2").exists()
     table = (out / "sweep.md").read_text()
     assert "INTERRUPTED (exit 130)" in table and "NOT STARTED" in table
