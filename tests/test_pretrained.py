@@ -83,15 +83,16 @@ def test_every_shipped_model_loads_and_drives_the_env_of_its_version(name):
         assert np.all(np.isfinite(obs)) and not term
 
 
-@pytest.mark.parametrize("perturbation", [{"actuator_lag": 0.005}, {"meas_filter_cutoff": 50.0}])
+@pytest.mark.parametrize("perturbation", [{"actuator_lag": 0.005}, {"actuator_lag": 0.02}, {"meas_filter_cutoff": 50.0}])
 def test_robust_model_survives_the_loop_lags_that_break_the_fuzzy_law(perturbation):
     """ppo_residual_robust on the paper trajectory, observing the servo's measurement: max |error| < 5 mm (the
-    leaderboard's success) under 5 ms of actuator lag or a 50 Hz measurement filter (3 ms of lag), each
-    of which drives the fuzzy law alone into its limit cycle (max error 9.7-18 mm on the validation trajectories)."""
+    leaderboard's success) under 5 or 20 ms of actuator lag or a 50 Hz measurement filter (3 ms of lag), each
+    of which drives the fuzzy law alone into its limit cycle (max error 9.7-62 mm)."""
     policy = load("ppo_residual_robust")
     kw = {k: v for k, v in policy.env_kwargs.items() if k not in ("randomize", "randomize_mode", "pushes")}
     kw = {**kw, "trajectory": "paper", "obs_measured": True, **perturbation}
     agent = run_episodes(kw, policy, None, "robust", record=False)
-    fuzzy = run_episodes(kw, None, None, "fuzzy", record=False)
+    alone = {k: v for k, v in kw.items() if k != "residual_damping"}  # the fuzzy law alone, no agent, no damping term
+    fuzzy = run_episodes(alone, None, None, "fuzzy", record=False)
     assert not agent.termination[0] and agent.max_error[0].max() < 5e-3
     assert fuzzy.max_error[0].max() > 5e-3

@@ -1,14 +1,14 @@
-# Reproduce: pdr-train --algo ppo --env PDR-Track-v1 --seed 0 -conf /work/main/logs/robust_conf_v3_narrow/ppo/PDR-Track-v1_1/config.yml
+# Reproduce: pdr-train --algo ppo --env PDR-Track-v1 --seed 0 -conf configs/agents/ppo_robust_v6_damped_huber_wide.yaml --eval-freq 500000 -f logs/robust_v6_damped_huber_wide (this file: the run's config.yml)
 algo: ppo
 env: PDR-Track-v1
 seed: 0
-n_timesteps: 16000000
+n_timesteps: 8000000
 n_envs: 16
 env_kwargs:
   residual_scale: 50.0
   action_cost: 0.0
-  cost_shape: log
-  error_scale: 5.0e-05
+  cost_shape: huber
+  error_scale: 0.0005
   control_freq: 200.0
   trajectory: random
   obs_measured: true
@@ -16,6 +16,7 @@ env_kwargs:
   obs_error_integral: true
   obs_reference_preview: 4
   obs_history: 4
+  residual_damping: 150.0
   pushes:
     count: 3
     duration: 0.1
@@ -23,7 +24,7 @@ env_kwargs:
   randomize:
     actuator_lag:
     - 0.0
-    - 0.025
+    - 0.05
     meas_delay:
     - 0.0
     - 0.02
@@ -67,8 +68,8 @@ PDR-Track-v1:
   env_kwargs:
     residual_scale: 50.0
     action_cost: 0.0
-    cost_shape: log
-    error_scale: 5.0e-05
+    cost_shape: huber
+    error_scale: 0.0005
     control_freq: 200.0
     trajectory: random
     obs_measured: true
@@ -76,6 +77,7 @@ PDR-Track-v1:
     obs_error_integral: true
     obs_reference_preview: 4
     obs_history: 4
+    residual_damping: 150.0
     pushes:
       count: 3
       duration: 0.1
@@ -83,7 +85,7 @@ PDR-Track-v1:
     randomize:
       actuator_lag:
       - 0.0
-      - 0.025
+      - 0.05
       meas_delay:
       - 0.0
       - 0.02
@@ -105,11 +107,11 @@ PDR-Track-v1:
       m_MP: 0.5
       viscous_friction: 0.5
   n_envs: 16
-  n_timesteps: 16000000.0
+  n_timesteps: 8000000.0
   policy: MlpPolicy
   normalize: '{''norm_obs'': True, ''norm_reward'': True}'
 run:
-  conf_file: pdr_gym/configs/agents/ppo_robust_v3_narrow.yaml
+  conf_file: pdr_gym/configs/agents/ppo_robust_v6_damped_huber_wide.yaml
   trained_agent: null
   residual_init: zero
   command:
@@ -119,24 +121,24 @@ run:
   - --env
   - PDR-Track-v1
   - -conf
-  - pdr_gym/configs/agents/ppo_robust_v3_narrow.yaml
+  - pdr_gym/configs/agents/ppo_robust_v6_damped_huber_wide.yaml
   - --seed
   - '0'
   - --eval-freq
   - '500000'
   - -f
-  - /work/main/logs/robust_conf_v3_narrow
+  - /work/main/logs/robust_v6_damped_huber_wide
   cli_args:
     algo: ppo
     env: PDR-Track-v1
     n_timesteps: null
     seed: 0
     env_kwargs: {}
-    conf_file: pdr_gym/configs/agents/ppo_robust_v3_narrow.yaml
+    conf_file: pdr_gym/configs/agents/ppo_robust_v6_damped_huber_wide.yaml
     eval_freq: 500000
     eval_episodes: 20
     save_freq: -1
-    log_folder: /work/main/logs/robust_conf_v3_narrow
+    log_folder: /work/main/logs/robust_v6_damped_huber_wide
     tensorboard_log: ''
     n_envs: null
     progress: false
@@ -154,4 +156,4 @@ run:
     gymnasium: 1.4.0
     numpy: 2.4.6
     platform: Linux-6.18.44-fc-v1782-x86_64-with-glibc2.36
-  started: 2026-12-15T14:58:23+0000
+  started: 2026-12-15T18:19:09+0000
