@@ -3,7 +3,7 @@
 After ``build_py`` has copied the package, ``python -m pdr_gym.envs.precompile`` compiles the numba kernels
 for the portable CPU targets of :mod:`pdr_gym.kernel_cache` into the wheel's ``pdr_gym/_kernel_cache/``, so
 that an installation's first ``gym.make`` + step loads compiled code instead of compiling (about 10 s). The
-build needs numba and the env's dependencies (``[build-system] requires``); about 40 s.
+build needs numba and the env's dependencies (``[build-system] requires``); about a minute.
 
 ``PDR_GYM_PRECOMPILE``: ``auto`` (default: warn and build the wheel without compiled kernels if compiling
 fails; they then compile on first use), ``require`` (fail the build instead), ``0`` (skip). Editable

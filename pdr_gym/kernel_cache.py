@@ -91,10 +91,6 @@ def register(dispatcher: Any) -> None:
     DISPATCHERS[(f.__module__, f.__qualname__)] = dispatcher
 
 
-def _disabled() -> bool:
-    return os.environ.get(DISABLE_ENV, "1").strip().lower() in ("0", "false", "no", "off")
-
-
 @lru_cache(maxsize=None)
 def _source_stamp(path: str) -> str:
     """SHA-256 of a source file (the shipped index's freshness stamp)."""
@@ -133,13 +129,15 @@ def shipped_targets() -> tuple[tuple[Target, tuple[str, str, str]], ...]:
     Usable: the folder's manifest was written by this numba version for this Python, and the host supports the
     target (:func:`host_targets`).
     """
+    switch = os.environ.get(DISABLE_ENV, "").strip()  # "" or "1": the best target; "0": off; a name: that target
+    if switch.lower() in ("0", "false", "no", "off"):
+        return ()
     man = _manifest(SHIPPED_DIR)
-    if _disabled() or man is None or man.get("numba") != numba.__version__ or man.get("python") != _python_tag():
+    if man is None or man.get("numba") != numba.__version__ or man.get("python") != _python_tag():
         return ()
     built = {t["name"]: tuple(t["magic"]) for t in man.get("targets", [])}
-    only = os.environ.get(DISABLE_ENV, "").strip()
     return tuple((t, built[t.name]) for t in host_targets()  # type: ignore[misc]
-                 if t.name in built and only in ("", "1", t.name))
+                 if t.name in built and switch in ("", "1", t.name))
 
 
 def _index(cache: Any, folder: Path) -> IndexDataCacheFile:

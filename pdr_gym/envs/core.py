@@ -588,19 +588,17 @@ class TrackingCore(servo.LayoutFields):
                 self._raise_non_finite(a, bad)
             return
         s = self.state
-        if self._damping:
+        if self._delay or self._damping:  # the residual force is written here (C_OWNRES = 0), not by the kernel
             self._check_finite(a, stepping)
-            res = np.clip(a, -1.0, 1.0) * self.residual_scale + self._damping_force()
-            if not self._delay:
-                s.residual[stepping] = res[stepping]
-        if self._delay:
-            self._check_finite(a, stepping)
-            if not self._damping:
-                res = np.clip(a, -1.0, 1.0) * self.residual_scale
-            applied_res = self.delay_buf[0].copy()
-            self.delay_buf[:-1] = self.delay_buf[1:]
-            self.delay_buf[-1] = np.where(stepping[:, None], res, self.delay_buf[-1])
-            s.residual[stepping] = applied_res[stepping]
+            res = np.clip(a, -1.0, 1.0) * self.residual_scale
+            if self._damping:
+                res = res + self._damping_force()  # float64 (a float32 action would round the term)
+            if self._delay:
+                applied_res = self.delay_buf[0].copy()
+                self.delay_buf[:-1] = self.delay_buf[1:]
+                self.delay_buf[-1] = np.where(stepping[:, None], res, self.delay_buf[-1])
+                res = applied_res
+            s.residual[stepping] = res[stepping]
         if self.n_pushes:
             ps = self.push_sched
             on = (s.t[:, None] >= ps[:, :, 0]) & (s.t[:, None] < ps[:, :, 1])
@@ -633,7 +631,8 @@ class TrackingCore(servo.LayoutFields):
             self._write_obs(np.flatnonzero(stepping), nz=obs_nz, stepped=True)
 
     def _damping_force(self) -> Array:
-        """``residual_damping``: ``K (v_ref - v)`` (N, (N, 3)) from the velocity blocks of the observation the agent saw."""
+        """``residual_damping``: ``K (v_ref - v)`` in newtons, shape (n, 3), from the velocity blocks (m/s) of the
+        observation the agent saw (K in N s/m)."""
         o = self.obs.astype(np.float64)
         return self._damping * VEL_SCALE * (o[:, 9:12] - o[:, 3:6])
 
