@@ -144,37 +144,80 @@ def test_blocks_and_parallel_build_equal_one_robot_at_a_time(policy):
         assert big.steps[i] == singles[i].steps[0]
 
 
-def test_chosen_kernel_runs_the_faster_and_measures_the_other_now_and_then():
-    """With stand-in kernels of known cost: it moves to the faster, and probes the slower ever more rarely."""
-    import time
+class _FakeClock:
+    """A perf_counter the stand-in kernels advance by their cost: the chooser's timings, deterministic."""
 
-    cost = {"serial": 0.0002, "parallel": 0.002}  # the parallel kernel stalls, as with a busy core
-    calls: list[str] = []
+    def __init__(self) -> None:
+        self.now = 0.0
 
+    def perf_counter(self) -> float:
+        return self.now
+
+
+def _stand_in_kernels(clock, cost, calls):
     def fake(name):
         def run(*args):
-            calls.append(name)
-            time.sleep(cost[name])
+            calls.append((name, clock.now))
+            clock.now += cost[name]
             return -1
         return run
+    return fake("serial"), fake("parallel")
 
-    k = S.ChosenKernel("auto", first=4, longest=64, probe=2, window=4)
-    k.kernels = (fake("serial"), fake("parallel"))
-    for _ in range(300):
+
+def test_chosen_kernel_runs_the_faster_and_measures_the_other_now_and_then(monkeypatch):
+    """With stand-in kernels of known cost: it moves to the faster, and probes the slower ever more rarely."""
+    clock = _FakeClock()
+    monkeypatch.setattr(S, "time", clock)
+    cost = {"serial": 0.0002, "parallel": 0.002}  # the parallel kernel stalls, as with a busy core
+    calls: list[tuple[str, float]] = []
+    k = S.ChosenKernel("auto", first=4, shortest=0.01, longest=0.08, probe=3, window=4)
+    k.kernels = _stand_in_kernels(clock, cost, calls)
+    while clock.now < 1.0:
         assert k(*[None] * 9) == -1
     assert k.current == 0 and k.switches == 1  # serial, after one switch
-    probes = [i for i, c in enumerate(calls) if c == "parallel"][8:]  # after the first measurements
-    assert 0 < len(probes) <= 12  # intervals doubling to 64 calls: few probes of the slow kernel
-    assert calls[-60:].count("parallel") <= 2
+    first_serial = next(i for i, (c, _) in enumerate(calls) if c == "serial")
+    assert first_serial == 5  # the parallel kernel's untimed first call and 4 timed ones, then the probe
+    later = [t for c, t in calls[first_serial:] if c == "parallel"]
+    # probes 0.01, 0.02, 0.04, then every 0.08 s; each cut short after one stalled call
+    assert k.probes - 1 == len(later)
+    assert 10 <= len(later) <= 16
+    gaps = np.diff(later)
+    assert gaps.min() >= 0.01 and gaps.max() <= 0.08 + 0.003
+    assert sum(cost["parallel"] for _ in later) < 0.03 * clock.now  # the probes' share of the time: under 3 %
     # a fixed policy never probes
     k = S.ChosenKernel("parallel")
-    k.kernels = (fake("serial"), fake("parallel"))
+    k.kernels = _stand_in_kernels(clock, cost, calls)
     calls.clear()
     for _ in range(20):
         k(*[None] * 9)
-    assert set(calls) == {"parallel"}
+    assert {c for c, _ in calls} == {"parallel"}
     with pytest.raises(ValueError, match=r"PDR_GYM_KERNEL\) must be one of \('auto', 'serial', 'parallel'\), got 'fast'"):
         S.ChosenKernel("fast")
+
+
+def test_chosen_kernel_follows_a_core_that_becomes_busy_and_free_again(monkeypatch):
+    """Parallel while it is faster; serial within a probe interval once a busy core stalls it; back after."""
+    clock = _FakeClock()
+    monkeypatch.setattr(S, "time", clock)
+    cost = {"serial": 0.002, "parallel": 0.0011}
+    calls: list[tuple[str, float]] = []
+    k = S.ChosenKernel("auto", first=4, shortest=0.05, longest=0.4, probe=3, window=8)
+    k.kernels = _stand_in_kernels(clock, cost, calls)
+
+    def run_until(t):
+        while clock.now < t:
+            k(*[None] * 9)
+
+    run_until(2.0)
+    assert k.current == 1 and k.switches == 0
+    assert [c for c, _ in calls].count("serial") <= 3 * (k.probes + 1)  # probes of full length: the serial is not 2x slower
+    cost["parallel"] = 0.006  # another process takes a core: the barrier stalls
+    t_busy = clock.now
+    run_until(t_busy + 0.05)  # a few slow calls raise the moving average: a probe at once, not at the interval's end
+    assert k.current == 0 and k.switches == 1
+    cost["parallel"] = 0.0011  # free again
+    run_until(4.0)
+    assert k.current == 1 and k.switches == 2
 
 
 def test_perturbation_stages_at_zero_are_transparent():
