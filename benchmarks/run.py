@@ -144,13 +144,15 @@ def peak_memory(n: int) -> float:
     return float(out.stdout.strip().splitlines()[-1])
 
 
-def bench_vector(ns: list[int], min_env_steps: int, memory: bool, env_id: str = "PDR-Track-v0") -> list[dict[str, Any]]:
-    """Agent steps/s of ``env_id``'s native vector env at each N (v0's rows carry the peak memory too)."""
+def bench_vector(ns: list[int], min_env_steps: int, memory: bool, env_id: str = "PDR-Track-v0",
+                 **env_kwargs: Any) -> list[dict[str, Any]]:
+    """Agent steps/s of ``env_id``'s native vector env at each N (v0's default rows carry the peak memory too);
+    ``env_kwargs`` are options of the env (a row of their own, named by them)."""
     rows = []
-    memory = memory and env_id == "PDR-Track-v0"
+    memory = memory and env_id == "PDR-Track-v0" and not env_kwargs
     base_mem = peak_memory(1) if memory else float("nan")
     for n in ns:
-        v = gym.make_vec(env_id, num_envs=n, trajectory="random")
+        v = gym.make_vec(env_id, num_envs=n, trajectory="random", **env_kwargs)
         v.reset(seed=0)
         a = np.random.default_rng(0).uniform(-1, 1, (n, 3))
         v.step(a)
@@ -174,7 +176,9 @@ def bench_vector(ns: list[int], min_env_steps: int, memory: bool, env_id: str = 
         ep = float(core.max_steps[0])
         steady = 1.0 / (1.0 / rate + t_reset / ep)
         name = f"vector N={n}" if env_id == "PDR-Track-v0" else f"vector {env_id} N={n}"
-        rows.append({"name": name, "env_id": env_id, "n": n, "steps_per_s": rate, "ns_per_env_step": 1e9 / rate,
+        if env_kwargs:
+            name += ", " + ", ".join(f"{k_}={v_}" for k_, v_ in env_kwargs.items())
+        rows.append({"name": name, "env_id": env_id, "env_kwargs": dict(env_kwargs), "n": n, "steps_per_s": rate, "ns_per_env_step": 1e9 / rate,
                      "reset_us": t_reset * 1e6, "episode_steps": ep, "steady_steps_per_s": steady,
                      "peak_memory_bytes": peak_memory(n) if memory else float("nan"),
                      "baseline_memory_bytes": base_mem})
@@ -249,7 +253,10 @@ def format_table(single: list[dict[str, Any]] | None, vec: list[dict[str, Any]],
         mem = r["peak_memory_bytes"]
         ms = "" if not np.isfinite(mem) else f"{mem / 2**20:,.0f} MiB"
         steady = f"{r['steady_steps_per_s']:,.0f}/s (reset {r['reset_us']:,.0f} us per {r['episode_steps']:.0f} steps)"
-        lines.append(f"| {r['name']} | {r['steps_per_s']:,.0f} | {r['ns_per_env_step']:,.0f} | {steady} | | | {ms} |")
+        ref = f"{r['reference']} {r['reference_steps_per_s']:,.0f}/s" if "reference" in r else ""
+        ratio = f"{r['ratio']:.2f}" if "ratio" in r else ""
+        lines.append(f"| {r['name']} | {r['steps_per_s']:,.0f} | {r['ns_per_env_step']:,.0f} | {steady} | {ref} | {ratio} | "
+                     f"{ms} |")
     for r in dyn:
         lines.append(f"| {r['name']} | | {r['ns_per_env_step']:,.0f} | | numpy {r['reference_ns']:,.0f} ns | "
                      f"{r['ratio']:,.0f} | |")
@@ -344,11 +351,19 @@ def main(argv: list[str] | None = None) -> int:
         single = bench_single(2000 if args.quick else 10000)
         vec = bench_vector(ns, steps, not args.no_memory)
         vec += bench_vector([4096], steps, False, "PDR-Track-v1")  # 2 plant steps per agent step (500 Hz)
+        # the fast path of #17: one force evaluation per plant step (the paper RMSEs within 0.1 % of RK4 at 10 kHz,
+        # tests/test_servo.py::test_one_evaluation_integrators_against_rk4_at_10_khz)
+        vec += bench_vector([4096], steps, False, integrator="const_accel")
         dyn = bench_dynamics(2000 if args.quick else 10000)
         fz = bench_fuzzy(args.quick)
     loop_s = args.loop_time or (0.5 if args.quick else 2.0)
     pool = [] if args.no_envpool else bench_system.bench_envpool(args.envpool_n, steps, repeats=3 if args.quick else 5,
                                                                  max_s=loop_s)
+    anchor = next((r for r in pool if "reference_steps_per_s" in r), None)
+    for r in vec:  # the fast path against the EnvPool anchor's Pendulum-v1, same run
+        if r["env_kwargs"] and anchor is not None:
+            r.update({"reference": anchor["reference"], "reference_steps_per_s": anchor["reference_steps_per_s"],
+                      "ratio": r["steps_per_s"] / anchor["reference_steps_per_s"]})
     busy: list[dict[str, Any]] = []
     threads = None
     if args.contention or args.all:
@@ -381,7 +396,7 @@ def main(argv: list[str] | None = None) -> int:
         if cold:
             out["cold_start"] = cold
         Path(args.json).write_text(json.dumps(out, indent=2))
-    vec_v0 = [r for r in vec if r["env_id"] == "PDR-Track-v0"]
+    vec_v0 = [r for r in vec if r["env_id"] == "PDR-Track-v0" and not r["env_kwargs"]]
     if args.plot and vec_v0:
         import matplotlib
 

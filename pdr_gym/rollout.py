@@ -61,7 +61,7 @@ def rollout(
         params: plant parameters (default: the paper's robot).
         sim_freq: plant and controller rate (Hz).
         duration: simulated time (s), default the trajectory's duration.
-        integrator: ``"rk4"`` or ``"euler"`` (semi-implicit).
+        integrator: ``"rk4"``, ``"euler"`` (semi-implicit) or ``"const_accel"`` (:data:`pdr_gym.dynamics.INTEGRATORS`).
         substeps: integrator steps per plant (controller) step.
 
     Returns:
@@ -75,8 +75,10 @@ def rollout(
     params = params or RobotParams()
     if not sim_freq > 0:
         raise ConfigError(f"sim_freq must be > 0 Hz, got {sim_freq}")
-    if integrator not in ("rk4", "euler"):
-        raise ConfigError(f"integrator must be 'rk4' or 'euler', got {integrator!r}")
+    from pdr_gym.dynamics import INTEGRATORS
+
+    if integrator not in INTEGRATORS:
+        raise ConfigError(f"integrator must be one of {tuple(INTEGRATORS)}, got {integrator!r}")
     T = int(round((trajectory.duration if duration is None else duration) * sim_freq))
     cfg = EnvConfig(params=params, baseline=controller, sim_freq=sim_freq, control_freq=sim_freq, integrator=integrator,
                     integrator_substeps=substeps, min_elevation=0.0)

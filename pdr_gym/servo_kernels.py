@@ -18,13 +18,13 @@ from pdr_gym.servo_layout import (
     _B, _DMAX, _DMIN, _FC, _FMAX, _FZSW, _FZW, _M_TO_CM, _VEPS, BLOCK, CMD_W, CTRL_FUZZY, CTRL_NONE, CTRL_PD, C_ACC,
     C_ACTC, C_CLIP, C_COMP, C_CTRL, C_DT, C_ERR, C_FORCE, C_FZ, C_FZGAIN, C_FZHI, C_FZLO, C_FZM, C_FZS, C_FZSAMPLED,
     C_HC, C_HM, C_KD, C_KP, C_MAXC, C_METHOD, C_MINEL, C_NINT, C_NSUB, C_PEN, C_PERTURB, C_POS, C_PREVOBS, C_RATEC, C_SHAPE,
-    C_VEL, MEAS_W, METHOD_EULER, NX, N_PARAMS, STATUS_DIVERGED, STATUS_JOINT_LIMIT, STATUS_OK, STATUS_SINGULAR,
+    C_VEL, MEAS_W, METHOD_CONST_ACCEL, METHOD_EULER, NX, N_PARAMS, STATUS_DIVERGED, STATUS_JOINT_LIMIT, STATUS_OK, STATUS_SINGULAR,
     W_ALIVE, W_B, W_BOK, W_D, W_E, W_EL, W_F, W_FR, W_IA, W_IV, W_M, W_MP, W_ND, W_NV, W_OK, W_P, W_Q, W_QC, W_R,
     W_RA, W_RV, W_SF, W_ST, W_T, W_U, W_V, W_Y, W_YV, X_ACT, X_APPL, X_BASE, X_D, X_DUR, X_ERR, X_FALPHA, X_FILT,
     X_LAG, X_MAXE, X_PREV, X_PUSH, X_QACT, X_RES, X_REW, X_SIGA, X_SIGP, X_SIGV, X_SQE, X_SQF, X_T, X_V, Z_ADELAY,
     Z_HEAD, Z_IDX, Z_MAXSTEPS, Z_MDELAY, Z_NSEG, Z_SEG, Z_STATUS, Z_STEPS, Z_TERM, Z_TRUNC,
 )
-from pdr_gym.servo_plant import _elevation_blk, _euler_blk, _inline, _invdyn_blk, _jit, _rk4_blk
+from pdr_gym.servo_plant import _const_accel_blk, _elevation_blk, _euler_blk, _inline, _invdyn_blk, _jit, _rk4_blk
 
 
 # --------------------------------------------------------------------- controllers
@@ -342,9 +342,13 @@ def _integrate_blk(W, n, C, coulomb):
             W[(W_ND + k) * BLOCK + j] = W[(W_D + k) * BLOCK + j]
             W[(W_NV + k) * BLOCK + j] = W[(W_V + k) * BLOCK + j]
         W[(W_OK) * BLOCK + j] = 1.0
-    if int(C[C_METHOD]) == METHOD_EULER:
+    method = int(C[C_METHOD])
+    if method == METHOD_EULER:
         for _ in range(n_int):
             _euler_blk(W, n, h, coulomb)
+    elif method == METHOD_CONST_ACCEL:
+        for _ in range(n_int):
+            _const_accel_blk(W, n, h, coulomb)
     else:
         for _ in range(n_int):
             _rk4_blk(W, n, h, coulomb)

@@ -125,9 +125,9 @@ STATUS_NAMES = {
     STATUS_SINGULAR: "near_singular",
     STATUS_DIVERGED: "diverged",
 }
-METHOD_RK4, METHOD_EULER = 0, 1
-#: Integrators of the plant by name (the env's ``integrator=`` option).
-METHODS = {"rk4": METHOD_RK4, "euler": METHOD_EULER}
+METHOD_RK4, METHOD_EULER, METHOD_CONST_ACCEL = 0, 1, 2
+#: Integrators of the plant by name (the env's ``integrator=`` option; :data:`pdr_gym.dynamics.INTEGRATORS`).
+METHODS = {"rk4": METHOD_RK4, "euler": METHOD_EULER, "const_accel": METHOD_CONST_ACCEL}
 
 
 #: Width of one slot of the measurement delay ring (positions, velocities) and of the command ring (forces).

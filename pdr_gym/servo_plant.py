@@ -6,7 +6,7 @@ the lanes of a block's scratch array ``W`` (rows :data:`pdr_gym.servo_layout.W_L
 column per robot), compiled with numba: the one compiled forward kinematics (:func:`platform_s`,
 also used by :func:`pdr_gym.trajectory._admissible_compiled`), the plant's acceleration
 (:func:`_accel_blk`), the controller model's inverse dynamics (:func:`_invdyn_blk`), the leg
-elevation (:func:`_elevation_blk`) and the integrators (:func:`_rk4_blk`, :func:`_euler_blk`).
+elevation (:func:`_elevation_blk`) and the integrators (:func:`_rk4_blk`, :func:`_euler_blk`, :func:`_const_accel_blk`).
 
 Every compiled function of the servo modules is made by :func:`cached_njit` (here ``_jit`` and
 ``_inline``): numba's on-disk cache (``cache=True``), keyed also on the servo modules' sources,
@@ -342,4 +342,22 @@ def _euler_blk(W, n, dt, coulomb):
             v = W[(W_NV + k) * BLOCK + j] + dt * W[(W_KA + k) * BLOCK + j]
             W[(W_NV + k) * BLOCK + j] = v
             W[(W_ND + k) * BLOCK + j] += dt * v
+
+
+@_jit
+def _const_accel_blk(W, n, dt, coulomb):
+    """The step's first acceleration held (:func:`pdr_gym.dynamics.const_accel_step`) on rows (W_ND, W_NV) in place:
+    d += dt v + dt^2 / 2 a(d, v); v += dt a(d, v)."""
+    h2 = 0.5 * dt * dt
+    for k in range(3):
+        for j in range(n):
+            W[(W_SD + k) * BLOCK + j] = W[(W_ND + k) * BLOCK + j]
+            W[(W_SV + k) * BLOCK + j] = W[(W_NV + k) * BLOCK + j]
+    _accel_blk(W, n, coulomb)
+    for k in range(3):
+        for j in range(n):
+            a = W[(W_KA + k) * BLOCK + j]
+            v = W[(W_NV + k) * BLOCK + j]
+            W[(W_ND + k) * BLOCK + j] += dt * v + h2 * a
+            W[(W_NV + k) * BLOCK + j] = v + dt * a
 

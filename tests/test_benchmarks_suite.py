@@ -93,3 +93,13 @@ def test_cold_start_rows(run_py: Any, tmp_path: Path, monkeypatch: pytest.Monkey
     prof = rows[0]["import_profile"]
     assert _positive(prof["total_s"]) and prof["top_level"] and prof["slowest_self"]
     assert "cold start" in capsys.readouterr().out
+
+
+def test_vector_row_with_env_options(run_py: Any) -> None:
+    """The fast path's row (integrator="const_accel"): named by its options, with the EnvPool reference in the table."""
+    (row,) = run_py.bench_vector([8], 80, False, integrator="const_accel")
+    assert row["name"] == "vector N=8, integrator=const_accel" and row["env_kwargs"] == {"integrator": "const_accel"}
+    assert _positive(row["steps_per_s"]) and _positive(row["steady_steps_per_s"])
+    row.update({"reference": "EnvPool Pendulum-v1", "reference_steps_per_s": 1000.0, "ratio": row["steps_per_s"] / 1000})
+    table = run_py.format_table(None, [row], [], [])
+    assert "| vector N=8, integrator=const_accel |" in table and "EnvPool Pendulum-v1 1,000/s" in table

@@ -55,7 +55,7 @@ def test_fuzzy_kernel_with_gaps_gives_zero():
     assert out[0, 0] == 0.0 and out[0, 1] == 0.0 and out[1, 2] != 0.0
 
 
-@pytest.mark.parametrize("integrator, substeps", [("rk4", 1), ("euler", 1), ("rk4", 3)])
+@pytest.mark.parametrize("integrator, substeps", [("rk4", 1), ("euler", 1), ("const_accel", 1), ("rk4", 3)])
 @pytest.mark.parametrize("ctrl", [FuzzyController(), PDController(), ComputedTorqueController()], ids=lambda c: c.name)
 def test_closed_loop_matches_reference_rollout(ctrl, integrator, substeps):
     """Same plant steps, same controller: the kernel reproduces rollout() to 1e-9 m."""
@@ -218,6 +218,35 @@ def test_chosen_kernel_follows_a_core_that_becomes_busy_and_free_again(monkeypat
     cost["parallel"] = 0.0011  # free again
     run_until(4.0)
     assert k.current == 1 and k.switches == 2
+
+
+def _paper_rmse(baseline: str, integrator: str, substeps: int) -> float:
+    """RMSE (m, all joints and plant steps) of a baseline alone on the paper trajectory, v0's 1 kHz plant."""
+    core = TrackingCore(1, EnvConfig(baseline=baseline, integrator=integrator, integrator_substeps=substeps))
+    core.reset_envs([0], [np.random.default_rng(0)], None)
+    sq, n = 0.0, 0
+    while True:
+        core.step(np.zeros((1, 3)), np.ones(1, bool))
+        sq += float(core.sq_err[0].sum())
+        n += 3 * core.cfg.n_sub
+        if core.term[0] or core.trunc[0]:
+            break
+    assert not core.term[0]
+    return float(np.sqrt(sq / n))
+
+
+@pytest.mark.parametrize("baseline", ["fuzzy", "pd"])
+def test_one_evaluation_integrators_against_rk4_at_10_khz(baseline):
+    """The fast path's accuracy bar (issue #17): the paper RMSE within 0.1 % of RK4 at 10 kHz for the fuzzy law
+    and PD. ``const_accel`` meets it with one force evaluation per plant step; semi-implicit Euler, as cheap,
+    misses it for PD (0.14 %); RK4 at 1 kHz, the default, agrees to 1e-6."""
+    ref = _paper_rmse(baseline, "rk4", 10)
+    rel = {m: _paper_rmse(baseline, m, 1) / ref - 1.0 for m in ("rk4", "const_accel", "euler")}
+    assert abs(rel["rk4"]) < 1e-6
+    assert abs(rel["const_accel"]) < 1e-3
+    assert abs(rel["const_accel"]) < 0.5 * abs(rel["euler"])  # a second-order position update, not Euler's
+    if baseline == "pd":
+        assert abs(rel["euler"]) > 1e-3  # why const_accel exists: Euler misses the bar
 
 
 def test_perturbation_stages_at_zero_are_transparent():

@@ -13,6 +13,7 @@ import numpy as np
 
 from pdr_gym.config import check_keys, load_yaml
 from pdr_gym.controllers import CONTROLLER_NAMES, Controller
+from pdr_gym.dynamics import INTEGRATORS
 from pdr_gym.errors import ConfigError
 from pdr_gym.params import RobotParams
 
@@ -128,8 +129,9 @@ class EnvConfig:
                 f"sim_freq / control_freq must be a positive integer (plant steps per agent step), "
                 f"got sim_freq={self.sim_freq}, control_freq={self.control_freq}"
             )
-        if self.integrator not in ("rk4", "euler"):
-            raise ConfigError(f"integrator must be 'rk4' or 'euler' (semi-implicit), got {self.integrator!r}")
+        if self.integrator not in INTEGRATORS:
+            raise ConfigError(f"integrator must be one of {tuple(INTEGRATORS)} (RK4, semi-implicit Euler, the step's "
+                              f"acceleration held), got {self.integrator!r}")
         if isinstance(self.integrator_substeps, bool) or not isinstance(self.integrator_substeps, int) or not 1 <= self.integrator_substeps <= 1000:
             raise ConfigError(f"integrator_substeps must be an integer in [1, 1000], got {self.integrator_substeps!r}")
         if self.residual_scale is not None:
@@ -246,8 +248,9 @@ class EnvConfig:
     @property
     def effective_residual_scale(self) -> float:
         """Newtons per unit of action: ``residual_scale``, or 10 N with a baseline, the force limit without."""
-        if self.integrator not in ("rk4", "euler"):
-            raise ConfigError(f"integrator must be 'rk4' or 'euler' (semi-implicit), got {self.integrator!r}")
+        if self.integrator not in INTEGRATORS:
+            raise ConfigError(f"integrator must be one of {tuple(INTEGRATORS)} (RK4, semi-implicit Euler, the step's "
+                              f"acceleration held), got {self.integrator!r}")
         if isinstance(self.integrator_substeps, bool) or not isinstance(self.integrator_substeps, int) or not 1 <= self.integrator_substeps <= 1000:
             raise ConfigError(f"integrator_substeps must be an integer in [1, 1000], got {self.integrator_substeps!r}")
         if self.residual_scale is not None:

@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 from pdr_gym.config import check_keys
 from pdr_gym.controllers.base import Controller
 from pdr_gym.controllers import make_controller
-from pdr_gym.dynamics import rk4_step, semi_implicit_euler_step
+from pdr_gym.dynamics import INTEGRATORS
 from pdr_gym.envs.config import SERVO_RANDOMIZABLE, EnvConfig
 from pdr_gym.envs.splits import (  # noqa: F401  (the trajectory sets, re-exported: core was their home)
     HELDOUT_SEED_BASE, SET_SIZE_LIMIT, TEST_SEED_BASE, TRAINING_SEED_LIMIT, VALIDATION_SEED_BASE, heldout_seeds,
@@ -702,7 +702,7 @@ class TrackingCore(servo.LayoutFields):
         cfg = self.cfg
         s = self.state
         ctrl = self.baseline
-        step_fn = rk4_step if cfg.integrator == "rk4" else semi_implicit_euler_step
+        step_fn = INTEGRATORS[cfg.integrator]
         h = cfg.dt / cfg.integrator_substeps
         perturbed = cfg.loop_perturbed
         s.sq_err[idx] = 0.0
