@@ -144,7 +144,7 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     | ``segment_time``        | float (s)                          | 1.0           | duration of each quintic segment |
     | ``sim_freq``            | float (Hz)                         | 1000.0        | plant and baseline rate |
     | ``control_freq``        | float (Hz)                         | 100.0         | agent rate; ``sim_freq / control_freq`` an integer |
-    | ``integrator``          | str                                | ``"rk4"``     | ``"rk4"``, ``"euler"`` (semi-implicit) or ``"const_accel"`` (one force evaluation, the paper RMSEs within 0.1 % of RK4 at 10 kHz, 1.5x faster) |
+    | ``integrator``          | str                                | ``"rk4"``     | ``"rk4"``, ``"euler"`` (semi-implicit) or ``"const_accel"`` (one force evaluation per plant step, the paper RMSEs within 0.1 % of RK4 at 10 kHz; about 1.4x the steps/s) |
     | ``integrator_substeps`` | int                                | 1             | integrator steps per plant step |
     | ``residual_scale``      | float (N) or None                  | None          | N per action unit; None: 10 N with a baseline, the force limit without |
     | ``error_scale``         | float (m)                          | 0.005         | tracking error that costs 1 per step |
@@ -203,7 +203,8 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
       ``seed=s+i`` under every option; before, the vector env's noise options drew
       from one shared stream). Options added since, all off by default so that v0's
       outputs stay the same: ``cost_shape``, ``action_rate_cost``,
-      ``obs_previous_action``, and servo-loop ranges in ``randomize``.
+      ``obs_previous_action``, servo-loop ranges in ``randomize``, ``residual_damping``
+      and ``integrator="const_accel"`` (the fast path of issue #17).
     * v1 (pdr-gym 0.2): the task chosen on validation by the ablation study of issue #14
       (``configs/ablation/v1.yaml``, README; :data:`pdr_gym.envs.ENV_VERSIONS`):
       ``residual_scale = 30`` N (v0: 10 N, which clips the inverse-dynamics feedforward the
