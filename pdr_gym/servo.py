@@ -202,10 +202,25 @@ def _servo_parallel(X, Z, R, C, obs, act, stepping, noise, work):
     return -1
 
 
-class ChosenKernel:
-    """The servo loop of a batch larger than :data:`SERIAL_MAX`: parallel or serial, chosen at run time.
+def _servo_one_thread(X, Z, R, C, obs, act, stepping, noise, work):
+    """:func:`_servo_parallel` on the calling thread alone (``numba.set_num_threads(1)`` for the call).
 
-    Both kernels give identical results (the blocks of robots are independent). A parallel step ends at a
+    The one-thread choice of :class:`ChosenKernel`: at N = 4096 it runs about 8 % faster than the serial build
+    :func:`_servo_serial` (955k against 883k agent steps/s with a busy core, 946k against 876k without; the
+    same blocks, the same results), for 2.6 us of thread-count switching a call."""
+    prev = nb.get_num_threads()
+    nb.set_num_threads(1)
+    try:
+        return _servo_parallel(X, Z, R, C, obs, act, stepping, noise, work)
+    finally:
+        nb.set_num_threads(prev)
+
+
+class ChosenKernel:
+    """The servo loop of a batch larger than :data:`SERIAL_MAX`: on every thread or on one, chosen at run time.
+
+    The one-thread choice ("serial") is the parallel build on the calling thread (:func:`_servo_one_thread`,
+    faster than the serial build). Both give identical results (the blocks of robots are independent). A parallel step ends at a
     barrier that waits for every thread: when another process keeps a core busy, one descheduled thread
     makes the step many times slower than the serial kernel on the calling thread alone. So the kernel
     times its own calls (``time.perf_counter``) and runs the faster of the two, measuring the other again
@@ -235,7 +250,7 @@ class ChosenKernel:
         if policy not in KERNEL_POLICIES:
             raise ValueError(f"kernel policy (PDR_GYM_KERNEL) must be one of {KERNEL_POLICIES}, got {policy!r}")
         self.policy = policy
-        self.kernels = (_servo_serial, _servo_parallel)
+        self.kernels = (_servo_one_thread, _servo_parallel)
         self.current = 0 if policy == "serial" else 1
         self.first, self.probe, self.window, self.margin, self.abort = first, probe, window, margin, abort
         self.shortest, self.longest, self.slowdown = shortest, longest, slowdown
