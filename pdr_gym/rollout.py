@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pdr_gym.controllers.base import Controller
+from pdr_gym.dynamics import INTEGRATORS
 from pdr_gym.errors import ConfigError
 from pdr_gym.params import RobotParams
 from pdr_gym.trajectory import ViaPointTrajectory
@@ -75,8 +76,6 @@ def rollout(
     params = params or RobotParams()
     if not sim_freq > 0:
         raise ConfigError(f"sim_freq must be > 0 Hz, got {sim_freq}")
-    from pdr_gym.dynamics import INTEGRATORS
-
     if integrator not in INTEGRATORS:
         raise ConfigError(f"integrator must be one of {tuple(INTEGRATORS)}, got {integrator!r}")
     T = int(round((trajectory.duration if duration is None else duration) * sim_freq))

@@ -249,6 +249,9 @@ class ChosenKernel:
         policy = policy or os.environ.get("PDR_GYM_KERNEL", "auto")
         if policy not in KERNEL_POLICIES:
             raise ValueError(f"kernel policy (PDR_GYM_KERNEL) must be one of {KERNEL_POLICIES}, got {policy!r}")
+        if isinstance(first, bool) or not isinstance(first, int) or first < 1:
+            raise ValueError(f"ChosenKernel first must be an integer >= 1 (timed calls before the first decision), "
+                             f"got {first!r}")
         self.policy = policy
         self.kernels = (_servo_one_thread, _servo_parallel)
         self.current = 0 if policy == "serial" else 1

@@ -288,16 +288,23 @@ def _elevation_blk(W, n):
         W[(W_OK) * BLOCK + j] = W[(W_OK) * BLOCK + j] if ok else 0.0
 
 
-@_jit
-def _rk4_blk(W, n, dt, coulomb):
-    """Classical RK4 of rows (W_ND, W_NV) in place, command W_QC held (m, m/s)."""
-    h = 0.5 * dt
-    c = dt / 6.0
+@_inline
+def _accel_at_state(W, n, coulomb):
+    """The first stage of an integrator step: the stage state (W_SD, W_SV) = the state (W_ND, W_NV), its
+    acceleration into W_KA (:func:`_accel_blk`)."""
     for k in range(3):
         for j in range(n):
             W[(W_SD + k) * BLOCK + j] = W[(W_ND + k) * BLOCK + j]
             W[(W_SV + k) * BLOCK + j] = W[(W_NV + k) * BLOCK + j]
     _accel_blk(W, n, coulomb)
+
+
+@_jit
+def _rk4_blk(W, n, dt, coulomb):
+    """Classical RK4 of rows (W_ND, W_NV) in place, command W_QC held (m, m/s)."""
+    h = 0.5 * dt
+    c = dt / 6.0
+    _accel_at_state(W, n, coulomb)
     for k in range(3):
         for j in range(n):
             a = W[(W_KA + k) * BLOCK + j]
@@ -332,11 +339,7 @@ def _rk4_blk(W, n, dt, coulomb):
 @_jit
 def _euler_blk(W, n, dt, coulomb):
     """Semi-implicit (symplectic) Euler of rows (W_ND, W_NV) in place: v += dt a(d, v); d += dt v."""
-    for k in range(3):
-        for j in range(n):
-            W[(W_SD + k) * BLOCK + j] = W[(W_ND + k) * BLOCK + j]
-            W[(W_SV + k) * BLOCK + j] = W[(W_NV + k) * BLOCK + j]
-    _accel_blk(W, n, coulomb)
+    _accel_at_state(W, n, coulomb)
     for k in range(3):
         for j in range(n):
             v = W[(W_NV + k) * BLOCK + j] + dt * W[(W_KA + k) * BLOCK + j]
@@ -349,11 +352,7 @@ def _const_accel_blk(W, n, dt, coulomb):
     """The step's first acceleration held (:func:`pdr_gym.dynamics.const_accel_step`) on rows (W_ND, W_NV) in place:
     d += dt v + dt^2 / 2 a(d, v); v += dt a(d, v)."""
     h2 = 0.5 * dt * dt
-    for k in range(3):
-        for j in range(n):
-            W[(W_SD + k) * BLOCK + j] = W[(W_ND + k) * BLOCK + j]
-            W[(W_SV + k) * BLOCK + j] = W[(W_NV + k) * BLOCK + j]
-    _accel_blk(W, n, coulomb)
+    _accel_at_state(W, n, coulomb)
     for k in range(3):
         for j in range(n):
             a = W[(W_KA + k) * BLOCK + j]

@@ -193,6 +193,8 @@ def test_chosen_kernel_runs_the_faster_and_measures_the_other_now_and_then(monke
     assert {c for c, _ in calls} == {"parallel"}
     with pytest.raises(ValueError, match=r"PDR_GYM_KERNEL\) must be one of \('auto', 'serial', 'parallel'\), got 'fast'"):
         S.ChosenKernel("fast")
+    with pytest.raises(ValueError, match=r"ChosenKernel first must be an integer >= 1 .*got 0"):
+        S.ChosenKernel("auto", first=0)  # it would never decide, nor probe
 
 
 def test_chosen_kernel_follows_a_core_that_becomes_busy_and_free_again(monkeypatch):

@@ -248,11 +248,6 @@ class EnvConfig:
     @property
     def effective_residual_scale(self) -> float:
         """Newtons per unit of action: ``residual_scale``, or 10 N with a baseline, the force limit without."""
-        if self.integrator not in INTEGRATORS:
-            raise ConfigError(f"integrator must be one of {tuple(INTEGRATORS)} (RK4, semi-implicit Euler, the step's "
-                              f"acceleration held), got {self.integrator!r}")
-        if isinstance(self.integrator_substeps, bool) or not isinstance(self.integrator_substeps, int) or not 1 <= self.integrator_substeps <= 1000:
-            raise ConfigError(f"integrator_substeps must be an integer in [1, 1000], got {self.integrator_substeps!r}")
         if self.residual_scale is not None:
             return float(self.residual_scale)
         if self.baseline is None:
