@@ -262,3 +262,42 @@ def test_copies_and_pickles_of_an_env_with_the_new_options_step_identically():
             ot, rt, *_ = t.step(a)
             np.testing.assert_array_equal(ot, o)
             assert rt == r
+
+
+def test_perturbation_block_reads_this_episodes_perturbations():
+    """``obs_perturbation``: the configured (or drawn) lag, delays, filter, noise, push force and plant mismatch, scaled
+    as documented, constant over the episode; with ``randomize_mode="one"`` only the drawn entry is non-zero."""
+    from pdr_gym.envs.core import PERTURBATION_NAMES
+    from pdr_gym.params import RobotParams
+    nominal = RobotParams()
+    core, rngs = _core(obs_perturbation=True, actuator_lag=0.02, meas_delay=0.012, command_delay=0.004,
+                       meas_filter_cutoff=50.0, meas_noise_velocity=0.03, pushes={"count": 2, "duration": 0.1, "force": 25.0},
+                       params=nominal.replace(m_MP=1.3 * nominal.m_MP, coulomb_friction=2.0), model_params=nominal)
+    names = obs_names(core.cfg)
+    assert names[-len(PERTURBATION_NAMES):] == PERTURBATION_NAMES
+    got = dict(zip(PERTURBATION_NAMES, core.obs[0, -len(PERTURBATION_NAMES):].astype(np.float64)))
+    want = dict(p_actuator_lag=2.0, p_meas_delay=1.2, p_command_delay=0.4, p_meas_filter=1 / (2 * np.pi * 50) / 0.01,
+                p_meas_noise_position=0.0, p_meas_noise_velocity=3.0, p_actuator_noise=0.0, p_push_force=2.5,
+                p_m_c=0.0, p_m_L=0.0, p_m_MP=0.3, p_viscous_friction=0.0, p_coulomb_friction=2.0)
+    for k, v in want.items():
+        assert got[k] == pytest.approx(v, rel=1e-5, abs=1e-6), k
+    obs, *_ = _roll(core, rngs, 20)
+    np.testing.assert_array_equal(obs[:, :, -len(PERTURBATION_NAMES):],
+                                  np.broadcast_to(obs[:1, :, -len(PERTURBATION_NAMES):], obs[:, :, -13:].shape))
+    # randomised, one factor at a time: the drawn factor's entry, and nothing else
+    core, _ = _core(n=40, obs_perturbation=True, randomize_mode="one", pushes={"count": 2, "duration": 0.1},
+                    randomize={"meas_delay": [0.005, 0.01], "push_force": [5.0, 10.0], "m_MP": 0.3})
+    block = core.obs[:, -len(PERTURBATION_NAMES):].astype(np.float64)
+    delay, push, mass = block[:, 1], block[:, 7], block[:, 10]
+    assert ((delay > 0).astype(int) + (push > 0) + (mass != 0) <= 1).all()
+    assert (delay > 0).any() and (push > 0).any() and (mass != 0).any() and (np.abs(block).sum(1) == 0).any()
+    assert (delay[delay > 0] >= 0.5 - 1e-6).all() and (delay <= 1.0 + 1e-6).all()
+    assert ((push[push > 0] >= 0.5 - 1e-6) & (push[push > 0] <= 1.0 + 1e-6)).all()
+    np.testing.assert_allclose(mass + 1.0, [p.m_MP / nominal.m_MP for p in core.plant_params], rtol=1e-6)
+
+
+def test_vector_env_equals_single_envs_with_the_perturbation_block(vector_equals_singles):
+    kw = dict(BASE, obs_measured=True, obs_perturbation=True, randomize_mode="one", pushes={"count": 2, "duration": 0.1},
+              randomize={"meas_delay": [0.0, 0.01], "actuator_lag": [0.0, 0.01], "push_force": [0.0, 10.0], "m_MP": 0.3})
+    assert gym.make("PDR-Track-v1", **kw).observation_space.shape == (OBS_DIM + 13,)
+    assert vector_equals_singles("PDR-Track-v1", kw, 4, 5, 520) >= 4

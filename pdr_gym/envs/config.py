@@ -81,6 +81,7 @@ class EnvConfig:
     obs_error_integral: bool = False
     obs_reference_preview: int = 0
     obs_history: int = 0
+    obs_perturbation: bool = False
     action_mean_cost: float = 0.0
     action_mean_tau: float = 0.1
     randomize_mode: str = "all"
@@ -144,7 +145,7 @@ class EnvConfig:
         if not isinstance(self.obs_previous_action, (bool, np.bool_)):
             raise ConfigError(f"obs_previous_action must be true or false, got {self.obs_previous_action!r}")
         object.__setattr__(self, "obs_previous_action", bool(self.obs_previous_action))
-        for name in ("obs_measured", "obs_error_integral"):
+        for name in ("obs_measured", "obs_error_integral", "obs_perturbation"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise ConfigError(f"{name} must be true or false, got {getattr(self, name)!r}")
             object.__setattr__(self, name, bool(getattr(self, name)))
@@ -299,7 +300,8 @@ class EnvConfig:
     def python_obs(self) -> bool:
         """Whether the observation is (re)written in Python after the kernel's step (noise, measured, extra blocks)."""
         return bool(self.obs_noise_position > 0 or self.obs_noise_velocity > 0 or self.obs_measured
-                    or self.obs_error_integral or self.obs_reference_preview or self.obs_history)
+                    or self.obs_error_integral or self.obs_reference_preview or self.obs_history
+                    or self.obs_perturbation)
 
     @property
     def loop_perturbed(self) -> bool:

@@ -45,7 +45,7 @@ from pdr_gym.trajectory import paper_trajectory, quintic_reference, random_traje
 
 __all__ = [
     "TrackingCore", "CoreState", "STATE_FIELDS", "INFO_FIELDS", "INFO_KEYS", "STATUS_NAMES",
-    "make_baseline", "OBS_DIM", "OBS_NAMES", "PREV_ACTION_NAMES", "obs_names",
+    "make_baseline", "OBS_DIM", "OBS_NAMES", "PREV_ACTION_NAMES", "PERTURBATION_NAMES", "obs_names",
     "TRAINING_SEED_LIMIT", "TEST_SEED_BASE", "VALIDATION_SEED_BASE", "SET_SIZE_LIMIT",
     "training_seed", "validation_seeds", "test_seeds", "heldout_seeds", "trajectory_set",
 ]
@@ -91,11 +91,25 @@ def history_names(k: int) -> tuple[str, ...]:
                  for name in (*OBS_NAMES[15:18], *OBS_NAMES[3:6], "action1", "action2", "action3"))
 
 
+#: ``obs_perturbation=True`` (privileged, an oracle no servo offers: for teacher policies, asymmetric critics and
+#: measuring what identification is worth): this episode's servo-loop perturbations and plant mismatch, constant
+#: over the episode. Lags and delays in units of 10 ms (the measurement filter as its time constant
+#: ``1 / (2 pi f_c)``), noise stds in mm, 0.01 m/s and 10 N, the push force in 10 N, masses and viscous friction as
+#: plant / controller model - 1, Coulomb friction as plant - model in N.
+PERTURBATION_NAMES: tuple[str, ...] = (
+    "p_actuator_lag", "p_meas_delay", "p_command_delay", "p_meas_filter", "p_meas_noise_position",
+    "p_meas_noise_velocity", "p_actuator_noise", "p_push_force", "p_m_c", "p_m_L", "p_m_MP", "p_viscous_friction",
+    "p_coulomb_friction",
+)
+#: Divisors of the servo-loop entries of :data:`PERTURBATION_NAMES` (SI: s, s, s, s, m, m/s, N, N).
+PERTURBATION_SCALES = (0.01, 0.01, 0.01, 0.01, 0.001, 0.01, 10.0, 10.0)
+
+
 def obs_names(config: EnvConfig) -> tuple[str, ...]:
     """The observation's entries under ``config``: :data:`OBS_NAMES`, then the optional blocks in this order."""
     return (OBS_NAMES + (PREV_ACTION_NAMES if config.obs_previous_action else ())
             + (ERR_INT_NAMES if config.obs_error_integral else ()) + preview_names(config.obs_reference_preview)
-            + history_names(config.obs_history))
+            + history_names(config.obs_history) + (PERTURBATION_NAMES if config.obs_perturbation else ()))
 
 
 #: Observations are clipped to +-OBS_CLIP (only reached far outside normal operation,
@@ -256,6 +270,9 @@ class TrackingCore(servo.LayoutFields):
         # latest observation's (error, velocity) blocks
         self._hist = np.zeros((n, config.obs_history, 9))
         self._last_ev = np.zeros((n, 6))
+        # obs_perturbation: this episode's perturbations (PERTURBATION_NAMES, scaled), written at each reset
+        self._perturbation = np.zeros((n, len(PERTURBATION_NAMES)))
+        self._push_magnitude = np.full(n, self.push_force if self.n_pushes else 0.0)
         # action_mean_cost: the slow mean's update coefficient per agent step
         self._mean_beta = 1.0 - np.exp(-1.0 / (config.control_freq * config.action_mean_tau))
         self._delay = config.action_delay > 0
@@ -503,6 +520,7 @@ class TrackingCore(servo.LayoutFields):
                     force = (rng.uniform(*self._servo_ranges["push_force"]) if choice in (None, "push_force")
                              else 0.0)  # "one": an episode that varies something else has no push
                 self.push_sched[i, :, 2:] = force * direction
+                self._push_magnitude[i] = force
             if self._servo_ranges:
                 self._draw_servo(i, rng, choice)
             if self._measured_draws:
@@ -518,6 +536,8 @@ class TrackingCore(servo.LayoutFields):
         s.err_int[idx] = 0.0
         s.act_mean[idx] = 0.0
         self._hist[idx] = 0.0
+        if cfg.obs_perturbation:
+            self._perturbation[idx] = self._perturbation_rows(idx)
         d0 = s.d[idx]
         s.filter_state[idx, :3] = d0  # the filter and the measurement ring start at the true state, at rest
         s.filter_state[idx, 3:] = 0.0
@@ -883,11 +903,32 @@ class TrackingCore(servo.LayoutFields):
                 h[idx, 1:] = h[idx, :-1]
                 h[idx, 0, :6] = self._last_ev[idx]
                 h[idx, 0, 6:] = s.action[idx]
-            o[idx, col:] = h[idx].reshape(len(idx), 9 * cfg.obs_history)
+            o[idx, col:col + 9 * cfg.obs_history] = h[idx].reshape(len(idx), 9 * cfg.obs_history)
+            col += 9 * cfg.obs_history
+        if cfg.obs_perturbation:
+            o[idx, col:] = self._perturbation[idx]
         o[idx] = np.clip(o[idx], -OBS_CLIP, OBS_CLIP)
         if cfg.obs_history:
             self._last_ev[idx, :3] = o[idx, 15:18]
             self._last_ev[idx, 3:] = o[idx, 3:6]
+
+    def _perturbation_rows(self, idx: NDArray[np.integer]) -> Array:
+        """``obs_perturbation``: robots ``idx``'s perturbations of this episode (:data:`PERTURBATION_NAMES`)."""
+        s = self.state
+        cfg = self.cfg
+        alpha = s.filter_alpha[idx]
+        with np.errstate(divide="ignore"):
+            # the filter's coefficient per plant step back to its time constant (alpha = 1 - exp(-dt / tau))
+            tau_f = np.where(alpha > 0, -cfg.dt / np.log1p(-np.minimum(alpha, 1.0 - 1e-12)), 0.0)
+        servo_si = np.stack([s.lag[idx], s.meas_delay[idx] * cfg.dt, s.cmd_delay[idx] * cfg.dt, tau_f,
+                             s.sigma_pos[idx], s.sigma_vel[idx], s.sigma_act[idx], self._push_magnitude[idx]], axis=1)
+        model = cfg.controller_model
+        plant = np.array([[getattr(self.plant_params[i], k) for k in ("m_c", "m_L", "m_MP", "viscous_friction",
+                                                                       "coulomb_friction")] for i in idx])
+        nominal = np.array([model.m_c, model.m_L, model.m_MP, model.viscous_friction])
+        ratio = plant[:, :4] / np.where(nominal > 0, nominal, 1.0) - 1.0
+        return np.concatenate([servo_si / np.asarray(PERTURBATION_SCALES), ratio,
+                               plant[:, 4:] - model.coulomb_friction], axis=1)
 
     def _measured(self, idx: NDArray[np.integer], d: Array, v: Array, nz: Array | None) -> tuple[Array, Array]:
         """``obs_measured``: the servo's measurement of robots ``idx`` at their current state (m, m/s).
