@@ -301,3 +301,20 @@ def test_vector_env_equals_single_envs_with_the_perturbation_block(vector_equals
               randomize={"meas_delay": [0.0, 0.01], "actuator_lag": [0.0, 0.01], "push_force": [0.0, 10.0], "m_MP": 0.3})
     assert gym.make("PDR-Track-v1", **kw).observation_space.shape == (OBS_DIM + 13,)
     assert vector_equals_singles("PDR-Track-v1", kw, 4, 5, 520) >= 4
+
+
+def test_perturbation_block_with_named_entries_and_bad_names():
+    from pdr_gym.envs.core import PERTURBATION_NAMES
+    full, _ = _core(obs_perturbation=True, actuator_lag=0.02, command_delay=0.004, pushes={"count": 1, "force": 7.0})
+    part, _ = _core(obs_perturbation=["command_delay", "actuator_lag", "push_force"], actuator_lag=0.02,
+                    command_delay=0.004, pushes={"count": 1, "force": 7.0})
+    assert obs_names(part.cfg)[-3:] == ("p_actuator_lag", "p_command_delay", "p_push_force")  # in the table's order
+    cols = [PERTURBATION_NAMES.index(k) for k in obs_names(part.cfg)[-3:]]
+    np.testing.assert_array_equal(part.obs[:, -3:], full.obs[:, -len(PERTURBATION_NAMES):][:, cols])
+    np.testing.assert_allclose(part.obs[0, -3:], [2.0, 0.4, 0.7], rtol=1e-6)
+    with pytest.raises(ConfigError, match="obs_perturbation"):
+        EnvConfig(obs_perturbation=["lag"])
+    with pytest.raises(ConfigError, match="obs_perturbation"):
+        EnvConfig(obs_perturbation=[])
+    with pytest.raises(ConfigError, match="obs_perturbation"):
+        EnvConfig(obs_perturbation="yes")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, cast
 
@@ -17,7 +17,7 @@ from pdr_gym.dynamics import INTEGRATORS
 from pdr_gym.errors import ConfigError
 from pdr_gym.params import RobotParams
 
-__all__ = ["EnvConfig", "BASELINES", "RANDOMIZABLE", "SERVO_RANDOMIZABLE", "COST_SHAPES", "RANDOMIZE_MODES"]
+__all__ = ["EnvConfig", "BASELINES", "RANDOMIZABLE", "SERVO_RANDOMIZABLE", "COST_SHAPES", "RANDOMIZE_MODES", "PERTURBATIONS"]
 
 #: Names accepted by ``baseline=`` (besides ``None`` and a :class:`Controller` instance): the controller registry's.
 BASELINES = CONTROLLER_NAMES
@@ -35,6 +35,11 @@ COST_SHAPES = ("quadratic", "log", "huber")
 #: among the entries and a nominal episode (the others take their configured values), as the robustness sweeps vary
 #: one factor at a time.
 RANDOMIZE_MODES = ("all", "one")
+#: The entries ``obs_perturbation`` may append (privileged: this episode's perturbations; ``True`` appends all, a list
+#: the named ones, in this order): see :data:`pdr_gym.envs.core.PERTURBATION_NAMES` for their units.
+PERTURBATIONS = ("actuator_lag", "meas_delay", "command_delay", "meas_filter", "meas_noise_position",
+                 "meas_noise_velocity", "actuator_noise", "push_force", "m_c", "m_L", "m_MP", "viscous_friction",
+                 "coulomb_friction")
 
 
 @dataclass(frozen=True)
@@ -81,7 +86,7 @@ class EnvConfig:
     obs_error_integral: bool = False
     obs_reference_preview: int = 0
     obs_history: int = 0
-    obs_perturbation: bool = False
+    obs_perturbation: bool | Sequence[str] = False
     action_mean_cost: float = 0.0
     action_mean_tau: float = 0.1
     randomize_mode: str = "all"
@@ -145,7 +150,16 @@ class EnvConfig:
         if not isinstance(self.obs_previous_action, (bool, np.bool_)):
             raise ConfigError(f"obs_previous_action must be true or false, got {self.obs_previous_action!r}")
         object.__setattr__(self, "obs_previous_action", bool(self.obs_previous_action))
-        for name in ("obs_measured", "obs_error_integral", "obs_perturbation"):
+        op = self.obs_perturbation
+        if isinstance(op, (list, tuple)):
+            check_keys(op, PERTURBATIONS, "obs_perturbation")
+            if not op or len(set(op)) != len(op):
+                raise ConfigError(f"obs_perturbation must be true, false or a non-empty list of distinct names from "
+                                  f"{PERTURBATIONS}, got {op!r}")
+            object.__setattr__(self, "obs_perturbation", tuple(op))
+        elif not isinstance(op, (bool, np.bool_)):
+            raise ConfigError(f"obs_perturbation must be true, false or a list of names from {PERTURBATIONS}, got {op!r}")
+        for name in ("obs_measured", "obs_error_integral"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise ConfigError(f"{name} must be true or false, got {getattr(self, name)!r}")
             object.__setattr__(self, name, bool(getattr(self, name)))
@@ -301,7 +315,15 @@ class EnvConfig:
         """Whether the observation is (re)written in Python after the kernel's step (noise, measured, extra blocks)."""
         return bool(self.obs_noise_position > 0 or self.obs_noise_velocity > 0 or self.obs_measured
                     or self.obs_error_integral or self.obs_reference_preview or self.obs_history
-                    or self.obs_perturbation)
+                    or bool(self.observed_perturbations))
+
+    @property
+    def observed_perturbations(self) -> tuple[str, ...]:
+        """The entries of :data:`PERTURBATIONS` that ``obs_perturbation`` appends, in that order."""
+        op = self.obs_perturbation
+        if isinstance(op, tuple):
+            return tuple(k for k in PERTURBATIONS if k in op)
+        return PERTURBATIONS if op else ()
 
     @property
     def loop_perturbed(self) -> bool:

@@ -31,7 +31,7 @@ from pdr_gym.config import check_keys
 from pdr_gym.controllers.base import Controller
 from pdr_gym.controllers import make_controller
 from pdr_gym.dynamics import INTEGRATORS
-from pdr_gym.envs.config import SERVO_RANDOMIZABLE, EnvConfig
+from pdr_gym.envs.config import PERTURBATIONS, SERVO_RANDOMIZABLE, EnvConfig
 from pdr_gym.envs.splits import (  # noqa: F401  (the trajectory sets, re-exported: core was their home)
     HELDOUT_SEED_BASE, SET_SIZE_LIMIT, TEST_SEED_BASE, TRAINING_SEED_LIMIT, VALIDATION_SEED_BASE, heldout_seeds,
     test_seeds, training_seed, trajectory_set, validation_seeds,
@@ -91,16 +91,12 @@ def history_names(k: int) -> tuple[str, ...]:
                  for name in (*OBS_NAMES[15:18], *OBS_NAMES[3:6], "action1", "action2", "action3"))
 
 
-#: ``obs_perturbation=True`` (privileged, an oracle no servo offers: for teacher policies, asymmetric critics and
+#: ``obs_perturbation=True`` (or a list of names from :data:`pdr_gym.envs.config.PERTURBATIONS`; privileged, an oracle no servo offers: for teacher policies, asymmetric critics and
 #: measuring what identification is worth): this episode's servo-loop perturbations and plant mismatch, constant
 #: over the episode. Lags and delays in units of 10 ms (the measurement filter as its time constant
 #: ``1 / (2 pi f_c)``), noise stds in mm, 0.01 m/s and 10 N, the push force in 10 N, masses and viscous friction as
 #: plant / controller model - 1, Coulomb friction as plant - model in N.
-PERTURBATION_NAMES: tuple[str, ...] = (
-    "p_actuator_lag", "p_meas_delay", "p_command_delay", "p_meas_filter", "p_meas_noise_position",
-    "p_meas_noise_velocity", "p_actuator_noise", "p_push_force", "p_m_c", "p_m_L", "p_m_MP", "p_viscous_friction",
-    "p_coulomb_friction",
-)
+PERTURBATION_NAMES: tuple[str, ...] = tuple(f"p_{k}" for k in PERTURBATIONS)
 #: Divisors of the servo-loop entries of :data:`PERTURBATION_NAMES` (SI: s, s, s, s, m, m/s, N, N).
 PERTURBATION_SCALES = (0.01, 0.01, 0.01, 0.01, 0.001, 0.01, 10.0, 10.0)
 
@@ -109,7 +105,7 @@ def obs_names(config: EnvConfig) -> tuple[str, ...]:
     """The observation's entries under ``config``: :data:`OBS_NAMES`, then the optional blocks in this order."""
     return (OBS_NAMES + (PREV_ACTION_NAMES if config.obs_previous_action else ())
             + (ERR_INT_NAMES if config.obs_error_integral else ()) + preview_names(config.obs_reference_preview)
-            + history_names(config.obs_history) + (PERTURBATION_NAMES if config.obs_perturbation else ()))
+            + history_names(config.obs_history) + tuple(f"p_{k}" for k in config.observed_perturbations))
 
 
 #: Observations are clipped to +-OBS_CLIP (only reached far outside normal operation,
@@ -271,7 +267,8 @@ class TrackingCore(servo.LayoutFields):
         self._hist = np.zeros((n, config.obs_history, 9))
         self._last_ev = np.zeros((n, 6))
         # obs_perturbation: this episode's perturbations (PERTURBATION_NAMES, scaled), written at each reset
-        self._perturbation = np.zeros((n, len(PERTURBATION_NAMES)))
+        self._perturbation = np.zeros((n, len(config.observed_perturbations)))
+        self._perturbation_cols = [PERTURBATIONS.index(k) for k in config.observed_perturbations]
         self._push_magnitude = np.full(n, self.push_force if self.n_pushes else 0.0)
         # action_mean_cost: the slow mean's update coefficient per agent step
         self._mean_beta = 1.0 - np.exp(-1.0 / (config.control_freq * config.action_mean_tau))
@@ -536,8 +533,8 @@ class TrackingCore(servo.LayoutFields):
         s.err_int[idx] = 0.0
         s.act_mean[idx] = 0.0
         self._hist[idx] = 0.0
-        if cfg.obs_perturbation:
-            self._perturbation[idx] = self._perturbation_rows(idx)
+        if self._perturbation_cols:
+            self._perturbation[idx] = self._perturbation_rows(idx)[:, self._perturbation_cols]
         d0 = s.d[idx]
         s.filter_state[idx, :3] = d0  # the filter and the measurement ring start at the true state, at rest
         s.filter_state[idx, 3:] = 0.0
@@ -905,7 +902,7 @@ class TrackingCore(servo.LayoutFields):
                 h[idx, 0, 6:] = s.action[idx]
             o[idx, col:col + 9 * cfg.obs_history] = h[idx].reshape(len(idx), 9 * cfg.obs_history)
             col += 9 * cfg.obs_history
-        if cfg.obs_perturbation:
+        if self._perturbation_cols:
             o[idx, col:] = self._perturbation[idx]
         o[idx] = np.clip(o[idx], -OBS_CLIP, OBS_CLIP)
         if cfg.obs_history:
