@@ -143,18 +143,25 @@ v.reset(seed=0)
 a = np.random.default_rng(0).uniform(-1, 1, (n, 3))
 v.step(a)
 best = 0.0
+calls, seconds = 1, 0.0
 for _ in range(repeats):  # k steps, or fewer when they take longer than max_s (an oversubscribed machine)
     t0 = time.perf_counter()
     for i in range(k):
         v.step(a)
         if time.perf_counter() - t0 > max_s:
             break
-    best = max(best, n * (i + 1) / (time.perf_counter() - t0))
+    dt = time.perf_counter() - t0
+    calls, seconds = calls + i + 1, seconds + dt
+    best = max(best, n * (i + 1) / dt)
 try:
     layer = numba.threading_layer()
 except ValueError:  # no parallel kernel ran (N <= servo.SERIAL_MAX)
     layer = "none (serial kernel)"
-print(json.dumps({"steps_per_s": best, "numba_threads": numba.get_num_threads(), "threading_layer": layer}))
+k = v.core.kernel  # a ChosenKernel at this N: how often it probed the other kernel, switched, and what it runs
+chooser = {"probes": getattr(k, "probes", None), "switches": getattr(k, "switches", None),
+           "running": ("serial", "parallel")[k.current] if hasattr(k, "current") else "serial build"}
+print(json.dumps({"steps_per_s": best, "numba_threads": numba.get_num_threads(), "threading_layer": layer,
+                  "calls": calls, "seconds": seconds, **chooser}))
 """
 
 BUSY_LOOP = "while True: pass"
@@ -212,6 +219,7 @@ def bench_contention(n: int, min_env_steps: int, repeats: int = 2, busy: int = 1
         rows.append({"name": f"contention N={n}: {label}", "n": n, "busy_processes": nbusy,
                      "numba_num_threads_env": threads, "numba_threads": r["numba_threads"],
                      "threading_layer": r["threading_layer"], "steps_per_s": r["steps_per_s"],
+                     "chooser": {key: r.get(key) for key in ("running", "probes", "switches", "calls", "seconds")},
                      "ns_per_env_step": 1e9 / r["steps_per_s"]})
     ref = rows[1]["steps_per_s"]
     rows[0].update({"reference": f"1 thread, {busy} busy core(s)", "reference_steps_per_s": ref,

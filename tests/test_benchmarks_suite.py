@@ -59,6 +59,9 @@ def test_envpool_and_contention_rows(run_py: Any, tmp_path: Path, capsys: pytest
     for r in (busy_default, busy_one):
         assert _positive(r["steps_per_s"]) and _positive(r["ns_per_env_step"])
     assert _positive(busy_default["ratio"])
+    chooser = busy_default["chooser"]  # N=128 > SERIAL_MAX: the kernel chooser, and what it did
+    assert chooser["running"] in ("serial", "parallel") and chooser["calls"] >= 2 and chooser["seconds"] > 0
+    assert 0 <= chooser["switches"] <= chooser["probes"]
     assert busy_default["ratio"] == pytest.approx(busy_default["steps_per_s"] / busy_one["steps_per_s"])
     assert data["threads"]["numba_get_num_threads"] >= 1
     table = capsys.readouterr().out

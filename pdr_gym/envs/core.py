@@ -285,6 +285,12 @@ class TrackingCore(servo.LayoutFields):
         self._seed_cursor = 0
         self._fallback_rng = np.random.default_rng(0)
 
+    @property
+    def kernel(self) -> Any:
+        """The compiled servo loop this batch runs: the serial build, or a :class:`pdr_gym.servo.ChosenKernel`
+        (whose ``probes``, ``switches`` and ``current`` say what it chose)."""
+        return self._kernel
+
     # ------------------------------------------------------------------ packed arrays, copies
     def _bind_views(self) -> None:
         """(Re)create :attr:`state`, the named views into the packed arrays ``R``, ``X``, ``Z``."""
