@@ -4,7 +4,8 @@ The command lines (console scripts in pyproject.toml; ``python -m pdr_gym.agents
 
 * :mod:`pdr_gym.agents.train` (``pdr-train``), :mod:`pdr_gym.agents.tune` (``pdr-tune``),
   :mod:`pdr_gym.agents.sweep` (``pdr-sweep``), :mod:`pdr_gym.agents.evaluate` (``pdr-eval``),
-  :mod:`pdr_gym.agents.results` (``pdr-results``), :mod:`pdr_gym.agents.robustness` (``pdr-robustness``).
+  :mod:`pdr_gym.agents.results` (``pdr-results``), :mod:`pdr_gym.agents.robustness` (``pdr-robustness``),
+  :mod:`pdr_gym.agents.adapt` (``pdr-adapt``: the student of a privileged teacher, :mod:`pdr_gym.adaptation`).
 
 Their spine:
 

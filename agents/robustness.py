@@ -94,6 +94,7 @@ from pdr_gym.config import configs_dir
 from pdr_gym.envs.config import BASELINES, EnvConfig
 from pdr_gym.envs.core import test_seeds, validation_seeds
 from pdr_gym.errors import ConfigError, PDRError
+from pdr_gym.pretrained import ESTIMATOR_FILE, STUDENT_FILE
 
 __all__ = ["main", "build_parser", "load_config", "build_sweeps", "run_point", "ResultCache", "Sweep", "CATEGORIES"]
 
@@ -151,7 +152,7 @@ def model_entry(path: str, env: Mapping[str, Any], algo: str | None, observes: s
         print(f"{PROG}: note: {p}: evaluating at the benchmark's nominal conditions, not the training "
               f"env options {dropped}", file=sys.stderr)
     return Entry(f"{p.parent.name}/{p.stem}", {**agent_env, **env}, policy,
-                 f"model:{p.resolve()}:{_file_digest(p, p.parent / 'vecnormalize.pkl')}")
+                 f"model:{p.resolve()}:{_file_digest(p, p.parent / 'vecnormalize.pkl', p.parent / STUDENT_FILE, p.parent / ESTIMATOR_FILE)}")
 
 
 # --------------------------------------------------------------------------- one grid point

@@ -28,7 +28,12 @@ from pdr_gym.errors import ConfigError
 if TYPE_CHECKING:
     from stable_baselines3.common.base_class import BaseAlgorithm
 
-__all__ = ["ResidualPolicy", "load", "load_model", "PRETRAINED_DIR", "DEFAULT_MODEL", "available", "companion_paths", "saved_algorithm"]
+__all__ = ["ResidualPolicy", "load", "load_model", "PRETRAINED_DIR", "DEFAULT_MODEL", "available", "companion_paths", "saved_algorithm",
+           "STUDENT_FILE", "ESTIMATOR_FILE"]
+
+#: A student's description and its estimator's weights, beside its teacher's ``model.zip`` (:mod:`pdr_gym.adaptation`).
+STUDENT_FILE = "student.json"
+ESTIMATOR_FILE = "estimator.pt"
 
 #: Where the shipped models live (inside the installed package).
 PRETRAINED_DIR = Path(__file__).resolve().parent / "assets" / "pretrained"
@@ -113,6 +118,10 @@ def saved_algorithm(path: str | os.PathLike[str]) -> str | None:
 def load_model(path: str | os.PathLike[str], algo: str | None = None, device: str = "cpu") -> ResidualPolicy:
     """Load a model ``.zip`` written by ``pdr-train`` (``config.yml`` beside it names the algorithm).
 
+    With ``student.json`` beside it (:mod:`pdr_gym.adaptation`), the model is a teacher trained with the privileged
+    block ``obs_perturbation`` and the result is its student (a :class:`~pdr_gym.adaptation.StudentPolicy`, whose
+    ``env_kwargs`` are the student's), the policy a servo can run.
+
     Raises:
         ConfigError: missing file, unknown algorithm, or a model made for other spaces.
     """
@@ -154,7 +163,12 @@ def load_model(path: str | os.PathLike[str], algo: str | None = None, device: st
             vn = pickle.load(fh)
         obs_rms = vn.obs_rms if getattr(vn, "norm_obs", True) else None
         clip_obs = float(getattr(vn, "clip_obs", 10.0))
-    return ResidualPolicy(model, env_kwargs, obs_rms, clip_obs)
+    policy = ResidualPolicy(model, env_kwargs, obs_rms, clip_obs)
+    if (p.parent / STUDENT_FILE).is_file():  # a student beside its teacher (pdr_gym.adaptation): the deployable one
+        from pdr_gym.adaptation import load_student
+
+        return load_student(p.parent, policy)
+    return policy
 
 
 def available() -> list[str]:
