@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from pdr_gym.agents.callbacks import load_evaluations
-from pdr_gym.pretrained import PRETRAINED_DIR, companion_paths
+from pdr_gym.pretrained import ESTIMATOR_FILE, PRETRAINED_DIR, STUDENT_FILE, companion_paths
 
 
 def best_validation_rmse(run: Path) -> float:
@@ -53,7 +53,8 @@ def main() -> None:
 
 
 def ship(model: Path, name: str) -> None:
-    """Copy ``model``, its VecNormalize statistics and its run's ``config.yml`` to the pretrained folder ``name``."""
+    """Copy ``model``, its VecNormalize statistics and its run's ``config.yml`` to the pretrained folder ``name``
+    (and, for a student made by ``pdr-adapt``, ``student.json`` and ``estimator.pt``)."""
     if not model.is_file() or not (model.parent / "config.yml").is_file():
         raise SystemExit(f"ship_pretrained: {model} is not a model of a pdr-train run (with config.yml beside it)")
     out = PRETRAINED_DIR / name
@@ -63,6 +64,11 @@ def ship(model: Path, name: str) -> None:
     if stats.is_file():
         shutil.copy(stats, out / "vecnormalize.pkl")
     shutil.copy(model.parent / "config.yml", out / "config.yml")
+    for f in (STUDENT_FILE, ESTIMATOR_FILE):
+        if (model.parent / f).is_file():
+            shutil.copy(model.parent / f, out / f)
+        elif (out / f).is_file():
+            (out / f).unlink()  # what was shipped before under this name was a student, this one is not
     print(f"shipped {model} as {out}")
 
 
