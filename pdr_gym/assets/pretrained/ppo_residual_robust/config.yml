@@ -1,22 +1,25 @@
-# Reproduce: pdr-train --algo ppo --env PDR-Track-v1 --seed 0 -conf configs/agents/ppo_robust_v6_damped_huber_wide.yaml --eval-freq 500000 -f logs/robust_v6_damped_huber_wide (this file: the run's config.yml)
+# Reproduce: pdr-train --algo ppo --env PDR-Track-v1 --seed 0 -conf /work/main/logs/robust_v10/ctstiff20/ppo/PDR-Track-v1_1/config.yml
 algo: ppo
 env: PDR-Track-v1
 seed: 0
 n_timesteps: 8000000
 n_envs: 16
 env_kwargs:
-  residual_scale: 50.0
+  residual_scale: 20.0
   action_cost: 0.0
   cost_shape: huber
   error_scale: 0.0005
   control_freq: 200.0
   trajectory: random
+  baseline: computed_torque
+  baseline_kwargs:
+    kp: 3600.0
+    kd: 120.0
   obs_measured: true
   obs_previous_action: true
   obs_error_integral: true
   obs_reference_preview: 4
   obs_history: 4
-  residual_damping: 150.0
   pushes:
     count: 3
     duration: 0.1
@@ -27,10 +30,10 @@ env_kwargs:
     - 0.05
     meas_delay:
     - 0.0
-    - 0.02
+    - 0.04
     command_delay:
     - 0.0
-    - 0.02
+    - 0.04
     meas_noise_position:
     - 0.0
     - 0.002
@@ -43,6 +46,8 @@ env_kwargs:
     push_force:
     - 0.0
     - 30.0
+    m_c: 0.5
+    m_L: 0.5
     m_MP: 0.5
     viscous_friction: 0.5
 PDR-Track-v1:
@@ -66,18 +71,21 @@ PDR-Track-v1:
   stats_window_size: 100
   policy_kwargs: dict(net_arch=dict(pi=[128, 128], vf=[128, 128]), log_std_init=-1.0)
   env_kwargs:
-    residual_scale: 50.0
+    residual_scale: 20.0
     action_cost: 0.0
     cost_shape: huber
     error_scale: 0.0005
     control_freq: 200.0
     trajectory: random
+    baseline: computed_torque
+    baseline_kwargs:
+      kp: 3600.0
+      kd: 120.0
     obs_measured: true
     obs_previous_action: true
     obs_error_integral: true
     obs_reference_preview: 4
     obs_history: 4
-    residual_damping: 150.0
     pushes:
       count: 3
       duration: 0.1
@@ -88,10 +96,10 @@ PDR-Track-v1:
       - 0.05
       meas_delay:
       - 0.0
-      - 0.02
+      - 0.04
       command_delay:
       - 0.0
-      - 0.02
+      - 0.04
       meas_noise_position:
       - 0.0
       - 0.002
@@ -104,6 +112,8 @@ PDR-Track-v1:
       push_force:
       - 0.0
       - 30.0
+      m_c: 0.5
+      m_L: 0.5
       m_MP: 0.5
       viscous_friction: 0.5
   n_envs: 16
@@ -111,7 +121,7 @@ PDR-Track-v1:
   policy: MlpPolicy
   normalize: '{''norm_obs'': True, ''norm_reward'': True}'
 run:
-  conf_file: pdr_gym/configs/agents/ppo_robust_v6_damped_huber_wide.yaml
+  conf_file: pdr_gym/configs/agents/ppo_robust_v10_ctstiff20.yaml
   trained_agent: null
   residual_init: zero
   command:
@@ -121,24 +131,24 @@ run:
   - --env
   - PDR-Track-v1
   - -conf
-  - pdr_gym/configs/agents/ppo_robust_v6_damped_huber_wide.yaml
+  - pdr_gym/configs/agents/ppo_robust_v10_ctstiff20.yaml
   - --seed
   - '0'
   - --eval-freq
   - '500000'
   - -f
-  - /work/main/logs/robust_v6_damped_huber_wide
+  - /work/main/logs/robust_v10/ctstiff20
   cli_args:
     algo: ppo
     env: PDR-Track-v1
     n_timesteps: null
     seed: 0
     env_kwargs: {}
-    conf_file: pdr_gym/configs/agents/ppo_robust_v6_damped_huber_wide.yaml
+    conf_file: pdr_gym/configs/agents/ppo_robust_v10_ctstiff20.yaml
     eval_freq: 500000
     eval_episodes: 20
     save_freq: -1
-    log_folder: /work/main/logs/robust_v6_damped_huber_wide
+    log_folder: /work/main/logs/robust_v10/ctstiff20
     tensorboard_log: ''
     n_envs: null
     progress: false
@@ -156,4 +166,4 @@ run:
     gymnasium: 1.4.0
     numpy: 2.4.6
     platform: Linux-6.18.44-fc-v1782-x86_64-with-glibc2.36
-  started: 2026-12-15T18:19:09+0000
+  started: 2026-12-16T00:07:34+0000
