@@ -39,6 +39,7 @@ obs_measured: false          # the agent observes the servo's measurement (delay
 obs_error_integral: false    # append the observed error's integral since the reset (m s / (error_scale x 1 s))
 obs_reference_preview: 0     # append the reference accelerations 1..k agent steps ahead (m/s^2 / 3 m/s^2)
 obs_history: 0               # append the k observations before (error and velocity blocks) with the actions taken on them
+obs_perturbation: false      # append this episode's perturbations (privileged: an oracle for teachers; true, or a list of names)
 action_mean_cost: 0.0        # weight of mean((action - a_bar)^2), a_bar the exponential mean of the actions before
 action_mean_tau: 0.1         # s, time constant of a_bar
 residual_damping: 0.0        # N s/m: K (v_ref - v) from the observed velocities added to the residual force (a fixed linear term)
