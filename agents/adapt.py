@@ -66,7 +66,7 @@ def _main(argv: list[str] | None) -> int:
     if args.output_dir is None:
         raise PDRError("-o/--output-dir is required")
     for name in ("history", "n_envs", "iterations", "steps", "stride", "epochs"):
-        if getattr(args, name) < (0 if name == "history" else 1):
+        if getattr(args, name) < 1:
             raise PDRError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
     report = train_student(args.teacher, args.output_dir, history=args.history, n_envs=args.n_envs,
                            iterations=args.iterations, steps=args.steps, stride=args.stride, epochs=args.epochs,
