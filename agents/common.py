@@ -38,7 +38,7 @@ from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckA
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 import pdr_gym  # noqa: F401  (registers PDR-Track-v0)
-from pdr_gym.config import check_keys, load_yaml
+from pdr_gym.config import check_keys, load_yaml, to_yaml_safe  # noqa: F401  (to_yaml_safe: re-exported, its old home)
 from pdr_gym.envs import ENV_VERSIONS, resolve_env_kwargs
 from pdr_gym.envs.core import validation_seeds
 from pdr_gym.errors import ConfigError
@@ -311,19 +311,3 @@ def package_versions() -> dict[str, str]:
         "numpy": np.__version__,
         "platform": platform.platform(),
     }
-
-
-def to_yaml_safe(value: Any) -> Any:
-    """Plain YAML types: tuples -> lists, numpy scalars -> Python, other objects -> ``repr``."""
-    if isinstance(value, Mapping):
-        return {str(k): to_yaml_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [to_yaml_safe(v) for v in value]
-    if isinstance(value, np.generic):
-        return value.item()
-    if value is None:
-        return None
-    for t in (bool, int, float, str):  # also subclasses (torch's version string), as the plain type
-        if isinstance(value, t):
-            return t(value)
-    return repr(value)

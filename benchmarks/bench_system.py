@@ -157,9 +157,9 @@ try:
     layer = numba.threading_layer()
 except ValueError:  # no parallel kernel ran (N <= servo.SERIAL_MAX)
     layer = "none (serial kernel)"
-k = v.core.kernel  # a ChosenKernel at this N: how often it probed the other kernel, switched, and what it runs
-chooser = {"probes": getattr(k, "probes", None), "switches": getattr(k, "switches", None),
-           "running": ("serial", "parallel")[k.current] if hasattr(k, "current") else "serial build"}
+kernel = v.core.kernel  # a ChosenKernel at this N: how often it probed the other kernel, switched, what it runs
+chooser = {"probes": getattr(kernel, "probes", None), "switches": getattr(kernel, "switches", None),
+           "running": ("serial", "parallel")[kernel.current] if hasattr(kernel, "current") else "serial build"}
 print(json.dumps({"steps_per_s": best, "numba_threads": numba.get_num_threads(), "threading_layer": layer,
                   "calls": calls, "seconds": seconds, **chooser}))
 """

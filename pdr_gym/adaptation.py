@@ -27,6 +27,7 @@ import numpy as np
 import torch as th
 from numpy.typing import NDArray
 
+from pdr_gym.config import to_yaml_safe
 from pdr_gym.envs.config import EnvConfig
 from pdr_gym.envs.core import obs_names
 from pdr_gym.errors import ConfigError
@@ -146,7 +147,7 @@ def save_student(folder: str | Path, estimator: PerturbationEstimator, env_kwarg
     """Write ``student.json`` and ``estimator.pt`` into the teacher's ``folder``."""
     folder = Path(folder)
     th.save(estimator.state_dict(), folder / ESTIMATOR_FILE)
-    desc = {"env_kwargs": _jsonable(dict(env_kwargs)), "n_in": estimator.n_in,
+    desc = {"env_kwargs": to_yaml_safe(dict(env_kwargs)), "n_in": estimator.n_in,
             "n_out": estimator.n_out, "hidden": list(estimator.hidden), **dict(info or {})}
     (folder / STUDENT_FILE).write_text(json.dumps(desc, indent=1) + "\n")
 
@@ -160,18 +161,4 @@ def load_student(folder: str | Path, teacher: ResidualPolicy) -> StudentPolicy:
         est.load_state_dict(th.load(folder / ESTIMATOR_FILE, map_location="cpu", weights_only=True))
     except Exception as exc:  # a missing, truncated or foreign file: say which folder, not torch's traceback
         raise ConfigError(f"student in {str(folder)!r} could not be loaded: {exc}") from None
-    kw = dict(desc["env_kwargs"])
-    for key in ("obs_perturbation",):
-        if isinstance(kw.get(key), list):
-            kw[key] = tuple(kw[key])
-    return StudentPolicy(teacher, est, kw)
-
-
-def _jsonable(v: Any) -> Any:
-    if isinstance(v, Mapping):
-        return {str(k): _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, np.generic):
-        return v.item()
-    return v
+    return StudentPolicy(teacher, est, dict(desc["env_kwargs"]))

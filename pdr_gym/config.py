@@ -9,11 +9,12 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 from pdr_gym.errors import ConfigError
 
-__all__ = ["load_yaml", "check_keys", "configs_dir", "config_file", "repo_configs_dir"]
+__all__ = ["load_yaml", "check_keys", "configs_dir", "config_file", "repo_configs_dir", "to_yaml_safe"]
 
 
 def load_yaml(path: str | os.PathLike[str]) -> dict[str, Any]:
@@ -79,3 +80,19 @@ def config_file(*parts: str) -> Path:
 
 #: Old name of :func:`configs_dir` (kept for existing scripts).
 repo_configs_dir = configs_dir
+
+
+def to_yaml_safe(value: Any) -> Any:
+    """Plain YAML types: tuples -> lists, numpy scalars -> Python, other objects -> ``repr``."""
+    if isinstance(value, Mapping):
+        return {str(k): to_yaml_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [to_yaml_safe(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    if value is None:
+        return None
+    for t in (bool, int, float, str):  # also subclasses (torch's version string), as the plain type
+        if isinstance(value, t):
+            return t(value)
+    return repr(value)
