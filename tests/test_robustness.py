@@ -309,3 +309,23 @@ def test_prune_keeps_the_cache_records_of_this_run_only(tmp_path, counted):
     assert counted["calls"] == calls  # all cached
     lines = (out / rb.CACHE_NAME).read_text().splitlines()
     assert len(lines) == n_two // 2 and all(json.loads(x)["controller"] == "fuzzy" for x in lines)
+
+
+def test_holding_start_grid_is_the_default_grid_with_a_held_servo():
+    """configs/robustness/holding_start.yaml: the default grid point for point, only the servo's start differs."""
+    default = rb.load_config(configs_dir() / "robustness" / "default.yaml")
+    held = rb.load_config(configs_dir() / "robustness" / "holding_start.yaml")
+    assert held["env"] == {"servo_start": "holding"} and default["env"] == {}
+    assert {k: v for k, v in held.items() if k != "env"} == {k: v for k, v in default.items() if k != "env"}
+    assert [(s.name, list(s.values)) for s in rb.build_sweeps(held)] == \
+        [(s.name, list(s.values)) for s in rb.build_sweeps(default)]
+
+
+def test_a_held_start_removes_the_drop_under_command_delay():
+    """At 24 ms of command delay computed torque's max error is mostly the start's fall (2.3 mm of free fall before
+    the first command arrives): held, the same controller's max error is less than half."""
+    kw = {"baseline": "computed_torque", "command_delay": 0.024}
+    unloaded = run_episodes(kw, None, None, record=False, seed=0)
+    held = run_episodes(dict(kw, servo_start="holding"), None, None, record=False, seed=0)
+    assert np.max(held.max_error) < 0.5 * np.max(unloaded.max_error)
+    assert np.max(unloaded.max_error) > 2.3e-3

@@ -49,6 +49,25 @@ def test_randomised_vector_env_equals_single_envs(vector_equals_singles):
     assert vector_equals_singles("PDR-Track-v0", KW, 4, 20, 220) >= 4
 
 
+def test_holding_start_under_randomised_masses_vector_env_equals_single_envs(vector_equals_singles):
+    """servo_start="holding" holds each robot with its own plant's weight (masses drawn per episode)."""
+    kw = dict(KW, randomize={"command_delay": [0.002, 0.005], "actuator_lag": [0.0, 0.01], "m_MP": 0.5, "m_c": 0.5},
+              servo_start="holding")
+    assert vector_equals_singles("PDR-Track-v0", kw, 4, 21, 220) >= 4
+
+
+def test_holding_start_holds_each_robot_with_its_own_weight():
+    core = TrackingCore(8, EnvConfig(**dict(KW, randomize={"command_delay": [0.002, 0.005], "m_MP": 0.5},
+                                            servo_start="holding")))
+    core.reset_envs(np.arange(8), [np.random.default_rng(i) for i in range(8)], None)
+    s = core.state
+    weights = np.array([core.plant_params[i].total_mass * core.plant_params[i].g for i in range(8)])
+    assert len(np.unique(weights)) == 8
+    # the carriages' forces hold the whole weight (the rails are vertical), and the lag state is the same force
+    np.testing.assert_allclose(s.hist_cmd.sum(axis=2), np.repeat(weights[:, None], s.hist_cmd.shape[1], 1), rtol=1e-9)
+    np.testing.assert_array_equal(s.q_act, s.hist_cmd[:, 0])
+
+
 def test_generic_path_equals_the_kernel_under_randomised_perturbations(user_controller):
     n = 3
     res = []

@@ -43,4 +43,5 @@ obs_perturbation: false      # append this episode's perturbations (privileged: 
 action_mean_cost: 0.0        # weight of mean((action - a_bar)^2), a_bar the exponential mean of the actions before
 action_mean_tau: 0.1         # s, time constant of a_bar
 residual_damping: 0.0        # N s/m: K (v_ref - v) from the observed velocities added to the residual force (a fixed linear term)
+servo_start: unloaded        # unloaded | holding: the command delay line and the actuator lag start at 0 N, or at the force holding the robot at rest
 randomize_mode: all          # all | one: every randomize entry each episode, or one of them (or none) chosen uniformly

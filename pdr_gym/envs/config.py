@@ -17,7 +17,8 @@ from pdr_gym.dynamics import INTEGRATORS
 from pdr_gym.errors import ConfigError
 from pdr_gym.params import RobotParams
 
-__all__ = ["EnvConfig", "BASELINES", "RANDOMIZABLE", "SERVO_RANDOMIZABLE", "COST_SHAPES", "RANDOMIZE_MODES", "PERTURBATIONS"]
+__all__ = ["EnvConfig", "BASELINES", "RANDOMIZABLE", "SERVO_RANDOMIZABLE", "COST_SHAPES", "RANDOMIZE_MODES", "PERTURBATIONS",
+           "SERVO_STARTS"]
 
 #: Names accepted by ``baseline=`` (besides ``None`` and a :class:`Controller` instance): the controller registry's.
 BASELINES = CONTROLLER_NAMES
@@ -35,6 +36,10 @@ COST_SHAPES = ("quadratic", "log", "huber")
 #: among the entries and a nominal episode (the others take their configured values), as the robustness sweeps vary
 #: one factor at a time.
 RANDOMIZE_MODES = ("all", "one")
+#: What the command delay line and the actuator lag hold at an episode's start (``servo_start``): ``"unloaded"``
+#: 0 N (v0, v1: the robot falls under gravity until the first command arrives), ``"holding"`` the force that holds
+#: the plant at rest at its first pose (its gravity load; as if the servo had held that pose before t = 0)
+SERVO_STARTS = ("unloaded", "holding")
 #: The entries ``obs_perturbation`` may append (privileged: this episode's perturbations; ``True`` appends all, a list
 #: the named ones, in this order): see :data:`pdr_gym.envs.core.PERTURBATION_NAMES` for their units.
 PERTURBATIONS = ("actuator_lag", "meas_delay", "command_delay", "meas_filter", "meas_noise_position",
@@ -91,6 +96,7 @@ class EnvConfig:
     action_mean_tau: float = 0.1
     randomize_mode: str = "all"
     residual_damping: float = 0.0
+    servo_start: str = "unloaded"
 
     def __post_init__(self) -> None:
         # a numpy scalar (np.int64(5), np.float32(1000), in pushes or randomize too) is the Python number it holds
@@ -172,6 +178,9 @@ class EnvConfig:
         self._nonneg("action_mean_cost")
         self._positive("action_mean_tau", "s")
         self._nonneg("residual_damping")
+        if self.servo_start not in SERVO_STARTS:
+            raise ConfigError(f"servo_start must be one of {SERVO_STARTS} (what the command delay line and the actuator "
+                              f"lag hold at t = 0: 0 N, or the force holding the robot at rest), got {self.servo_start!r}")
         if self.randomize_mode not in RANDOMIZE_MODES:
             raise ConfigError(f"randomize_mode must be one of {RANDOMIZE_MODES}, got {self.randomize_mode!r}")
         self._positive("max_step_cost", "")

@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 from pdr_gym.config import check_keys
 from pdr_gym.controllers.base import Controller
 from pdr_gym.controllers import make_controller
-from pdr_gym.dynamics import INTEGRATORS
+from pdr_gym.dynamics import INTEGRATORS, inverse_dynamics
 from pdr_gym.envs.config import PERTURBATIONS, SERVO_RANDOMIZABLE, EnvConfig
 from pdr_gym.envs.splits import (  # noqa: F401  (the trajectory sets, re-exported: core was their home)
     HELDOUT_SEED_BASE, SET_SIZE_LIMIT, TEST_SEED_BASE, TRAINING_SEED_LIMIT, VALIDATION_SEED_BASE, heldout_seeds,
@@ -494,7 +494,8 @@ class TrackingCore(servo.LayoutFields):
         if given is not None:
             self.ensure_via_capacity(given.via_points.shape[0])
         s = self.state
-        for i in idx:
+        holding = np.zeros((len(idx), 3)) if cfg.servo_start == "holding" else None
+        for j, i in enumerate(idx):
             rng = rngs[i]
             choice = self._draw_choice(rng)
             params = self._sample_params(rng, choice)
@@ -512,6 +513,8 @@ class TrackingCore(servo.LayoutFields):
             s.plant[i] = self.nominal_row if params is cfg.params else servo.pack_params(params)
             self.plant_params[i] = params
             s.d[i] = vp[0]
+            if holding is not None:  # the plant's own gravity load at rest (this robot's masses), N
+                holding[j] = inverse_dynamics(vp[0][None, :], np.zeros((1, 3)), np.zeros((1, 3)), params)[0]
             if self.n_pushes:
                 starts = np.sort(rng.uniform(0.0, max(traj.duration - self.push_duration, 0.0), self.n_pushes))
                 direction = rng.standard_normal((self.n_pushes, 3))
@@ -547,6 +550,9 @@ class TrackingCore(servo.LayoutFields):
         s.hist_meas[idx, :, :3] = d0[:, None, :]
         s.hist_meas[idx, :, 3:] = 0.0
         s.hist_cmd[idx] = 0.0
+        if holding is not None:  # servo_start="holding": the delay line and the lag hold the force holding the robot
+            s.hist_cmd[idx] = holding[:, None, :]
+            s.q_act[idx] = holding
         s.status[idx] = STATUS_OK
         s.steps[idx] = 0
         s.ring_head[idx] = 0
