@@ -1,4 +1,4 @@
-# Reproduce: pdr-train --algo ppo --env PDR-Track-v1 --seed 0 -conf /work/main/logs/robust_v10/ctstiff20/ppo/PDR-Track-v1_1/config.yml
+# Reproduce: pdr-train --algo ppo --env PDR-Track-v1 --seed 0 -conf /work/main/logs/robust_v11/ctstiff20_ac10/ppo/PDR-Track-v1_1/config.yml
 algo: ppo
 env: PDR-Track-v1
 seed: 0
@@ -6,7 +6,7 @@ n_timesteps: 8000000
 n_envs: 16
 env_kwargs:
   residual_scale: 20.0
-  action_cost: 0.0
+  action_cost: 1.0
   cost_shape: huber
   error_scale: 0.0005
   control_freq: 200.0
@@ -72,7 +72,7 @@ PDR-Track-v1:
   policy_kwargs: dict(net_arch=dict(pi=[128, 128], vf=[128, 128]), log_std_init=-1.0)
   env_kwargs:
     residual_scale: 20.0
-    action_cost: 0.0
+    action_cost: 1.0
     cost_shape: huber
     error_scale: 0.0005
     control_freq: 200.0
@@ -121,7 +121,7 @@ PDR-Track-v1:
   policy: MlpPolicy
   normalize: '{''norm_obs'': True, ''norm_reward'': True}'
 run:
-  conf_file: pdr_gym/configs/agents/ppo_robust_v10_ctstiff20.yaml
+  conf_file: pdr_gym/configs/agents/ppo_robust_v11_ctstiff20_ac10.yaml
   trained_agent: null
   residual_init: zero
   command:
@@ -131,24 +131,24 @@ run:
   - --env
   - PDR-Track-v1
   - -conf
-  - pdr_gym/configs/agents/ppo_robust_v10_ctstiff20.yaml
+  - pdr_gym/configs/agents/ppo_robust_v11_ctstiff20_ac10.yaml
   - --seed
   - '0'
   - --eval-freq
   - '500000'
   - -f
-  - /work/main/logs/robust_v10/ctstiff20
+  - /work/main/logs/robust_v11/ctstiff20_ac10
   cli_args:
     algo: ppo
     env: PDR-Track-v1
     n_timesteps: null
     seed: 0
     env_kwargs: {}
-    conf_file: pdr_gym/configs/agents/ppo_robust_v10_ctstiff20.yaml
+    conf_file: pdr_gym/configs/agents/ppo_robust_v11_ctstiff20_ac10.yaml
     eval_freq: 500000
     eval_episodes: 20
     save_freq: -1
-    log_folder: /work/main/logs/robust_v10/ctstiff20
+    log_folder: /work/main/logs/robust_v11/ctstiff20_ac10
     tensorboard_log: ''
     n_envs: null
     progress: false
@@ -166,4 +166,4 @@ run:
     gymnasium: 1.4.0
     numpy: 2.4.6
     platform: Linux-6.18.44-fc-v1782-x86_64-with-glibc2.36
-  started: 2026-12-16T00:07:34+0000
+  started: 2026-12-16T03:01:24+0000
