@@ -23,10 +23,11 @@ def run(steps=300, **kw):
     return np.array(d), np.sqrt(sq / (10 * steps)), core
 
 
-def reference_loop(ctrl, meas_delay, cmd_delay, tau, steps=300, dt=1e-3, start=np.zeros(3)):
+def reference_loop(ctrl, meas_delay, cmd_delay, tau, steps=300, dt=1e-3, start=None):
     """An independent numpy servo loop with measurement delay, command delay and first-order lag.
 
-    ``start``: what the command delay line and the lag hold at t = 0 (N)."""
+    ``start``: what the command delay line and the lag hold at t = 0 (N; default 0 N)."""
+    start = np.zeros(3) if start is None else np.asarray(start, dtype=float)
     p = RobotParams()
     tr = paper_trajectory(p)
     d, v = tr.via_points[0].copy(), np.zeros(3)

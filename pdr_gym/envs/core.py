@@ -93,9 +93,10 @@ def history_names(k: int) -> tuple[str, ...]:
 
 #: ``obs_perturbation=True`` (or a list of names from :data:`pdr_gym.envs.config.PERTURBATIONS`; privileged, an
 #: oracle no servo offers: for teacher policies, asymmetric critics and measuring what identification is worth):
-#: this episode's servo-loop perturbations and plant mismatch, constant over the episode. Lags and delays in units of 10 ms (the measurement filter as its time constant
-#: ``1 / (2 pi f_c)``), noise stds in mm, 0.01 m/s and 10 N, the push force in 10 N, masses and viscous friction as
-#: plant / controller model - 1, Coulomb friction as plant - model in N.
+#: this episode's servo-loop perturbations and plant mismatch, constant over the episode. Lags and delays in units
+#: of 10 ms (the measurement filter as its time constant ``1 / (2 pi f_c)``), noise stds in mm, 0.01 m/s and 10 N,
+#: the push force in 10 N, masses and viscous friction as plant / controller model - 1, Coulomb friction as
+#: plant - model in N.
 PERTURBATION_NAMES: tuple[str, ...] = tuple(f"p_{k}" for k in PERTURBATIONS)
 #: Divisors of the servo-loop entries of :data:`PERTURBATION_NAMES` (SI: s, s, s, s, m, m/s, N, N).
 PERTURBATION_SCALES = (0.01, 0.01, 0.01, 0.01, 0.001, 0.01, 10.0, 10.0)
