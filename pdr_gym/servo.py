@@ -90,16 +90,16 @@ from pdr_gym.servo_layout import (  # noqa: F401  (the layout tables, column con
     _M_TO_CM, Layout, PARAMS, N_PARAMS, _RHO, _L, _LOFF, _MC, _MP, _G, _B, _FC, _VEPS, _FMAX, _DMIN, _DMAX,
     IDX_FMAX, IDX_DMIN, IDX_DMAX, CTRL_NONE, CTRL_FUZZY, CTRL_PD, CTRL_CT, STATUS_OK, STATUS_JOINT_LIMIT,
     STATUS_SINGULAR, STATUS_DIVERGED, STATUS_NAMES, METHOD_RK4, METHOD_EULER, METHODS, MEAS_W, CMD_W, x_layout, X_D,
-    X_V, X_T, X_ERR, X_BASE, X_APPL, X_RES, X_SQE, X_MAXE, X_SQF, X_PUSH, X_ACT, X_REW, X_DUR, X_PREV, X_SIGP,
+    X_V, X_T, X_ERR, X_BASE, X_APPL, X_RES, X_SQE, X_MAXE, X_SQF, X_PUSH, X_ACT, X_REW, X_DUR, X_PREV, X_GAIN, X_SIGP,
     X_SIGV, X_SIGA, X_LAG, X_FALPHA, X_QACT, X_FILT, NX, Z_LAYOUT, NZ, Z_STATUS, Z_STEPS, Z_MAXSTEPS, Z_NSEG,
     Z_TERM, Z_TRUNC, Z_MDELAY, Z_ADELAY, Z_HEAD, Z_SEG, Z_IDX, r_layout, R_VIA, _R_KNOTS_0, _R_KNOTS_PER_POINT,
     _R_WIDTH_0, _R_WIDTH_PER_POINT, _FZW, _FZSW, FUZZY_GAINS, PD_GAINS, N_GAINS, TASK, COST_SHAPES, C_LAYOUT, NC,
-    C_CTRL, C_DT, C_NSUB, C_MINEL, C_RSCALE, C_OWNRES, C_HM, C_HC, C_PERTURB, C_ERR, C_ACTC, C_MAXC, C_PEN, C_CLIP,
+    C_CTRL, C_DT, C_NSUB, C_MINEL, C_RSCALE, C_OWNRES, C_HM, C_HC, C_PERTURB, C_LOGBW, C_ERR, C_ACTC, C_MAXC, C_PEN, C_CLIP,
     C_POS, C_VEL, C_ACC, C_FORCE, C_METHOD, C_NINT, C_RATEC, C_SHAPE, C_PREVOBS, C_GAINS, C_FZ, C_TASK, C_FZGAIN, C_FZLO,
     C_FZHI, C_FZSAMPLED, C_FZM, C_KP, C_KD, C_COMP, C_FZS, BLOCK, SERIAL_MAX, pack_params, pack_controller,
     fuzzy_table, fuzzy_sample_table, pack_task, pack_constants, W_LAYOUT, W_D, W_V, W_T, W_U, W_F, W_E, W_M, W_SF,
     W_Q, W_ALIVE, W_ST, W_R, W_RV, W_RA, W_Y, W_YV, W_B, W_BOK, W_QC, W_SD, W_SV, W_KA, W_KS, W_ND, W_NV, W_OK,
-    W_EL, W_FR, W_IV, W_IA, W_P, W_MP, NW, LayoutFields,
+    W_EL, W_FR, W_IV, W_IA, W_G, W_P, W_MP, NW, LayoutFields,
 )
 from pdr_gym.servo_plant import (  # noqa: F401  (the compiled plant and the decorators of compiled code)
     cached_njit, _FM, _jit, _inline, _COS, _SIN, _C0, _C1, _C2, _S0, _S1, _S2, platform_s, _pose_s, elevation_s,
@@ -148,6 +148,7 @@ def _take_actions(X, C, act, stepping):
             return i
     own = C[C_OWNRES] != 0.0
     sc = C[C_RSCALE]
+    lbw = C[C_LOGBW]  # action_mode "bandwidth": the action is the log of each joint's bandwidth scale (/ ln ratio)
     for i in range(n):
         if stepping[i]:
             for k in range(3):
@@ -156,6 +157,8 @@ def _take_actions(X, C, act, stepping):
                 X[i, X_ACT + k] = a
                 if own:
                     X[i, X_RES + k] = sc * a
+                if lbw != 0.0:
+                    X[i, X_GAIN + k] = math.exp(lbw * a)
     return -1
 
 

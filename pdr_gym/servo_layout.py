@@ -149,6 +149,9 @@ def x_layout(meas_ring: int, cmd_ring: int) -> Layout:
         ("prev_action", (3,)),  # the action of the step before (for the action-rate cost; 0 after a reset)
         # written in Python around the kernel: the observed error's integral (m s) and the actions' slow mean
         ("err_int", (3,)), ("act_mean", (3,)),
+        # action_mode "bandwidth": each joint's scale s of the baseline's feedback bandwidth (kp s^2, kd s) from the
+        # action; 1 after a reset
+        ("gain", (3,)),
         # servo-loop perturbations: noise std of the measured position (m), velocity (m/s) and of the actuator
         # force (N); first-order actuator lag (s); measurement low-pass coefficient (0 = off); the lag's and the
         # filter's states
@@ -159,9 +162,9 @@ def x_layout(meas_ring: int, cmd_ring: int) -> Layout:
 
 
 (X_D, X_V, X_T, X_ERR, X_BASE, X_APPL, X_RES, X_SQE, X_MAXE, X_SQF, X_PUSH, X_ACT, X_REW, X_DUR, X_PREV,
- X_SIGP, X_SIGV, X_SIGA, X_LAG, X_FALPHA, X_QACT, X_FILT) = x_layout(0, 0).start(
+ X_GAIN, X_SIGP, X_SIGV, X_SIGA, X_LAG, X_FALPHA, X_QACT, X_FILT) = x_layout(0, 0).start(
     "d", "v", "t", "err_now", "base_force", "applied", "residual", "sq_err", "max_err", "sq_force", "push", "action",
-    "reward", "duration", "prev_action", "sigma_pos", "sigma_vel", "sigma_act", "lag", "filter_alpha", "q_act",
+    "reward", "duration", "prev_action", "gain", "sigma_pos", "sigma_vel", "sigma_act", "lag", "filter_alpha", "q_act",
     "filter_state")
 NX = x_layout(0, 0).start("hist_meas")  # the ring buffers of measurement (H_m x 6) and command (H_c x 3) delays follow
 
@@ -205,9 +208,10 @@ COST_SHAPES = {"quadratic": 0, "log": 1, "huber": 2}
 #: samples x [x, mu_1 .. mu_5]) follows the fixed part: C has NC + 18 M entries then.
 C_LAYOUT = Layout((("ctrl", ()), ("dt", ()), ("n_sub", ()), ("min_elevation", ()), ("residual_scale", ()),
                    ("own_residual", ()), ("meas_ring", ()), ("cmd_ring", ()), ("perturbed", ()),
+                   ("log_bandwidth_ratio", ()),  # action_mode "bandwidth": ln of bandwidth_ratio; 0: "force"
                    *TASK.fields, ("gains", (N_GAINS,)), ("fuzzy", (3, 5, _FZW))))
 NC = C_LAYOUT.width
-(C_CTRL, C_DT, C_NSUB, C_MINEL, C_RSCALE, C_OWNRES, C_HM, C_HC, C_PERTURB,
+(C_CTRL, C_DT, C_NSUB, C_MINEL, C_RSCALE, C_OWNRES, C_HM, C_HC, C_PERTURB, C_LOGBW,
  C_ERR, C_ACTC, C_MAXC, C_PEN, C_CLIP, C_POS, C_VEL, C_ACC, C_FORCE, C_METHOD, C_NINT, C_RATEC, C_SHAPE,
  C_PREVOBS, C_GAINS, C_FZ) = C_LAYOUT.start(*C_LAYOUT.names)
 C_TASK = C_LAYOUT.span(TASK.names[0], TASK.names[-1])
@@ -286,7 +290,8 @@ def pack_task(error_scale: float, action_cost: float, max_step_cost: float, term
 
 def pack_constants(controller: object | None, task: NDArray[np.float64], dt: float, n_sub: int, min_elevation: float,
                    residual_scale: float, meas_ring: int = 1, cmd_ring: int = 1,
-                   perturbed: bool = False) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
+                   perturbed: bool = False,
+                   bandwidth_ratio: float = 1.0) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
     """The shared constant vector ``C`` (:data:`C_LAYOUT`) of a batch and the controller's model row (or None).
 
     Args:
@@ -297,6 +302,9 @@ def pack_constants(controller: object | None, task: NDArray[np.float64], dt: flo
         meas_ring, cmd_ring: lengths of the delay ring buffers held in ``X`` after :data:`NX`.
         perturbed: the servo loop has perturbations (noise, filter, delays, lag), so the
             measurement and actuation stages run.
+        bandwidth_ratio: above 1, ``action_mode="bandwidth"``: action ``a`` scales each joint's
+            feedback bandwidth of the PD or computed-torque baseline by ``s = bandwidth_ratio**a``
+            (gains ``kp s^2``, ``kd s``); 1: the action is the residual force.
     """
     cid, gains, tables, model_row = pack_controller(controller)
     C = np.zeros(NC)
@@ -309,6 +317,7 @@ def pack_constants(controller: object | None, task: NDArray[np.float64], dt: flo
     C[C_HM] = meas_ring
     C[C_HC] = cmd_ring
     C[C_PERTURB] = float(perturbed)
+    C[C_LOGBW] = math.log(bandwidth_ratio)
     C[C_TASK] = task
     C[C_GAINS:C_GAINS + len(gains)] = gains
     # the fuzzy law's tables: the rule table, then (sampled centroid) the samples after NC
@@ -330,10 +339,11 @@ W_LAYOUT = Layout((
     ("sd", (3,)), ("sv", (3,)), ("ka", (3,)), ("ks", (6,)),  # RK4 stage state, its acceleration, the sums of the k's
     ("nd", (3,)), ("nv", (3,)), ("ok", ()), ("el", ()), ("fr", (3,)),  # new state, validity, elevation, Coulomb friction
     ("iv", (3,)), ("ia", (3,)),  # inverse dynamics: velocity and acceleration
+    ("g", (3,)),  # action_mode "bandwidth": the scale s of each joint's feedback bandwidth
     ("p", (N_PARAMS,)), ("mp", (N_PARAMS,)),  # plant parameters, then the controller's model parameters
 ))
 (W_D, W_V, W_T, W_U, W_F, W_E, W_M, W_SF, W_Q, W_ALIVE, W_ST, W_R, W_RV, W_RA, W_Y, W_YV, W_B, W_BOK, W_QC,
- W_SD, W_SV, W_KA, W_KS, W_ND, W_NV, W_OK, W_EL, W_FR, W_IV, W_IA, W_P, W_MP) = W_LAYOUT.start(*W_LAYOUT.names)
+ W_SD, W_SV, W_KA, W_KS, W_ND, W_NV, W_OK, W_EL, W_FR, W_IV, W_IA, W_G, W_P, W_MP) = W_LAYOUT.start(*W_LAYOUT.names)
 NW = W_LAYOUT.width
 assert W_YV == W_Y + 3
 
@@ -367,6 +377,7 @@ class LayoutFields:
     prev_action: NDArray[np.float64]
     err_int: NDArray[np.float64]
     act_mean: NDArray[np.float64]
+    gain: NDArray[np.float64]
     sigma_pos: NDArray[np.float64]
     sigma_vel: NDArray[np.float64]
     sigma_act: NDArray[np.float64]

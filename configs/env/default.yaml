@@ -44,4 +44,6 @@ action_mean_cost: 0.0        # weight of mean((action - a_bar)^2), a_bar the exp
 action_mean_tau: 0.1         # s, time constant of a_bar
 residual_damping: 0.0        # N s/m: K (v_ref - v) from the observed velocities added to the residual force (a fixed linear term)
 servo_start: unloaded        # unloaded | holding: the command delay line and the actuator lag start at 0 N, or at the force holding the robot at rest
+action_mode: force           # force | bandwidth: the action is the residual force, or scales each joint's feedback bandwidth (kp s^2, kd s)
+bandwidth_ratio: 3.0         # action_mode bandwidth: s = bandwidth_ratio ** action, in [1 / ratio, ratio]
 randomize_mode: all          # all | one: every randomize entry each episode, or one of them (or none) chosen uniformly

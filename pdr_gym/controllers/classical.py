@@ -39,6 +39,14 @@ def _gain(value: ArrayLike, name: str) -> Array:
     return g
 
 
+def _scaled(kp: Array, kd: Array, bandwidth: ArrayLike | None) -> tuple[Array, Array]:
+    """Gains ``kp s^2``, ``kd s`` of a feedback bandwidth scaled by ``s`` (``kp``, ``kd`` as they are for None)."""
+    if bandwidth is None:
+        return kp, kd
+    g = np.asarray(bandwidth, dtype=np.float64)
+    return kp * g * g, kd * g
+
+
 def _flag(value: Any, name: str) -> bool:
     if isinstance(value, (bool, np.bool_)) or (isinstance(value, (int, np.integer)) and value in (0, 1)):
         return bool(value)
@@ -86,8 +94,12 @@ class PDController(_YamlMixin, Controller):
         self.gravity_compensation = _flag(gravity_compensation, "PDController.gravity_compensation")
         self.model_params = model_params or RobotParams()
 
-    def compute(self, d: Array, d_dot: Array, d_ref: Array, d_ref_dot: Array, d_ref_ddot: Array) -> Array:
-        Q = self.kp * (d_ref - d) + self.kd * (d_ref_dot - d_dot)
+    def compute(self, d: Array, d_dot: Array, d_ref: Array, d_ref_dot: Array, d_ref_ddot: Array,
+                bandwidth: ArrayLike | None = None) -> Array:
+        """``bandwidth``: a scale ``s`` of each joint's feedback bandwidth (gains ``kp s^2``, ``kd s``), shaped
+        like ``d``; None: ``s = 1`` (the env's ``action_mode="bandwidth"``)."""
+        kp, kd = _scaled(self.kp, self.kd, bandwidth)
+        Q = kp * (d_ref - d) + kd * (d_ref_dot - d_dot)
         if self.gravity_compensation:
             Q = Q + gravity_force(d, self.model_params)
         return Q
@@ -138,8 +150,13 @@ class ComputedTorqueController(_YamlMixin, Controller):
         self.friction_compensation = _flag(friction_compensation, "ComputedTorqueController.friction_compensation")
         self.model_params = model_params or RobotParams()
 
-    def compute(self, d: Array, d_dot: Array, d_ref: Array, d_ref_dot: Array, d_ref_ddot: Array) -> Array:
-        a_cmd = d_ref_ddot + self.kp * (d_ref - d) + self.kd * (d_ref_dot - d_dot)
+    def compute(self, d: Array, d_dot: Array, d_ref: Array, d_ref_dot: Array, d_ref_ddot: Array,
+                bandwidth: ArrayLike | None = None) -> Array:
+        """``bandwidth``: a scale ``s`` of each joint's feedback bandwidth (gains ``kp s^2``, ``kd s``: the error
+        dynamics' natural frequency times ``s``, its damping ratio kept), shaped like ``d``; None: ``s = 1``
+        (the env's ``action_mode="bandwidth"``)."""
+        kp, kd = _scaled(self.kp, self.kd, bandwidth)
+        a_cmd = d_ref_ddot + kp * (d_ref - d) + kd * (d_ref_dot - d_dot)
         Q = inverse_dynamics(d, d_dot, a_cmd, self.model_params)
         if self.friction_compensation:
             Q = Q - friction_force(d_dot, self.model_params)

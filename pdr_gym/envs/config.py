@@ -12,13 +12,13 @@ from typing import Any, cast
 import numpy as np
 
 from pdr_gym.config import check_keys, load_yaml
-from pdr_gym.controllers import CONTROLLER_NAMES, Controller
+from pdr_gym.controllers import CONTROLLER_NAMES, ComputedTorqueController, Controller, PDController
 from pdr_gym.dynamics import INTEGRATORS
 from pdr_gym.errors import ConfigError
 from pdr_gym.params import RobotParams
 
 __all__ = ["EnvConfig", "BASELINES", "RANDOMIZABLE", "SERVO_RANDOMIZABLE", "COST_SHAPES", "RANDOMIZE_MODES", "PERTURBATIONS",
-           "SERVO_STARTS"]
+           "SERVO_STARTS", "ACTION_MODES"]
 
 #: Names accepted by ``baseline=`` (besides ``None`` and a :class:`Controller` instance): the controller registry's.
 BASELINES = CONTROLLER_NAMES
@@ -40,6 +40,13 @@ RANDOMIZE_MODES = ("all", "one")
 #: 0 N (v0, v1: the robot falls under gravity until the first command arrives), ``"holding"`` the force that holds
 #: the plant at rest at its first pose (its gravity load; as if the servo had held that pose before t = 0)
 SERVO_STARTS = ("unloaded", "holding")
+#: What the agent's action sets (``action_mode``): ``"force"`` a residual force added to the baseline's (v0, v1), or
+#: ``"bandwidth"`` each joint's feedback bandwidth of a PD or computed-torque baseline, scaled by
+#: ``s = bandwidth_ratio ** a`` (gains ``kp s^2``, ``kd s``: the damping ratio stays; ``a = 0`` is the baseline), as in
+#: variable-impedance action spaces (Martin-Martin et al., IROS 2019)
+ACTION_MODES = ("force", "bandwidth")
+#: The baselines ``action_mode="bandwidth"`` can scale: those with feedback gains ``kp``, ``kd``.
+BANDWIDTH_BASELINES = ("pd", "computed_torque")
 #: The entries ``obs_perturbation`` may append (privileged: this episode's perturbations; ``True`` appends all, a list
 #: the named ones, in this order): see :data:`pdr_gym.envs.core.PERTURBATION_NAMES` for their units.
 PERTURBATIONS = ("actuator_lag", "meas_delay", "command_delay", "meas_filter", "meas_noise_position",
@@ -97,6 +104,8 @@ class EnvConfig:
     randomize_mode: str = "all"
     residual_damping: float = 0.0
     servo_start: str = "unloaded"
+    action_mode: str = "force"
+    bandwidth_ratio: float = 3.0
 
     def __post_init__(self) -> None:
         # a numpy scalar (np.int64(5), np.float32(1000), in pushes or randomize too) is the Python number it holds
@@ -181,6 +190,15 @@ class EnvConfig:
         if self.servo_start not in SERVO_STARTS:
             raise ConfigError(f"servo_start must be one of {SERVO_STARTS} (what the command delay line and the actuator "
                               f"lag hold at t = 0: 0 N, or the force holding the robot at rest), got {self.servo_start!r}")
+        if self.action_mode not in ACTION_MODES:
+            raise ConfigError(f"action_mode must be one of {ACTION_MODES} (the action is a residual force, or scales the "
+                              f"baseline's feedback bandwidth), got {self.action_mode!r}")
+        br = self.bandwidth_ratio
+        if isinstance(br, bool) or not isinstance(br, (int, float)) or not math.isfinite(br) or not 1.0 < br <= 100.0:
+            raise ConfigError(f"bandwidth_ratio must be a number in (1, 100] (the bandwidth scale at action +1; 1 / it "
+                              f"at -1), got {br!r}")
+        if self.action_mode == "bandwidth":
+            self._check_bandwidth_mode()
         if self.randomize_mode not in RANDOMIZE_MODES:
             raise ConfigError(f"randomize_mode must be one of {RANDOMIZE_MODES}, got {self.randomize_mode!r}")
         self._positive("max_step_cost", "")
@@ -227,6 +245,17 @@ class EnvConfig:
                 raise ConfigError("randomize['push_force'] needs pushes (e.g. pushes={count: 3, duration: 0.1})")
             object.__setattr__(self, "randomize", {**self.randomize, **ranges})
 
+    def _check_bandwidth_mode(self) -> None:
+        """``action_mode="bandwidth"`` needs feedback gains to scale and no residual force options."""
+        b = self.baseline
+        if not (b in BANDWIDTH_BASELINES or type(b) in (PDController, ComputedTorqueController)):
+            raise ConfigError(f"action_mode='bandwidth' scales the feedback gains of a baseline in {BANDWIDTH_BASELINES} "
+                              f"(or a PDController / ComputedTorqueController), got baseline={b!r}")
+        for name in ("residual_damping", "action_delay"):  # residual_scale (v1 sets it) has no effect here
+            if getattr(self, name):
+                raise ConfigError(f"{name} applies to action_mode='force' (a residual force); with "
+                                  f"action_mode='bandwidth' it must be 0, got {getattr(self, name)!r}")
+
     def _positive(self, name: str, unit: str) -> None:
         v = getattr(self, name)
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
@@ -271,7 +300,10 @@ class EnvConfig:
 
     @property
     def effective_residual_scale(self) -> float:
-        """Newtons per unit of action: ``residual_scale``, or 10 N with a baseline, the force limit without."""
+        """Newtons per unit of action: ``residual_scale``, or 10 N with a baseline, the force limit without; 0 with
+        ``action_mode="bandwidth"`` (the action is no force)."""
+        if self.action_mode == "bandwidth":
+            return 0.0
         if self.residual_scale is not None:
             return float(self.residual_scale)
         if self.baseline is None:

@@ -215,7 +215,8 @@ class TrackingCore(servo.LayoutFields):
         # a user's Controller runs on the generic Python path
         self.compiled = not generic and (self.baseline is None or self.baseline.kernel_form() is not None)
         self.C, model_row = S.pack_constants(self.baseline if self.compiled else None, task, config.dt, config.n_sub,
-                                             config.min_elevation, self.residual_scale, hm, hc, perturbed)
+                                             config.min_elevation, self.residual_scale, hm, hc, perturbed,
+                                             config.bandwidth_ratio if config.action_mode == "bandwidth" else 1.0)
         if config.action_delay or config.residual_damping:
             self.C[S.C_OWNRES] = 0.0  # the residual (delayed, or with the damping term) is written here
         self.nominal_row = S.pack_params(p)
@@ -274,6 +275,7 @@ class TrackingCore(servo.LayoutFields):
         # action_mean_cost: the slow mean's update coefficient per agent step
         self._mean_beta = 1.0 - np.exp(-1.0 / (config.control_freq * config.action_mean_tau))
         self._delay = config.action_delay > 0
+        self._bandwidth = config.action_mode == "bandwidth"
         self._damping = float(config.residual_damping)
         # per-robot noise draws of one agent step: the servo loop's (n_sub x 9), then the observation's (6)
         self._noise_width = (9 * config.n_sub if self._loop_noise else 0, 6 if self._obs_noise else 0)
@@ -540,6 +542,7 @@ class TrackingCore(servo.LayoutFields):
         s.q_act[idx] = 0.0
         s.action[idx] = 0.0  # the residual starts at zero: the first step's "previous action"
         s.prev_action[idx] = 0.0
+        s.gain[idx] = 1.0  # action_mode "bandwidth": the baseline's own gains until the first action
         s.err_int[idx] = 0.0
         s.act_mean[idx] = 0.0
         self._hist[idx] = 0.0
@@ -570,7 +573,16 @@ class TrackingCore(servo.LayoutFields):
             return np.zeros((len(idx), 3))
         r, rv, ra = self.reference(idx)
         s = self.state
-        return np.asarray(self.baseline(s.d[idx], s.v[idx], r, rv, ra), dtype=np.float64).reshape(len(idx), 3)
+        return self._baseline_force(idx, s.d[idx], s.v[idx], r, rv, ra)
+
+    def _baseline_force(self, idx: NDArray[np.integer], d: Array, v: Array, r: Array, rv: Array, ra: Array) -> Array:
+        """The baseline's force (N) on state ``d, v`` of robots ``idx`` (with action_mode "bandwidth": at their gains)."""
+        ctrl = self.baseline
+        if ctrl is None:
+            return np.zeros((len(idx), 3))
+        if self._bandwidth:
+            return ctrl.compute(d, v, r, rv, ra, bandwidth=self.state.gain[idx])  # type: ignore[call-arg]
+        return np.asarray(ctrl(d, v, r, rv, ra), dtype=np.float64).reshape(len(idx), 3)
 
     def coerce_actions(self, action: Any) -> NDArray[np.floating]:
         """``action`` as a C-contiguous float32/float64 array (N, 3), or a ``ValueError`` naming what is wrong."""
@@ -650,6 +662,8 @@ class TrackingCore(servo.LayoutFields):
             s.action[idx] = ac
             if not self._delay and not self._damping:
                 s.residual[idx] = ac * self.residual_scale
+            if self._bandwidth:
+                s.gain[idx] = np.exp(self.C[servo.C_LOGBW] * ac)
             self._step_generic(idx, noise)
             s.steps[idx] += 1
             self._reward_generic(idx, ac)
@@ -731,7 +745,6 @@ class TrackingCore(servo.LayoutFields):
         """
         cfg = self.cfg
         s = self.state
-        ctrl = self.baseline
         step_fn = INTEGRATORS[cfg.integrator]
         h = cfg.dt / cfg.integrator_substeps
         perturbed = cfg.loop_perturbed
@@ -748,7 +761,7 @@ class TrackingCore(servo.LayoutFields):
             s.sq_err[alive] += (r - d) ** 2
             s.max_err[alive] = np.maximum(s.max_err[alive], np.abs(r - d))
             y, yv = self._measure_generic(alive, d, v, noise, kk) if perturbed else (d, v)
-            base = np.zeros_like(d) if ctrl is None else np.asarray(ctrl(y, yv, r, rv, ra), dtype=np.float64).reshape(d.shape)
+            base = self._baseline_force(alive, y, yv, r, rv, ra)
             fmax = s.plant[alive, servo.IDX_FMAX][:, None]
             Q = base + s.residual[alive]
             if perturbed:
