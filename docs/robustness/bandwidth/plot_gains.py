@@ -1,13 +1,14 @@
 """What a bandwidth-action agent does under each perturbation (issue #15 diagnostic, ``action_mode="bandwidth"``).
 
-    python docs/robustness/bandwidth/plot_gains.py MODEL.zip OUT_DIR [--seconds 3] [--zero]
+    python docs/robustness/bandwidth/plot_gains.py MODEL.zip OUT_DIR [--seconds 3] [--zero | --scale S]
 
 Runs the model (pdr-train's final or best model; its VecNormalize statistics beside it) on the paper trajectory,
 observing the servo's measurement as on the leaderboard, once per perturbation below, and writes
 ``OUT_DIR/gains.png`` (per perturbation: the bandwidth scale s = ratio ** a of each joint and the max |error| over
 the joints, against time) and ``OUT_DIR/gains.json`` (per perturbation: the mean s over the first 0.1 s, over the
 first second and over the episode, and the episode's max |error| in mm). ``--zero`` zeroes the policy's output layer
-first: a = 0, s = 1 always, the baseline alone with the model's env options (the reference row).
+first: a = 0, s = 1 always, the baseline alone with the model's env options (the reference row); ``--scale S`` acts
+the constant a = log(S) / log(bandwidth_ratio) instead of the policy (a fixed bandwidth, in [1 / ratio, ratio]).
 """
 from __future__ import annotations
 
@@ -57,8 +58,16 @@ def main() -> None:
     ap.add_argument("out")
     ap.add_argument("--seconds", type=float, default=1e9, help="stop each episode after this much simulated time (s)")
     ap.add_argument("--zero", action="store_true", help="zero the policy's output layer: the baseline alone (s = 1)")
+    ap.add_argument("--scale", type=float, default=None, help="act a fixed bandwidth scale S instead of the policy")
     args = ap.parse_args()
     policy = load_model(args.model)
+    act = policy
+    if args.scale is not None:
+        ratio = float(policy.env_kwargs.get("bandwidth_ratio", 3.0))
+        a = np.log(args.scale) / np.log(ratio)
+        if not -1.0 <= a <= 1.0:
+            raise SystemExit(f"--scale {args.scale} is outside [1 / {ratio}, {ratio}] (the model's bandwidth_ratio)")
+        act = lambda obs: np.full(3, a, dtype=np.float32)  # noqa: E731
     if args.zero:
         import torch
 
@@ -74,7 +83,7 @@ def main() -> None:
     fig, axes = plt.subplots(len(PERTURBATIONS), 2, figsize=(11, 2.0 * len(PERTURBATIONS)), sharex=True)
     summary = {}
     for row, (name, kw) in enumerate(PERTURBATIONS.items()):
-        r = run(policy, {**base, **kw}, args.seconds)
+        r = run(act, {**base, **kw}, args.seconds)
         t, s, e = r["t"], r["s"], r["e"]
         summary[name] = {"mean_s_first_0.1s": float(s[t <= 0.1].mean()), "mean_s_first_1s": float(s[t <= 1.0].mean()),
                          "mean_s": float(s.mean()), "max_error_mm": 1e3 * float(e.max()),
@@ -91,11 +100,13 @@ def main() -> None:
     axes[0, 0].legend(fontsize=7, ncol=3)
     axes[-1, 0].set_xlabel("t (s)")
     axes[-1, 1].set_xlabel("t (s)")
-    what = "the baseline alone (output layer zeroed)" if args.zero else "bandwidth scale and error"
+    what = ("the baseline alone (output layer zeroed)" if args.zero else f"a fixed scale {args.scale}"
+            if args.scale is not None else "bandwidth scale and error")
     fig.suptitle(f"{args.model}: {what}, paper trajectory, first 2 s", fontsize=9)
     fig.tight_layout()
     fig.savefig(out / "gains.png", dpi=110)
-    (out / "gains.json").write_text(json.dumps({"model": args.model, "zero": args.zero, "perturbations": summary},
+    (out / "gains.json").write_text(json.dumps({"model": args.model, "zero": args.zero, "scale": args.scale,
+                                                "perturbations": summary},
                                                indent=1) + "\n")
     for name, v in summary.items():
         print(f"{name:24s} s: first 0.1 s {v['mean_s_first_0.1s']:.2f}, first 1 s {v['mean_s_first_1s']:.2f}, "
