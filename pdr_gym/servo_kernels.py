@@ -17,7 +17,7 @@ import math
 from pdr_gym.servo_layout import (
     _B, _DMAX, _DMIN, _FC, _FMAX, _FZSW, _FZW, _M_TO_CM, _VEPS, BLOCK, CMD_W, CTRL_FUZZY, CTRL_NONE, CTRL_PD, C_ACC,
     C_ACTC, C_CLIP, C_COMP, C_CTRL, C_DT, C_ERR, C_FORCE, C_FZ, C_FZGAIN, C_FZHI, C_FZLO, C_FZM, C_FZS, C_FZSAMPLED,
-    C_HC, C_HM, C_KD, C_KP, C_LOGBW, C_MAXC, C_METHOD, C_MINEL, C_NINT, C_NSUB, C_PEN, C_PERTURB, C_POS, C_PREVOBS, C_RATEC, C_SHAPE,
+    C_HC, C_HM, C_KD, C_KP, C_MAXC, C_METHOD, C_MINEL, C_NINT, C_NSUB, C_PEN, C_PERTURB, C_POS, C_PREVOBS, C_RATEC, C_SHAPE,
     C_VEL, MEAS_W, METHOD_CONST_ACCEL, METHOD_EULER, NX, N_PARAMS, STATUS_DIVERGED, STATUS_JOINT_LIMIT, STATUS_OK, STATUS_SINGULAR,
     W_ALIVE, W_B, W_BOK, W_D, W_E, W_EL, W_F, W_FR, W_G, W_IA, W_IV, W_M, W_MP, W_ND, W_NV, W_OK, W_P, W_Q, W_QC, W_R,
     W_RA, W_RV, W_SF, W_ST, W_T, W_U, W_V, W_Y, W_YV, X_ACT, X_APPL, X_BASE, X_D, X_DUR, X_ERR, X_FALPHA, X_FILT,
@@ -109,9 +109,9 @@ def _baseline_blk(W, n, C, ctrl):
     """Baseline force (N) of the built-in controller on the measured state (W_Y, W_YV): W_B, W_BOK.
 
     PD: ``kp e + kd e_dot`` (+ the model's gravity force); computed torque: the
-    model's inverse dynamics at ``a_ref + kp e + kd e_dot`` (+ its friction). With
-    ``C[C_LOGBW] != 0`` (action_mode "bandwidth") each lane's gains are ``kp s^2``, ``kd s``
-    with ``s`` = W_G (the agent's bandwidth scale).
+    model's inverse dynamics at ``a_ref + kp e + kd e_dot`` (+ its friction). Each lane's
+    gains are ``kp s^2``, ``kd s`` with ``s`` = W_G, the bandwidth scale of action_mode
+    "bandwidth" (1 otherwise: the same products, bit for bit).
     """
     if ctrl == CTRL_FUZZY:
         _fuzzy_blk(W, n, C)
@@ -134,30 +134,18 @@ def _baseline_blk(W, n, C, ctrl):
                 for k in range(3):
                     W[(W_B + k) * BLOCK + j] = 0.0
                 W[(W_BOK) * BLOCK + j] = 1.0
-        if C[C_LOGBW] != 0.0:  # action_mode "bandwidth": each lane's gains kp s^2, kd s
-            for k in range(3):
-                for j in range(n):
-                    g = W[(W_G + k) * BLOCK + j]
-                    W[(W_B + k) * BLOCK + j] += (C[C_KP + k] * g * g) * (W[(W_R + k) * BLOCK + j] - W[(W_Y + k) * BLOCK + j]) + (C[C_KD + k] * g) * (W[(W_RV + k) * BLOCK + j] - W[(W_YV + k) * BLOCK + j])
-            return
-        for k in range(3):
-            for j in range(n):
-                W[(W_B + k) * BLOCK + j] += C[C_KP + k] * (W[(W_R + k) * BLOCK + j] - W[(W_Y + k) * BLOCK + j]) + C[C_KD + k] * (W[(W_RV + k) * BLOCK + j] - W[(W_YV + k) * BLOCK + j])
-        return
-    # computed torque
-    if C[C_LOGBW] != 0.0:  # action_mode "bandwidth": each lane's gains kp s^2, kd s
         for k in range(3):
             for j in range(n):
                 g = W[(W_G + k) * BLOCK + j]
-                W[(W_IV + k) * BLOCK + j] = W[(W_YV + k) * BLOCK + j]
-                W[(W_IA + k) * BLOCK + j] = (W[(W_RA + k) * BLOCK + j] + (C[C_KP + k] * g * g) * (W[(W_R + k) * BLOCK + j] - W[(W_Y + k) * BLOCK + j])
-                                  + (C[C_KD + k] * g) * (W[(W_RV + k) * BLOCK + j] - W[(W_YV + k) * BLOCK + j]))
-    else:
-        for k in range(3):
-            for j in range(n):
-                W[(W_IV + k) * BLOCK + j] = W[(W_YV + k) * BLOCK + j]
-                W[(W_IA + k) * BLOCK + j] = (W[(W_RA + k) * BLOCK + j] + C[C_KP + k] * (W[(W_R + k) * BLOCK + j] - W[(W_Y + k) * BLOCK + j])
-                                  + C[C_KD + k] * (W[(W_RV + k) * BLOCK + j] - W[(W_YV + k) * BLOCK + j]))
+                W[(W_B + k) * BLOCK + j] += (C[C_KP + k] * g * g) * (W[(W_R + k) * BLOCK + j] - W[(W_Y + k) * BLOCK + j]) + (C[C_KD + k] * g) * (W[(W_RV + k) * BLOCK + j] - W[(W_YV + k) * BLOCK + j])
+        return
+    # computed torque
+    for k in range(3):
+        for j in range(n):
+            g = W[(W_G + k) * BLOCK + j]
+            W[(W_IV + k) * BLOCK + j] = W[(W_YV + k) * BLOCK + j]
+            W[(W_IA + k) * BLOCK + j] = (W[(W_RA + k) * BLOCK + j] + (C[C_KP + k] * g * g) * (W[(W_R + k) * BLOCK + j] - W[(W_Y + k) * BLOCK + j])
+                              + (C[C_KD + k] * g) * (W[(W_RV + k) * BLOCK + j] - W[(W_YV + k) * BLOCK + j]))
     _invdyn_blk(W, n)
     if C[C_COMP] != 0.0:
         for j in range(n):

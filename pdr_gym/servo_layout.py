@@ -149,8 +149,8 @@ def x_layout(meas_ring: int, cmd_ring: int) -> Layout:
         ("prev_action", (3,)),  # the action of the step before (for the action-rate cost; 0 after a reset)
         # written in Python around the kernel: the observed error's integral (m s) and the actions' slow mean
         ("err_int", (3,)), ("act_mean", (3,)),
-        # action_mode "bandwidth": each joint's scale s of the baseline's feedback bandwidth (kp s^2, kd s) from the
-        # action; 1 after a reset
+        # each joint's scale s of the baseline's feedback bandwidth (kp s^2, kd s): 1 from the start and after a
+        # reset, set from the action in action_mode "bandwidth" only
         ("gain", (3,)),
         # servo-loop perturbations: noise std of the measured position (m), velocity (m/s) and of the actuator
         # force (N); first-order actuator lag (s); measurement low-pass coefficient (0 = off); the lag's and the
@@ -339,7 +339,7 @@ W_LAYOUT = Layout((
     ("sd", (3,)), ("sv", (3,)), ("ka", (3,)), ("ks", (6,)),  # RK4 stage state, its acceleration, the sums of the k's
     ("nd", (3,)), ("nv", (3,)), ("ok", ()), ("el", ()), ("fr", (3,)),  # new state, validity, elevation, Coulomb friction
     ("iv", (3,)), ("ia", (3,)),  # inverse dynamics: velocity and acceleration
-    ("g", (3,)),  # action_mode "bandwidth": the scale s of each joint's feedback bandwidth
+    ("g", (3,)),  # the scale s of each joint's feedback bandwidth (X's gain; 1 unless action_mode "bandwidth")
     ("p", (N_PARAMS,)), ("mp", (N_PARAMS,)),  # plant parameters, then the controller's model parameters
 ))
 (W_D, W_V, W_T, W_U, W_F, W_E, W_M, W_SF, W_Q, W_ALIVE, W_ST, W_R, W_RV, W_RA, W_Y, W_YV, W_B, W_BOK, W_QC,

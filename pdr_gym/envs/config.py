@@ -45,8 +45,9 @@ SERVO_STARTS = ("unloaded", "holding")
 #: ``s = bandwidth_ratio ** a`` (gains ``kp s^2``, ``kd s``: the damping ratio stays; ``a = 0`` is the baseline), as in
 #: variable-impedance action spaces (Martin-Martin et al., IROS 2019)
 ACTION_MODES = ("force", "bandwidth")
-#: The baselines ``action_mode="bandwidth"`` can scale: those with feedback gains ``kp``, ``kd``.
-BANDWIDTH_BASELINES = ("pd", "computed_torque")
+#: The controllers ``action_mode="bandwidth"`` can scale (those with feedback gains ``kp``, ``kd``), and their names.
+_BANDWIDTH_CLASSES = (PDController, ComputedTorqueController)
+BANDWIDTH_BASELINES = tuple(cls.name for cls in _BANDWIDTH_CLASSES)
 #: The entries ``obs_perturbation`` may append (privileged: this episode's perturbations; ``True`` appends all, a list
 #: the named ones, in this order): see :data:`pdr_gym.envs.core.PERTURBATION_NAMES` for their units.
 PERTURBATIONS = ("actuator_lag", "meas_delay", "command_delay", "meas_filter", "meas_noise_position",
@@ -248,7 +249,7 @@ class EnvConfig:
     def _check_bandwidth_mode(self) -> None:
         """``action_mode="bandwidth"`` needs feedback gains to scale and no residual force options."""
         b = self.baseline
-        if not (b in BANDWIDTH_BASELINES or type(b) in (PDController, ComputedTorqueController)):
+        if not (b in BANDWIDTH_BASELINES or type(b) in _BANDWIDTH_CLASSES):
             raise ConfigError(f"action_mode='bandwidth' scales the feedback gains of a baseline in {BANDWIDTH_BASELINES} "
                               f"(or a PDController / ComputedTorqueController), got baseline={b!r}")
         for name in ("residual_damping", "action_delay"):  # residual_scale (v1 sets it) has no effect here

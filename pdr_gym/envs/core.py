@@ -233,6 +233,7 @@ class TrackingCore(servo.LayoutFields):
         s.model[:] = model_row if model_row is not None else self.nominal_row
         self.plant_params: list[RobotParams] = [p] * n
         s.duration[:] = 1.0
+        s.gain[:] = 1.0  # the baseline's own feedback bandwidth (the kernel scales its gains by it)
         s.max_steps[:] = 1
         s.nseg[:] = 1
         self.delay_buf = np.zeros((config.action_delay, n, 3))
