@@ -94,7 +94,7 @@ from pdr_gym.servo_layout import (  # noqa: F401  (the layout tables, column con
     X_SIGV, X_SIGA, X_LAG, X_FALPHA, X_QACT, X_FILT, NX, Z_LAYOUT, NZ, Z_STATUS, Z_STEPS, Z_MAXSTEPS, Z_NSEG,
     Z_TERM, Z_TRUNC, Z_MDELAY, Z_ADELAY, Z_HEAD, Z_SEG, Z_IDX, r_layout, R_VIA, _R_KNOTS_0, _R_KNOTS_PER_POINT,
     _R_WIDTH_0, _R_WIDTH_PER_POINT, _FZW, _FZSW, FUZZY_GAINS, PD_GAINS, N_GAINS, TASK, COST_SHAPES, C_LAYOUT, NC,
-    C_CTRL, C_DT, C_NSUB, C_MINEL, C_RSCALE, C_OWNRES, C_HM, C_HC, C_PERTURB, C_LOGBW, C_ERR, C_ACTC, C_MAXC, C_PEN, C_CLIP,
+    C_CTRL, C_DT, C_NSUB, C_MINEL, C_RSCALE, C_OWNRES, C_HM, C_HC, C_PERTURB, C_LOGBW, C_BWBETA, C_ERR, C_ACTC, C_MAXC, C_PEN, C_CLIP,
     C_POS, C_VEL, C_ACC, C_FORCE, C_METHOD, C_NINT, C_RATEC, C_SHAPE, C_PREVOBS, C_GAINS, C_FZ, C_TASK, C_FZGAIN, C_FZLO,
     C_FZHI, C_FZSAMPLED, C_FZM, C_KP, C_KD, C_COMP, C_FZS, BLOCK, SERIAL_MAX, pack_params, pack_controller,
     fuzzy_table, fuzzy_sample_table, pack_task, pack_constants, W_LAYOUT, W_D, W_V, W_T, W_U, W_F, W_E, W_M, W_SF,
@@ -149,6 +149,7 @@ def _take_actions(X, C, act, stepping):
     own = C[C_OWNRES] != 0.0
     sc = C[C_RSCALE]
     lbw = C[C_LOGBW]  # action_mode "bandwidth": the action is the log of each joint's bandwidth scale (/ ln ratio)
+    beta = C[C_BWBETA]  # bandwidth_tau: the log scale's low-pass coefficient (1: none)
     for i in range(n):
         if stepping[i]:
             for k in range(3):
@@ -158,7 +159,11 @@ def _take_actions(X, C, act, stepping):
                 if own:
                     X[i, X_RES + k] = sc * a
                 if lbw != 0.0:
-                    X[i, X_GAIN + k] = math.exp(lbw * a)
+                    if beta == 1.0:
+                        X[i, X_GAIN + k] = math.exp(lbw * a)
+                    else:
+                        ls = math.log(X[i, X_GAIN + k])
+                        X[i, X_GAIN + k] = math.exp(ls + beta * (lbw * a - ls))
     return -1
 
 

@@ -209,9 +209,10 @@ COST_SHAPES = {"quadratic": 0, "log": 1, "huber": 2}
 C_LAYOUT = Layout((("ctrl", ()), ("dt", ()), ("n_sub", ()), ("min_elevation", ()), ("residual_scale", ()),
                    ("own_residual", ()), ("meas_ring", ()), ("cmd_ring", ()), ("perturbed", ()),
                    ("log_bandwidth_ratio", ()),  # action_mode "bandwidth": ln of bandwidth_ratio; 0: "force"
+                   ("bandwidth_beta", ()),  # its low-pass coefficient per agent step (1: the action's bandwidth at once)
                    *TASK.fields, ("gains", (N_GAINS,)), ("fuzzy", (3, 5, _FZW))))
 NC = C_LAYOUT.width
-(C_CTRL, C_DT, C_NSUB, C_MINEL, C_RSCALE, C_OWNRES, C_HM, C_HC, C_PERTURB, C_LOGBW,
+(C_CTRL, C_DT, C_NSUB, C_MINEL, C_RSCALE, C_OWNRES, C_HM, C_HC, C_PERTURB, C_LOGBW, C_BWBETA,
  C_ERR, C_ACTC, C_MAXC, C_PEN, C_CLIP, C_POS, C_VEL, C_ACC, C_FORCE, C_METHOD, C_NINT, C_RATEC, C_SHAPE,
  C_PREVOBS, C_GAINS, C_FZ) = C_LAYOUT.start(*C_LAYOUT.names)
 C_TASK = C_LAYOUT.span(TASK.names[0], TASK.names[-1])
@@ -291,7 +292,7 @@ def pack_task(error_scale: float, action_cost: float, max_step_cost: float, term
 def pack_constants(controller: object | None, task: NDArray[np.float64], dt: float, n_sub: int, min_elevation: float,
                    residual_scale: float, meas_ring: int = 1, cmd_ring: int = 1,
                    perturbed: bool = False,
-                   bandwidth_ratio: float = 1.0) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
+                   bandwidth_ratio: float = 1.0, bandwidth_beta: float = 1.0) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
     """The shared constant vector ``C`` (:data:`C_LAYOUT`) of a batch and the controller's model row (or None).
 
     Args:
@@ -305,6 +306,8 @@ def pack_constants(controller: object | None, task: NDArray[np.float64], dt: flo
         bandwidth_ratio: above 1, ``action_mode="bandwidth"``: action ``a`` scales each joint's
             feedback bandwidth of the PD or computed-torque baseline by ``s = bandwidth_ratio**a``
             (gains ``kp s^2``, ``kd s``); 1: the action is the residual force.
+        bandwidth_beta: in (0, 1], the low-pass coefficient of ``ln s`` per agent step,
+            ``ln s <- ln s + beta (a ln ratio - ln s)`` (1: ``s`` follows the action at once).
     """
     cid, gains, tables, model_row = pack_controller(controller)
     C = np.zeros(NC)
@@ -318,6 +321,7 @@ def pack_constants(controller: object | None, task: NDArray[np.float64], dt: flo
     C[C_HC] = cmd_ring
     C[C_PERTURB] = float(perturbed)
     C[C_LOGBW] = math.log(bandwidth_ratio)
+    C[C_BWBETA] = bandwidth_beta
     C[C_TASK] = task
     C[C_GAINS:C_GAINS + len(gains)] = gains
     # the fuzzy law's tables: the rule table, then (sampled centroid) the samples after NC

@@ -4,6 +4,8 @@ computed-torque baseline, ``s = bandwidth_ratio ** a``, gains ``kp s^2`` and ``k
 Checked against things that do not share its code path: the baseline with those gains written into its own
 ``baseline_kwargs`` (a constant action), the force mode with a zero action (a = 0 is the baseline, bit for bit), the
 numpy reference loop (``generic=True``) under servo perturbations, and single envs against the vector env.
+``bandwidth_tau`` (a first-order low-pass of ``ln s``) and ``bandwidth_start`` (``s`` at each reset) are checked
+against the filter's closed-form step response and, at a constant ``s``, against the baseline with scaled gains.
 """
 
 from __future__ import annotations
@@ -78,12 +80,64 @@ def test_the_gain_is_per_joint_and_follows_the_action():
     np.testing.assert_array_equal(core.state.gain[0], 1.0)
 
 
-@pytest.mark.parametrize("law", ["computed_torque", "pd"])
-def test_the_kernel_equals_the_numpy_reference_loop_under_servo_perturbations(law):
+@pytest.mark.parametrize("generic", [False, True])
+def test_the_low_pass_follows_its_step_response_from_bandwidth_start(generic):
+    """``ln s_k = a ln r + (ln s_0 - a ln r)(1 - beta)^k``, ``beta = 1 - exp(-1 / (f tau))``, ``s_0 = r ** start``."""
+    ratio, tau, start, f = 2.0, 0.05, -1.0, 200.0
+    cfg = EnvConfig(baseline="computed_torque", baseline_kwargs=STIFF, action_mode="bandwidth", bandwidth_ratio=ratio,
+                    bandwidth_tau=tau, bandwidth_start=start, **KW)
+    beta = 1.0 - np.exp(-1.0 / (f * tau))
+    assert cfg.bandwidth_beta == pytest.approx(beta, rel=1e-15)
+    core = TrackingCore(2, cfg, generic=generic)
+    np.testing.assert_allclose(core.gain, 0.5, rtol=1e-15)  # at construction
+    rngs = [np.random.default_rng(i) for i in range(2)]
+    core.reset_envs(np.arange(2), rngs, None)
+    np.testing.assert_allclose(core.gain, 0.5, rtol=1e-15)
+    a = np.array([[1.0, 0.0, -0.5], [0.3, -1.0, 1.0]])
+    lr = np.log(ratio)
+    for k in range(1, 41):
+        core.step(a, np.ones(2, bool), rngs)
+        expect = np.exp(a * lr + (start * lr - a * lr) * (1.0 - beta) ** k)
+        np.testing.assert_allclose(core.gain, expect, rtol=1e-12)
+    assert core.gain[0, 0] > 1.9  # 40 steps = 4 tau: close to the target
+    core.reset_envs(np.array([1]), rngs, None)
+    np.testing.assert_allclose(core.gain[1], 0.5, rtol=1e-15)
+    assert core.gain[0, 0] > 1.9  # the other robot keeps its state
+
+
+@pytest.mark.parametrize("tau", [0.0, 0.08])
+def test_bandwidth_start_held_is_the_baseline_with_scaled_gains(tau):
+    """An action equal to ``bandwidth_start`` keeps ``s = r ** start`` from the reset on, with or without the filter."""
+    a, ratio = -0.7, 2.5
+    s = ratio ** a
+    scaled = {"kp": STIFF["kp"] * s * s, "kd": STIFF["kd"] * s}
+    d_bw, r_bw = _rollout("PDR-Track-v1", 150, np.full(3, a), baseline="computed_torque", baseline_kwargs=STIFF,
+                          action_mode="bandwidth", bandwidth_ratio=ratio, bandwidth_tau=tau, bandwidth_start=a,
+                          action_cost=0.0, **KW)
+    d_ref, r_ref = _rollout("PDR-Track-v1", 150, np.zeros(3), baseline="computed_torque", baseline_kwargs=scaled,
+                            action_cost=0.0, **KW)
+    np.testing.assert_allclose(d_bw, d_ref, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(r_bw, r_ref, rtol=1e-9, atol=1e-12)
+
+
+def test_the_low_pass_changes_the_loop_and_tau_zero_is_the_unfiltered_mode():
+    kw = dict(KW, baseline="computed_torque", baseline_kwargs=STIFF, action_mode="bandwidth", bandwidth_ratio=2.0)
+    act = lambda k: np.full(3, 1.0 if (k // 3) % 2 else -1.0)  # noqa: E731  a switching policy
+    d0, r0 = _rollout("PDR-Track-v1", 120, act, **kw)
+    d00, r00 = _rollout("PDR-Track-v1", 120, act, bandwidth_tau=0.0, bandwidth_start=0.0, **kw)
+    np.testing.assert_array_equal(d0, d00)  # the defaults are the unfiltered mode
+    np.testing.assert_array_equal(r0, r00)
+    d1, _ = _rollout("PDR-Track-v1", 120, act, bandwidth_tau=0.1, **kw)
+    assert np.max(np.abs(d1 - d0)) > 1e-7
+
+
+@pytest.mark.parametrize("law,tau", [("computed_torque", 0.0), ("pd", 0.0), ("computed_torque", 0.03)])
+def test_the_kernel_equals_the_numpy_reference_loop_under_servo_perturbations(law, tau):
     n, steps = 3, 80
     hist = {}
     for generic in (False, True):
-        core = TrackingCore(n, EnvConfig(baseline=law, action_mode="bandwidth", bandwidth_ratio=3.0, **KW, **LOOP),
+        core = TrackingCore(n, EnvConfig(baseline=law, action_mode="bandwidth", bandwidth_ratio=3.0, bandwidth_tau=tau,
+                                         bandwidth_start=-0.5 if tau else 0.0, **KW, **LOOP),
                             generic=generic)
         assert core.compiled != generic
         rngs = [np.random.default_rng(30 + i) for i in range(n)]
@@ -108,6 +162,9 @@ def test_randomised_vector_env_equals_single_envs(vector_equals_singles):
               action_mode="bandwidth", randomize={"command_delay": [0.0, 0.02], "actuator_lag": [0.0, 0.02], "m_MP": 0.3},
               randomize_mode="one", pushes={"count": 2, "duration": 0.1})
     assert vector_equals_singles("PDR-Track-v1", kw, 4, 23, 230) >= 2
+    # and with the low-pass: each reset restarts the filter at bandwidth_start
+    kw = dict(kw, bandwidth_tau=0.05, bandwidth_start=-1.0)
+    assert vector_equals_singles("PDR-Track-v1", kw, 4, 29, 230) >= 2
 
 
 @pytest.mark.parametrize("kw,match", [
@@ -120,6 +177,13 @@ def test_randomised_vector_env_equals_single_envs(vector_equals_singles):
     ({"action_mode": "bandwidth", "baseline": "pd", "bandwidth_ratio": True}, "bandwidth_ratio must be"),
     ({"action_mode": "bandwidth", "baseline": "pd", "residual_damping": 5.0}, "residual_damping applies"),
     ({"action_mode": "bandwidth", "baseline": "pd", "action_delay": 2}, "action_delay applies"),
+    ({"action_mode": "bandwidth", "baseline": "pd", "bandwidth_tau": -0.1}, "bandwidth_tau must be"),
+    ({"action_mode": "bandwidth", "baseline": "pd", "bandwidth_tau": float("inf")}, "bandwidth_tau must be"),
+    ({"action_mode": "bandwidth", "baseline": "pd", "bandwidth_tau": "0.1"}, "bandwidth_tau must be"),
+    ({"action_mode": "bandwidth", "baseline": "pd", "bandwidth_start": 1.5}, "bandwidth_start must be"),
+    ({"action_mode": "bandwidth", "baseline": "pd", "bandwidth_start": float("nan")}, "bandwidth_start must be"),
+    ({"baseline": "pd", "bandwidth_tau": 0.05}, "apply to action_mode='bandwidth'"),
+    ({"baseline": "pd", "bandwidth_start": -1.0}, "apply to action_mode='bandwidth'"),
 ])
 def test_bad_options_are_named(kw, match):
     with pytest.raises(ConfigError, match=match):

@@ -46,4 +46,6 @@ residual_damping: 0.0        # N s/m: K (v_ref - v) from the observed velocities
 servo_start: unloaded        # unloaded | holding: the command delay line and the actuator lag start at 0 N, or at the force holding the robot at rest
 action_mode: force           # force | bandwidth: the action is the residual force, or scales each joint's feedback bandwidth (kp s^2, kd s)
 bandwidth_ratio: 3.0         # action_mode bandwidth: s = bandwidth_ratio ** action, in [1 / ratio, ratio]
+bandwidth_tau: 0.0           # s, action_mode bandwidth: low-pass of ln s at the agent's rate (0: none)
+bandwidth_start: 0.0         # action_mode bandwidth: s = ratio ** bandwidth_start at each reset
 randomize_mode: all          # all | one: every randomize entry each episode, or one of them (or none) chosen uniformly

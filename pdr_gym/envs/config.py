@@ -107,6 +107,8 @@ class EnvConfig:
     servo_start: str = "unloaded"
     action_mode: str = "force"
     bandwidth_ratio: float = 3.0
+    bandwidth_tau: float = 0.0
+    bandwidth_start: float = 0.0
 
     def __post_init__(self) -> None:
         # a numpy scalar (np.int64(5), np.float32(1000), in pushes or randomize too) is the Python number it holds
@@ -198,8 +200,19 @@ class EnvConfig:
         if isinstance(br, bool) or not isinstance(br, (int, float)) or not math.isfinite(br) or not 1.0 < br <= 100.0:
             raise ConfigError(f"bandwidth_ratio must be a number in (1, 100] (the bandwidth scale at action +1; 1 / it "
                               f"at -1), got {br!r}")
+        tau = self.bandwidth_tau
+        if isinstance(tau, bool) or not isinstance(tau, (int, float)) or not math.isfinite(tau) or not 0.0 <= tau <= 10.0:
+            raise ConfigError(f"bandwidth_tau must be a time constant in [0, 10] s (0: the bandwidth follows the action "
+                              f"at once), got {tau!r}")
+        a0 = self.bandwidth_start
+        if isinstance(a0, bool) or not isinstance(a0, (int, float)) or not math.isfinite(a0) or not -1.0 <= a0 <= 1.0:
+            raise ConfigError(f"bandwidth_start must be an action in [-1, 1] (the bandwidth's log scale at each reset, "
+                              f"/ ln bandwidth_ratio), got {a0!r}")
         if self.action_mode == "bandwidth":
             self._check_bandwidth_mode()
+        elif tau or a0:
+            raise ConfigError(f"bandwidth_tau and bandwidth_start apply to action_mode='bandwidth'; with "
+                              f"action_mode={self.action_mode!r} they must be 0, got {tau!r} / {a0!r}")
         if self.randomize_mode not in RANDOMIZE_MODES:
             raise ConfigError(f"randomize_mode must be one of {RANDOMIZE_MODES}, got {self.randomize_mode!r}")
         self._positive("max_step_cost", "")
@@ -293,6 +306,22 @@ class EnvConfig:
     def n_sub(self) -> int:
         """Plant steps per agent step."""
         return int(round(self.sim_freq / self.control_freq))
+
+    @property
+    def bandwidth_beta(self) -> float:
+        """``action_mode="bandwidth"``: the bandwidth's low-pass coefficient per agent step, ``1 - exp(-1 / (f tau))``
+        (1: no filter, ``bandwidth_tau = 0``)."""
+        if not self.bandwidth_tau:
+            return 1.0
+        return float(1.0 - math.exp(-1.0 / (self.control_freq * self.bandwidth_tau)))
+
+    @property
+    def bandwidth_initial(self) -> float:
+        """The bandwidth scale ``s`` at construction and after each reset: ``bandwidth_ratio ** bandwidth_start`` in
+        ``action_mode="bandwidth"``, else 1."""
+        if self.action_mode != "bandwidth":
+            return 1.0
+        return float(math.exp(math.log(self.bandwidth_ratio) * self.bandwidth_start))
 
     @property
     def dt(self) -> float:

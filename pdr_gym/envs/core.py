@@ -216,7 +216,8 @@ class TrackingCore(servo.LayoutFields):
         self.compiled = not generic and (self.baseline is None or self.baseline.kernel_form() is not None)
         self.C, model_row = S.pack_constants(self.baseline if self.compiled else None, task, config.dt, config.n_sub,
                                              config.min_elevation, self.residual_scale, hm, hc, perturbed,
-                                             config.bandwidth_ratio if config.action_mode == "bandwidth" else 1.0)
+                                             config.bandwidth_ratio if config.action_mode == "bandwidth" else 1.0,
+                                             config.bandwidth_beta)
         if config.action_delay or config.residual_damping:
             self.C[S.C_OWNRES] = 0.0  # the residual (delayed, or with the damping term) is written here
         self.nominal_row = S.pack_params(p)
@@ -233,7 +234,9 @@ class TrackingCore(servo.LayoutFields):
         s.model[:] = model_row if model_row is not None else self.nominal_row
         self.plant_params: list[RobotParams] = [p] * n
         s.duration[:] = 1.0
-        s.gain[:] = 1.0  # the baseline's own feedback bandwidth (the kernel scales its gains by it)
+        # the baseline's feedback bandwidth scale (the kernel scales its gains by it): 1 unless action_mode "bandwidth"
+        # starts elsewhere (bandwidth_start)
+        s.gain[:] = config.bandwidth_initial
         s.max_steps[:] = 1
         s.nseg[:] = 1
         self.delay_buf = np.zeros((config.action_delay, n, 3))
@@ -543,7 +546,7 @@ class TrackingCore(servo.LayoutFields):
         s.q_act[idx] = 0.0
         s.action[idx] = 0.0  # the residual starts at zero: the first step's "previous action"
         s.prev_action[idx] = 0.0
-        s.gain[idx] = 1.0  # action_mode "bandwidth": the baseline's own gains until the first action
+        s.gain[idx] = self.cfg.bandwidth_initial  # action_mode "bandwidth": bandwidth_start's scale (1: the baseline's)
         s.err_int[idx] = 0.0
         s.act_mean[idx] = 0.0
         self._hist[idx] = 0.0
@@ -664,7 +667,13 @@ class TrackingCore(servo.LayoutFields):
             if not self._delay and not self._damping:
                 s.residual[idx] = ac * self.residual_scale
             if self._bandwidth:
-                s.gain[idx] = np.exp(self.C[servo.C_LOGBW] * ac)
+                target = self.C[servo.C_LOGBW] * ac
+                beta = self.C[servo.C_BWBETA]
+                if beta == 1.0:
+                    s.gain[idx] = np.exp(target)
+                else:  # bandwidth_tau: ln s follows the action's through a first-order low-pass
+                    ls = np.log(s.gain[idx])
+                    s.gain[idx] = np.exp(ls + beta * (target - ls))
             self._step_generic(idx, noise)
             s.steps[idx] += 1
             self._reward_generic(idx, ac)

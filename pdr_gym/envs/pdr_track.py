@@ -179,6 +179,8 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     | ``servo_start``         | str                                | ``"unloaded"`` | what the command delay line and the actuator lag hold at t = 0: ``"unloaded"`` 0 N (the robot falls under gravity, about ``g t^2 / 2``, until the first command arrives after ``command_delay``, whatever the controller; the force rises from 0 with ``actuator_lag``), ``"holding"`` the force that holds the plant at rest at its first pose, as if the servo had held it before the episode |
     | ``action_mode``         | str                                | ``"force"``   | what the action sets: ``"force"`` the residual force (``residual_scale`` N per unit); ``"bandwidth"`` each joint's feedback bandwidth of a PD or computed-torque baseline, ``s = bandwidth_ratio ** a`` (gains ``kp s^2``, ``kd s``: the error dynamics' frequency times ``s``, damping ratio kept; ``a = 0`` is the baseline), in the servo loop at ``sim_freq``, no residual force |
     | ``bandwidth_ratio``     | float                              | 3.0           | ``action_mode="bandwidth"``: the scale at ``a = +1`` (``1 / ratio`` at ``a = -1``), in (1, 100] |
+    | ``bandwidth_tau``       | float                              | 0.0           | ``action_mode="bandwidth"``: s, the time constant of a first-order low-pass of ``ln s`` at the agent's rate, ``ln s <- ln s + beta (a ln ratio - ln s)``, ``beta = 1 - exp(-1 / (control_freq tau))``; 0: ``s`` follows the action at once |
+    | ``bandwidth_start``     | float                              | 0.0           | ``action_mode="bandwidth"``: ``s = ratio ** bandwidth_start`` at each reset (an action in [-1, 1]; 0: the baseline's gains) |
     | ``randomize_mode``      | str                                | ``"all"``     | ``"all"``: every ``randomize`` entry drawn each episode; ``"one"``: one entry, or none, chosen uniformly per episode and robot (the others at their configured values; no push unless ``push_force`` is the one) |
     | ``render_mode``         | str or None                        | None          | ``"rgb_array"`` or ``"human"`` |
 
@@ -211,7 +213,7 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
       ``obs_previous_action``, servo-loop ranges in ``randomize``, ``residual_damping``,
       ``integrator="const_accel"`` (the fast path of issue #17), ``obs_perturbation``,
       ``servo_start`` (v0 and v1 are ``"unloaded"``) and ``action_mode`` (v0 and v1 are
-      ``"force"``) with ``bandwidth_ratio``.
+      ``"force"``) with ``bandwidth_ratio``, ``bandwidth_tau`` and ``bandwidth_start``.
     * v1 (pdr-gym 0.2): the task chosen on validation by the ablation study of issue #14
       (``configs/ablation/v1.yaml``, README; :data:`pdr_gym.envs.ENV_VERSIONS`):
       ``residual_scale = 30`` N (v0: 10 N, which clips the inverse-dynamics feedforward the
