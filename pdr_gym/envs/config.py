@@ -196,18 +196,13 @@ class EnvConfig:
         if self.action_mode not in ACTION_MODES:
             raise ConfigError(f"action_mode must be one of {ACTION_MODES} (the action is a residual force, or scales the "
                               f"baseline's feedback bandwidth), got {self.action_mode!r}")
-        br = self.bandwidth_ratio
-        if isinstance(br, bool) or not isinstance(br, (int, float)) or not math.isfinite(br) or not 1.0 < br <= 100.0:
-            raise ConfigError(f"bandwidth_ratio must be a number in (1, 100] (the bandwidth scale at action +1; 1 / it "
-                              f"at -1), got {br!r}")
-        tau = self.bandwidth_tau
-        if isinstance(tau, bool) or not isinstance(tau, (int, float)) or not math.isfinite(tau) or not 0.0 <= tau <= 10.0:
-            raise ConfigError(f"bandwidth_tau must be a time constant in [0, 10] s (0: the bandwidth follows the action "
-                              f"at once), got {tau!r}")
-        a0 = self.bandwidth_start
-        if isinstance(a0, bool) or not isinstance(a0, (int, float)) or not math.isfinite(a0) or not -1.0 <= a0 <= 1.0:
-            raise ConfigError(f"bandwidth_start must be an action in [-1, 1] (the bandwidth's log scale at each reset, "
-                              f"/ ln bandwidth_ratio), got {a0!r}")
+        self._within("bandwidth_ratio", 1.0, 100.0, "a number in (1, 100] (the bandwidth scale at action +1; 1 / it "
+                     "at -1)", open_low=True)
+        self._within("bandwidth_tau", 0.0, 10.0, "a time constant in [0, 10] s (0: the bandwidth follows the action at "
+                     "once)")
+        self._within("bandwidth_start", -1.0, 1.0, "an action in [-1, 1] (the bandwidth's log scale at each reset, / ln "
+                     "bandwidth_ratio)")
+        tau, a0 = self.bandwidth_tau, self.bandwidth_start
         if self.action_mode == "bandwidth":
             self._check_bandwidth_mode()
         elif tau or a0:
@@ -290,6 +285,14 @@ class EnvConfig:
     def servo_ranges(self) -> dict[str, tuple[float, float]]:
         """The servo-loop perturbations drawn per episode (:data:`SERVO_RANDOMIZABLE`), ``{name: (low, high)}``."""
         return {k: v for k, v in (self.randomize or {}).items() if k in SERVO_RANDOMIZABLE}  # type: ignore[misc]
+
+    def _within(self, name: str, low: float, high: float, allowed: str, open_low: bool = False) -> None:
+        """``name`` must be a finite number in ``[low, high]`` (``(low, high]`` with ``open_low``): else an error saying
+        ``allowed``."""
+        v = getattr(self, name)
+        if (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v > high
+                or (v <= low if open_low else v < low)):
+            raise ConfigError(f"{name} must be {allowed}, got {v!r}")
 
     def _nonneg(self, name: str) -> None:
         v = getattr(self, name)
