@@ -17,7 +17,7 @@ import pytest
 import pdr_gym  # noqa: F401
 from pdr_gym.controllers import ComputedTorqueController, FuzzyController, PDController
 from pdr_gym.envs.config import EnvConfig
-from pdr_gym.envs.core import TrackingCore
+from pdr_gym.envs.core import TrackingCore, obs_names
 from pdr_gym.errors import ConfigError
 
 STIFF = {"kp": 3600.0, "kd": 120.0}
@@ -167,6 +167,31 @@ def test_randomised_vector_env_equals_single_envs(vector_equals_singles):
     assert vector_equals_singles("PDR-Track-v1", kw, 4, 29, 230) >= 2
 
 
+@pytest.mark.parametrize("vector", [False, True])
+def test_obs_bandwidth_observes_the_filters_state(vector):
+    """``obs_bandwidth``: the last three entries are ``ln s / ln ratio``, the filter's closed-form step response from
+    ``bandwidth_start`` (independent of the kernel's state), and the rest of the observation is unchanged."""
+    ratio, tau, start, f = 2.0, 0.05, -1.0, 200.0
+    kw = dict(KW, baseline="computed_torque", baseline_kwargs=STIFF, action_mode="bandwidth", bandwidth_ratio=ratio,
+              bandwidth_tau=tau, bandwidth_start=start, obs_measured=True, **LOOP)
+    n = 2 if vector else 1
+    envs = [gym.make_vec("PDR-Track-v1", num_envs=n, **kw, **extra) if vector else gym.make("PDR-Track-v1", **kw, **extra)
+            for extra in ({"obs_bandwidth": True}, {})]
+    assert obs_names(EnvConfig(**kw, obs_bandwidth=True))[-3:] == ("bandwidth1", "bandwidth2", "bandwidth3")
+    obs = [e.reset(seed=4)[0] for e in envs]
+    assert obs[0].shape[-1] == obs[1].shape[-1] + 3
+    np.testing.assert_array_equal(obs[0][..., -3:], start)
+    np.testing.assert_array_equal(obs[0][..., :-3], obs[1])
+    beta = 1.0 - np.exp(-1.0 / (f * tau))
+    a = np.array([1.0, 0.2, -0.6])
+    for k in range(1, 31):
+        act = np.tile(a, (n, 1)) if vector else a
+        obs = [e.step(act)[0] for e in envs]
+        expect = a + (start - a) * (1.0 - beta) ** k
+        np.testing.assert_allclose(obs[0][..., -3:], np.broadcast_to(expect, obs[0][..., -3:].shape), rtol=0, atol=1e-6)
+        np.testing.assert_array_equal(obs[0][..., :-3], obs[1])
+
+
 @pytest.mark.parametrize("kw,match", [
     ({"action_mode": "gains"}, "action_mode must be one of"),
     ({"action_mode": "bandwidth", "baseline": "fuzzy"}, "scales the feedback gains"),
@@ -184,6 +209,8 @@ def test_randomised_vector_env_equals_single_envs(vector_equals_singles):
     ({"action_mode": "bandwidth", "baseline": "pd", "bandwidth_start": float("nan")}, "bandwidth_start must be"),
     ({"baseline": "pd", "bandwidth_tau": 0.05}, "apply to action_mode='bandwidth'"),
     ({"baseline": "pd", "bandwidth_start": -1.0}, "apply to action_mode='bandwidth'"),
+    ({"baseline": "pd", "obs_bandwidth": True}, "obs_bandwidth observes"),
+    ({"action_mode": "bandwidth", "baseline": "pd", "obs_bandwidth": "yes"}, "obs_bandwidth must be true or false"),
 ])
 def test_bad_options_are_named(kw, match):
     with pytest.raises(ConfigError, match=match):

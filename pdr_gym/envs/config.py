@@ -100,6 +100,7 @@ class EnvConfig:
     obs_reference_preview: int = 0
     obs_history: int = 0
     obs_perturbation: bool | Sequence[str] = False
+    obs_bandwidth: bool = False
     action_mean_cost: float = 0.0
     action_mean_tau: float = 0.1
     randomize_mode: str = "all"
@@ -177,7 +178,7 @@ class EnvConfig:
             object.__setattr__(self, "obs_perturbation", tuple(op))
         elif not isinstance(op, (bool, np.bool_)):
             raise ConfigError(f"obs_perturbation must be true, false or a list of names from {PERTURBATIONS}, got {op!r}")
-        for name in ("obs_measured", "obs_error_integral"):
+        for name in ("obs_measured", "obs_error_integral", "obs_bandwidth"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise ConfigError(f"{name} must be true or false, got {getattr(self, name)!r}")
             object.__setattr__(self, name, bool(getattr(self, name)))
@@ -208,6 +209,9 @@ class EnvConfig:
         elif tau or a0:
             raise ConfigError(f"bandwidth_tau and bandwidth_start apply to action_mode='bandwidth'; with "
                               f"action_mode={self.action_mode!r} they must be 0, got {tau!r} / {a0!r}")
+        elif self.obs_bandwidth:
+            raise ConfigError(f"obs_bandwidth observes the bandwidth state of action_mode='bandwidth'; with "
+                              f"action_mode={self.action_mode!r} it must be false, got {self.obs_bandwidth!r}")
         if self.randomize_mode not in RANDOMIZE_MODES:
             raise ConfigError(f"randomize_mode must be one of {RANDOMIZE_MODES}, got {self.randomize_mode!r}")
         self._positive("max_step_cost", "")
@@ -389,7 +393,7 @@ class EnvConfig:
         """Whether the observation is (re)written in Python after the kernel's step (noise, measured, extra blocks)."""
         return bool(self.obs_noise_position > 0 or self.obs_noise_velocity > 0 or self.obs_measured
                     or self.obs_error_integral or self.obs_reference_preview or self.obs_history
-                    or bool(self.observed_perturbations))
+                    or self.obs_bandwidth or bool(self.observed_perturbations))
 
     @property
     def observed_perturbations(self) -> tuple[str, ...]:

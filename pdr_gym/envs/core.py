@@ -79,6 +79,11 @@ ERR_INT_NAMES: tuple[str, ...] = tuple(f"error_int{i}" for i in (1, 2, 3))
 ERR_INT_TIME = 1.0  # s
 
 
+#: ``obs_bandwidth`` (``action_mode="bandwidth"``): each joint's bandwidth state, ``ln s / ln bandwidth_ratio`` (in
+#: action units, [-1, 1]; what ``bandwidth_tau``'s low-pass holds), as the agent's action acts on it next.
+BANDWIDTH_NAMES: tuple[str, ...] = tuple(f"bandwidth{i}" for i in (1, 2, 3))
+
+
 def preview_names(k: int) -> tuple[str, ...]:
     """``obs_reference_preview=k``: the reference accelerations k agent steps ahead (m/s^2, scaled by 3 m/s^2)."""
     return tuple(f"d_ref_ddot{i}_ahead{j}" for j in range(1, k + 1) for i in (1, 2, 3))
@@ -106,7 +111,8 @@ def obs_names(config: EnvConfig) -> tuple[str, ...]:
     """The observation's entries under ``config``: :data:`OBS_NAMES`, then the optional blocks in this order."""
     return (OBS_NAMES + (PREV_ACTION_NAMES if config.obs_previous_action else ())
             + (ERR_INT_NAMES if config.obs_error_integral else ()) + preview_names(config.obs_reference_preview)
-            + history_names(config.obs_history) + tuple(f"p_{k}" for k in config.observed_perturbations))
+            + history_names(config.obs_history) + (BANDWIDTH_NAMES if config.obs_bandwidth else ())
+            + tuple(f"p_{k}" for k in config.observed_perturbations))
 
 
 #: Observations are clipped to +-OBS_CLIP (only reached far outside normal operation,
@@ -938,6 +944,9 @@ class TrackingCore(servo.LayoutFields):
                 h[idx, 0, 6:] = s.action[idx]
             o[idx, col:col + 9 * cfg.obs_history] = h[idx].reshape(len(idx), 9 * cfg.obs_history)
             col += 9 * cfg.obs_history
+        if cfg.obs_bandwidth:
+            o[idx, col:col + 3] = np.log(s.gain[idx]) / self.C[servo.C_LOGBW]
+            col += 3
         if self._perturbation_cols:
             o[idx, col:] = self._perturbation[idx]
         o[idx] = np.clip(o[idx], -OBS_CLIP, OBS_CLIP)
