@@ -34,7 +34,7 @@ from pdr_gym.envs.splits import test_seeds, validation_seeds
 from pdr_gym.errors import ConfigError
 from pdr_gym.trajectory import ViaPointTrajectory, paper_trajectory, random_trajectory
 
-__all__ = ["reference_shift", "category_bound", "trajectories", "main"]
+__all__ = ["reference_shift", "category_bound", "trajectories", "suite_ceiling", "main"]
 
 
 def reference_shift(trajectory: ViaPointTrajectory, delay_steps: Sequence[int], dt: float) -> NDArray[np.float64]:
@@ -92,6 +92,20 @@ def trajectories(split: str, n: int, config: EnvConfig | None = None) -> tuple[l
     trajs += [random_trajectory(np.random.default_rng(s), cfg.n_via_points, cfg.params, cfg.segment_time)  # type: ignore[arg-type]
               for s in seeds]
     return names, trajs
+
+
+def suite_ceiling(conf: dict, suites: dict[str, list[int] | None], threshold: float) -> float:
+    """:func:`category_bound` over the trajectories of ``pdr-robustness``'s ``suites`` (``None``: the paper
+    trajectory; else random-trajectory seeds) for the grid ``conf`` (a loaded robustness config) at ``threshold`` (m)."""
+    cfg = EnvConfig.from_kwargs(**conf["env"])
+    trajs: list[ViaPointTrajectory] = []
+    for seeds in suites.values():
+        if seeds is None:
+            trajs.append(paper_trajectory(cfg.params))  # type: ignore[arg-type]
+        else:
+            trajs += [random_trajectory(np.random.default_rng(s), cfg.n_via_points, cfg.params,  # type: ignore[arg-type]
+                                        cfg.segment_time) for s in seeds]
+    return float(category_bound(trajs, conf["delay"]["measurement"], conf["delay"]["command"], threshold)["bound"])
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -8,7 +8,7 @@ from typing import Any
 
 from pdr_gym.agents.robustness_grid import CATEGORIES, TITLES
 
-__all__ = ["leaderboard_table", "graded_table", "suite_description", "write_markdown"]
+__all__ = ["leaderboard_table", "graded_table", "ceiling_note", "suite_description", "write_markdown"]
 
 
 def leaderboard_table(results: Mapping[str, Mapping[str, Any]], group: str) -> str:
@@ -48,6 +48,15 @@ def suite_description(suites: Mapping[str, Sequence[int] | None]) -> str:
     return " and ".join(parts)
 
 
+def ceiling_note(ceiling: float | None) -> str:
+    """The line under the table on the delay category's ceiling (:mod:`pdr_gym.agents.delay_split`)."""
+    if ceiling is None:
+        return ""
+    return (f"Delay: a controller not told whether a delay is in its commands or in its measurements scores at most "
+            f"{ceiling:.3f} on these trajectories (from a servo at rest the two look the same to it; "
+            "`python -m pdr_gym.agents.delay_split`).")
+
+
 def write_markdown(path: Path, report: Mapping[str, Any]) -> str:
     results = report["controllers"]
     groups = list(next(iter(results.values()))["scores"])
@@ -64,6 +73,7 @@ def write_markdown(path: Path, report: Mapping[str, Any]) -> str:
         "Model mismatch varies the plant only (the controller's model stays nominal); Coulomb friction is added "
         "to the nominal 0 N. Nominal: the unperturbed robot.", "",
         table, "",
+        *([ceiling_note(report["delay_ceiling"]), ""] if report.get("delay_ceiling") is not None else []),
         "### Graded scores", "",
         "Per category: the area under log RMSE (and log max |error|) against the perturbation magnitude, normalised "
         "to [0, 1], as the geometric-mean RMSE / max |error| over the swept range in mm (geometric mean over the "

@@ -329,3 +329,20 @@ def test_a_held_start_removes_the_drop_under_command_delay():
     held = run_episodes(dict(kw, servo_start="holding"), None, None, record=False, seed=0)
     assert np.max(held.max_error) < 0.5 * np.max(unloaded.max_error)
     assert np.max(unloaded.max_error) > 2.3e-3
+
+
+def test_the_report_carries_the_delay_ceiling_and_the_baselines_stay_under_it(suite):
+    """The delay category's ceiling (``pdr_gym.agents.delay_split``) over the suites' trajectories is in the JSON
+    and under the markdown table, and the controllers' delay scores stay at or below it."""
+    from pdr_gym.agents.delay_split import category_bound, trajectories
+
+    out, report = suite
+    conf = rb.load_config(QUICK)
+    _, trajs = trajectories("test", N_TRAJ)
+    expect = category_bound(trajs, conf["delay"]["measurement"], conf["delay"]["command"],
+                            conf["success_threshold"])["bound"]
+    assert report["delay_ceiling"] == pytest.approx(expect, rel=1e-12)
+    assert 0.0 < report["delay_ceiling"] <= 1.0
+    assert f"scores at most {expect:.3f}" in (out / "leaderboard.md").read_text()
+    for res in report["controllers"].values():
+        assert res["scores"]["all"]["delay"] <= report["delay_ceiling"] + 1e-12
