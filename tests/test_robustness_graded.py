@@ -49,7 +49,7 @@ def test_leaderboard_has_graded_scores_and_rewrites_the_readme_block(tmp_path):
     from pdr_gym.config import config_file
 
     readme = tmp_path / "README.md"
-    readme.write_text("top\n<!-- robustness:begin -->\nold\n<!-- robustness:end -->\nend\n")
+    readme.write_text("top\n<!-- robustness:begin -->\nstale block text\n<!-- robustness:end -->\nend\n")
     rc = robustness.main(["--conf", str(config_file("robustness", "quick.yaml")), "--controllers", "fuzzy", "pd",
                           "-o", str(tmp_path / "out"), "--no-plots", "--no-progress", "--readme", str(readme)])
     assert rc == 0
@@ -65,6 +65,6 @@ def test_leaderboard_has_graded_scores_and_rewrites_the_readme_block(tmp_path):
         assert min(vals) <= g["overall"]["rmse"] <= max(vals)
         assert g["overall"]["rmse"] >= rep["controllers"][name]["nominal"]["all"]["rmse"]
     text = readme.read_text()
-    assert text.startswith("top\n") and text.endswith("end\n") and "old" not in text
+    assert text.startswith("top\n") and text.endswith("end\n") and "stale block text" not in text
     assert "Graded scores" in text and "| fuzzy |" in text and "| pd |" in text
     assert "### Graded scores" in (tmp_path / "out" / "leaderboard.md").read_text()
