@@ -80,24 +80,9 @@ def category_bound(trajectories: Sequence[ViaPointTrajectory], measurement: Sequ
             "bound_per_trajectory": (possible.sum(axis=1) / total).tolist()}
 
 
-def trajectories(split: str, n: int, config: EnvConfig | None = None) -> tuple[list[str], list[ViaPointTrajectory]]:
-    """The paper trajectory and the first ``n`` random trajectories of ``split`` ("validation" or "test"), with the
-    env's defaults (or ``config``'s) for their via points and segment time, as ``pdr-robustness`` runs them."""
-    cfg = config or EnvConfig()
-    if split not in ("validation", "test"):
-        raise ConfigError(f"split must be 'validation' or 'test', got {split!r}")
-    seeds = validation_seeds(n) if split == "validation" else test_seeds(n)
-    names = ["paper"] + [str(s) for s in seeds]
-    trajs = [paper_trajectory(cfg.params)]  # type: ignore[arg-type]
-    trajs += [random_trajectory(np.random.default_rng(s), cfg.n_via_points, cfg.params, cfg.segment_time)  # type: ignore[arg-type]
-              for s in seeds]
-    return names, trajs
-
-
-def suite_ceiling(conf: dict, suites: dict[str, list[int] | None], threshold: float) -> float:
-    """:func:`category_bound` over the trajectories of ``pdr-robustness``'s ``suites`` (``None``: the paper
-    trajectory; else random-trajectory seeds) for the grid ``conf`` (a loaded robustness config) at ``threshold`` (m)."""
-    cfg = EnvConfig.from_kwargs(**conf["env"])
+def _suite_trajectories(suites: dict[str, list[int] | None], cfg: EnvConfig) -> list[ViaPointTrajectory]:
+    """The trajectories of ``pdr-robustness``'s ``suites`` (``None``: the paper trajectory; else random-trajectory
+    seeds), with ``cfg``'s via points and segment time."""
     trajs: list[ViaPointTrajectory] = []
     for seeds in suites.values():
         if seeds is None:
@@ -105,6 +90,22 @@ def suite_ceiling(conf: dict, suites: dict[str, list[int] | None], threshold: fl
         else:
             trajs += [random_trajectory(np.random.default_rng(s), cfg.n_via_points, cfg.params,  # type: ignore[arg-type]
                                         cfg.segment_time) for s in seeds]
+    return trajs
+
+
+def trajectories(split: str, n: int, config: EnvConfig | None = None) -> tuple[list[str], list[ViaPointTrajectory]]:
+    """The paper trajectory and the first ``n`` random trajectories of ``split`` ("validation" or "test"), with the
+    env's defaults (or ``config``'s) for their via points and segment time, as ``pdr-robustness`` runs them."""
+    if split not in ("validation", "test"):
+        raise ConfigError(f"split must be 'validation' or 'test', got {split!r}")
+    seeds = validation_seeds(n) if split == "validation" else test_seeds(n)
+    return ["paper"] + [str(s) for s in seeds], _suite_trajectories({"paper": None, split: seeds}, config or EnvConfig())
+
+
+def suite_ceiling(conf: dict, suites: dict[str, list[int] | None], threshold: float) -> float:
+    """:func:`category_bound` over the trajectories of ``pdr-robustness``'s ``suites`` (``None``: the paper
+    trajectory; else random-trajectory seeds) for the grid ``conf`` (a loaded robustness config) at ``threshold`` (m)."""
+    trajs = _suite_trajectories(suites, EnvConfig.from_kwargs(**conf["env"]))
     return float(category_bound(trajs, conf["delay"]["measurement"], conf["delay"]["command"], threshold)["bound"])
 
 
