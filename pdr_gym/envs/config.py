@@ -101,6 +101,7 @@ class EnvConfig:
     obs_history: int = 0
     obs_perturbation: bool | Sequence[str] = False
     obs_bandwidth: bool = False
+    obs_startup: int = 0
     action_mean_cost: float = 0.0
     action_mean_tau: float = 0.1
     randomize_mode: str = "all"
@@ -188,6 +189,10 @@ class EnvConfig:
         hist = self.obs_history
         if isinstance(hist, bool) or not isinstance(hist, int) or not 0 <= hist <= 20:
             raise ConfigError(f"obs_history must be an integer number of agent steps in [0, 20], got {hist!r}")
+        su = self.obs_startup
+        if isinstance(su, bool) or not isinstance(su, (int, np.integer)) or not 0 <= su <= 100:
+            raise ConfigError(f"obs_startup must be an integer number of agent steps in [0, 100], got {su!r}")
+        object.__setattr__(self, "obs_startup", int(su))
         self._nonneg("action_mean_cost")
         self._positive("action_mean_tau", "s")
         self._nonneg("residual_damping")
@@ -393,7 +398,7 @@ class EnvConfig:
         """Whether the observation is (re)written in Python after the kernel's step (noise, measured, extra blocks)."""
         return bool(self.obs_noise_position > 0 or self.obs_noise_velocity > 0 or self.obs_measured
                     or self.obs_error_integral or self.obs_reference_preview or self.obs_history
-                    or self.obs_bandwidth or bool(self.observed_perturbations))
+                    or self.obs_bandwidth or self.obs_startup or bool(self.observed_perturbations))
 
     @property
     def observed_perturbations(self) -> tuple[str, ...]:

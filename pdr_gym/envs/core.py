@@ -84,6 +84,12 @@ ERR_INT_TIME = 1.0  # s
 BANDWIDTH_NAMES: tuple[str, ...] = tuple(f"bandwidth{i}" for i in (1, 2, 3))
 
 
+def startup_names(k: int) -> tuple[str, ...]:
+    """``obs_startup=k``: the velocity error ``d_dot - d_ref_dot`` of each joint as observed after each of the
+    episode's first k agent steps (m/s, scaled by 1 m/s; 0 until that step), held for the rest of the episode."""
+    return tuple(f"startup{j}_v_err{i}" for j in range(1, k + 1) for i in (1, 2, 3))
+
+
 def preview_names(k: int) -> tuple[str, ...]:
     """``obs_reference_preview=k``: the reference accelerations k agent steps ahead (m/s^2, scaled by 3 m/s^2)."""
     return tuple(f"d_ref_ddot{i}_ahead{j}" for j in range(1, k + 1) for i in (1, 2, 3))
@@ -112,6 +118,7 @@ def obs_names(config: EnvConfig) -> tuple[str, ...]:
     return (OBS_NAMES + (PREV_ACTION_NAMES if config.obs_previous_action else ())
             + (ERR_INT_NAMES if config.obs_error_integral else ()) + preview_names(config.obs_reference_preview)
             + history_names(config.obs_history) + (BANDWIDTH_NAMES if config.obs_bandwidth else ())
+            + startup_names(config.obs_startup)
             + tuple(f"p_{k}" for k in config.observed_perturbations))
 
 
@@ -278,6 +285,8 @@ class TrackingCore(servo.LayoutFields):
         # latest observation's (error, velocity) blocks
         self._hist = np.zeros((n, config.obs_history, 9))
         self._last_ev = np.zeros((n, 6))
+        # obs_startup: the velocity errors observed after each of the episode's first k agent steps (scaled)
+        self._startup = np.zeros((n, config.obs_startup, 3))
         # obs_perturbation: this episode's perturbations (PERTURBATION_NAMES, scaled), written at each reset
         self._perturbation = np.zeros((n, len(config.observed_perturbations)))
         self._perturbation_cols = [PERTURBATIONS.index(k) for k in config.observed_perturbations]
@@ -556,6 +565,7 @@ class TrackingCore(servo.LayoutFields):
         s.err_int[idx] = 0.0
         s.act_mean[idx] = 0.0
         self._hist[idx] = 0.0
+        self._startup[idx] = 0.0
         if self._perturbation_cols:
             self._perturbation[idx] = self._perturbation_rows(idx)[:, self._perturbation_cols]
         d0 = s.d[idx]
@@ -947,6 +957,14 @@ class TrackingCore(servo.LayoutFields):
         if cfg.obs_bandwidth:
             o[idx, col:col + 3] = np.log(s.gain[idx]) / self.C[servo.C_LOGBW]
             col += 3
+        if cfg.obs_startup:
+            k = cfg.obs_startup
+            if stepped:  # this observation's velocity error is the block's entry of agent step s.steps (1..k)
+                step = s.steps[idx].astype(np.int64)
+                now = (step >= 1) & (step <= k)
+                self._startup[idx[now], step[now] - 1] = np.clip((v[now] - rv[now]) / VEL_SCALE, -OBS_CLIP, OBS_CLIP)
+            o[idx, col:col + 3 * k] = self._startup[idx].reshape(len(idx), 3 * k)
+            col += 3 * k
         if self._perturbation_cols:
             o[idx, col:] = self._perturbation[idx]
         o[idx] = np.clip(o[idx], -OBS_CLIP, OBS_CLIP)

@@ -78,6 +78,7 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     | next 3k | reference accelerations 1..k agent steps ahead (``obs_reference_preview=k``) | 3 m/s^2 |
     | next 9k | history (``obs_history=k``): per observation before this one, most recent first, its error and velocity blocks as observed and the action taken on it (0 before the episode) | as observed |
     | next 3 | each joint's bandwidth state ``ln s / ln bandwidth_ratio`` (``obs_bandwidth``; ``action_mode="bandwidth"``; ``bandwidth_start`` after a reset) | 1 (action units) |
+    | next 3k | start-up response (``obs_startup=k``): each joint's velocity error ``d_dot - d_ref_dot`` as observed after each of the episode's first k agent steps (0 until that step), then held for the episode | 1 m/s |
     | next 13 (or as many as named) | this episode's perturbations (``obs_perturbation``; privileged, an oracle no servo offers): actuator lag, measurement and command delay, the measurement filter's time constant, measurement and actuator noise stds, the push force, the plant's m_c, m_L, m_MP and viscous friction against the controller's model, its added Coulomb friction (:data:`pdr_gym.envs.core.PERTURBATION_NAMES`) | 10 ms, 10 ms, 10 ms, 10 ms, 1 mm, 0.01 m/s, 10 N, 10 N, ratio - 1 (x4), N |
 
     The optional blocks follow in this order, each only when its option is on.
@@ -174,6 +175,7 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     | ``obs_reference_preview`` | int (agent steps)                | 0             | append the reference accelerations 1..k agent steps ahead (m/s^2, divided by 3 m/s^2) |
     | ``obs_history``         | int (agent steps)                  | 0             | append the k observations before this one (error and velocity blocks) and the actions taken on them |
     | ``obs_bandwidth``       | bool                               | False         | ``action_mode="bandwidth"``: append each joint's bandwidth state ``ln s / ln bandwidth_ratio`` (in [-1, 1], what ``bandwidth_tau``'s low-pass holds before this step's action) |
+    | ``obs_startup``         | int (agent steps)                  | 0             | append the velocity errors observed after each of the episode's first k agent steps, held for the rest of the episode (a command delay shows there as a free fall under the ``"unloaded"`` start), in [0, 100] |
     | ``obs_perturbation``    | bool or list of str                | False         | append this episode's perturbations, all or the named ones (:data:`pdr_gym.envs.config.PERTURBATIONS`; privileged: for teacher policies and measuring what identifying them is worth; a real servo cannot observe them) |
     | ``action_mean_cost``    | float                              | 0.0           | weight of ``mean((a - a_bar)^2)``, ``a_bar`` the exponential mean of the actions before (0 after a reset) |
     | ``action_mean_tau``     | float (s)                          | 0.1           | time constant of ``a_bar`` |
