@@ -40,7 +40,7 @@ def test_ablation_runs_gathers_and_resumes(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     f = _write(tmp_path, STUDY)
     readme = tmp_path / "README.md"
-    readme.write_text("top\n<!-- ablation:begin -->\nold\n<!-- ablation:end -->\nbottom\n")
+    readme.write_text("top\n<!-- ablation:begin -->\nSTALE-ABLATION-BLOCK\n<!-- ablation:end -->\nbottom\n")
     rc = ablation.main([str(f), "-f", "runs", "--workers", "2", "--n-trajectories", "3", "--bootstrap-reps", "200",
                         "-o", "out", "--readme", str(readme)])
     assert rc == 0
@@ -61,7 +61,7 @@ def test_ablation_runs_gathers_and_resumes(tmp_path, monkeypatch):
     conf = yaml.safe_load(next((tmp_path / "runs" / "big" / "s0").glob("ppo/*/config.yml")).read_text())
     assert conf["PDR-Track-v0"]["n_steps"] == 32 and conf["env_kwargs"]["residual_scale"] == 30.0
     text = readme.read_text()
-    assert text.startswith("top\n") and text.endswith("bottom\n") and "old" not in text and "| big |" in text
+    assert text.startswith("top\n") and text.endswith("bottom\n") and "STALE-ABLATION-BLOCK" not in text and "| big |" in text
     assert (tmp_path / "out" / "ablation.png").stat().st_size > 1000
     # a second call trains nothing (every run has its final model) and gives the same table
     before = sorted(p.stat().st_mtime for p in (tmp_path / "runs").rglob("PDR-Track-v0.zip"))

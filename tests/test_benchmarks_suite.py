@@ -37,11 +37,11 @@ def _positive(x: Any) -> bool:
 def test_envpool_and_contention_rows(run_py: Any, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "bench.json"
     readme = tmp_path / "README.md"
-    readme.write_text("# x\n<!-- speed:begin -->\nold\n<!-- speed:end -->\ntail\n")
+    readme.write_text("# x\n<!-- speed:begin -->\nSTALE-SPEED-BLOCK\n<!-- speed:end -->\ntail\n")
     assert run_py.main(["--quick", "--no-core", "--envpool-n", "128", "--contention", "--contention-n", "128",
                         "--loop-time", "0.05", "--no-contention-idle", "--json", str(out), "--readme", str(readme)]) == 0
     text = readme.read_text()  # --readme: the tables between the markers, the command that made them, the rest kept
-    assert "old" not in text and text.startswith("# x\n") and text.endswith("<!-- speed:end -->\ntail\n")
+    assert "STALE-SPEED-BLOCK" not in text and text.startswith("# x\n") and text.endswith("<!-- speed:end -->\ntail\n")
     assert "`python benchmarks/run.py --quick --no-core" in text and "contention N=128" in text
     data = json.loads(out.read_text())
     assert "single" not in data and "vector" not in data  # --no-core
