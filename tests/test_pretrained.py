@@ -96,7 +96,8 @@ def test_robust_model_survives_the_loop_lags_that_break_the_fuzzy_law(perturbati
     kw = {**kw, "trajectory": "paper", "obs_measured": True, **perturbation}
     agent = run_episodes(kw, policy, None, "robust", record=False)
     assert not agent.termination[0] and agent.max_error[0].max() < 5e-3
-    own = ("baseline_kwargs", "residual_scale", "action_mode", "bandwidth_ratio", "bandwidth_tau", "bandwidth_start")
+    own = ("baseline_kwargs", "residual_scale", "action_mode", "bandwidth_ratio", "bandwidth_tau", "bandwidth_start",
+           "obs_bandwidth", "obs_startup")
     rival = {k: v for k, v in kw.items() if k not in own}
     rival["baseline"] = "computed_torque" if "pushes" in perturbation else "fuzzy"
     alone = run_episodes(rival, None, None, rival["baseline"], record=False)
