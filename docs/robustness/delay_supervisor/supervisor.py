@@ -17,7 +17,7 @@ m/s), over the first ``WINDOW`` agent steps (5 ms each):
   between two consecutive steps before ``WINDOW`` steps.
 
 Both seen: soft (a = -1, s = 1/2: computed torque's default gains) for the rest of the episode; otherwise
-stiff (a = 0). Run (about 5-10 minutes here, cached in the output folder)::
+stiff (a = 0). Run (823 s here for the three controllers, cached in the output folder)::
 
     python docs/robustness/delay_supervisor/supervisor.py docs/robustness/delay_supervisor/validation
 
