@@ -10,7 +10,7 @@ draw; no validation or test trajectory is seen). Iteration 0 acts with the super
 student (the supervisor labels what the student visits; its rule reads only the observations); all data are kept.
 The observation's normalisation (``vecnormalize.pkl``) is the data's mean and variance.
 
-    python docs/robustness/delay_supervisor/distill.py docs/robustness/delay_supervisor/student
+    python docs/robustness/delay_supervisor/distill.py docs/robustness/delay_supervisor/student [SEED, default 0]
     pdr-robustness --split validation --n-trajectories 10 --controllers \\
         --model docs/robustness/delay_supervisor/student/model.zip -o docs/robustness/delay_supervisor/student_validation
 
@@ -85,18 +85,18 @@ def collect(core: TrackingCore, teacher: Supervisor, act, rng: np.random.Generat
     return np.concatenate(xs).astype(np.float32), np.concatenate(ys).astype(np.float32)
 
 
-def main(out: str) -> int:
+def main(out: str, seed: int = SEED) -> int:
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-    th.manual_seed(SEED)
+    th.manual_seed(seed)
     kw = env_kwargs()
     kw.pop("trajectory", None)
     names = obs_names(EnvConfig.from_kwargs(**resolve_env_kwargs("PDR-Track-v1", kw)))
     core = TrackingCore(N_ENVS, EnvConfig.from_kwargs(**resolve_env_kwargs("PDR-Track-v1", {**kw, "trajectory": "random"})))
-    rng = np.random.default_rng(SEED)
+    rng = np.random.default_rng(seed)
     single = DummyVecEnv([lambda: gym.make("PDR-Track-v1", trajectory="random", **kw)])
-    model = PPO("MlpPolicy", single, seed=SEED, use_sde=True, device="cpu",
+    model = PPO("MlpPolicy", single, seed=seed, use_sde=True, device="cpu",
                 policy_kwargs=dict(net_arch=dict(pi=[128, 128], vf=[128, 128]), log_std_init=-2.0, ortho_init=False))
     pol = model.policy
     teacher = Supervisor(names)
@@ -121,7 +121,7 @@ def main(out: str) -> int:
         z = th.as_tensor(np.clip((X - mean) / np.sqrt(var + 1e-8), -10.0, 10.0).astype(np.float32))
         yt = th.as_tensor(Y)[:, None].repeat(1, 3)
         w = th.where(yt[:, 0] < 0, float((Y >= 0).sum() / max((Y < 0).sum(), 1)), 1.0)  # soft samples weigh as much
-        gen = th.Generator().manual_seed(SEED + it)
+        gen = th.Generator().manual_seed(seed + it)
         for _ in range(EPOCHS):
             perm = th.randperm(len(z), generator=gen)
             for s in range(0, len(z), 1024):
@@ -143,11 +143,12 @@ def main(out: str) -> int:
     vn.obs_rms.mean, vn.obs_rms.var = mean, var
     vn.save(str(o / "vecnormalize.pkl"))
     (o / "config.yml").write_text(
-        "# The delay supervisor distilled by imitation: python docs/robustness/delay_supervisor/distill.py " + out + "\n"
-        + yaml.safe_dump({"algo": "ppo", "env": "PDR-Track-v1", "seed": SEED,
+        f"# The delay supervisor distilled by imitation: python docs/robustness/delay_supervisor/distill.py {out} {seed}\n"
+        + yaml.safe_dump({"algo": "ppo", "env": "PDR-Track-v1", "seed": seed,
                           "env_kwargs": {**env_kwargs(), "trajectory": "random"}}, sort_keys=False))
     return 0
 
 
 if __name__ == "__main__":
-    raise SystemExit(main(sys.argv[1] if len(sys.argv) > 1 else str(HERE / "student")))
+    raise SystemExit(main(sys.argv[1] if len(sys.argv) > 1 else str(HERE / "student"),
+                          int(sys.argv[2]) if len(sys.argv) > 2 else SEED))
