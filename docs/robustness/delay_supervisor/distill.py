@@ -105,10 +105,13 @@ def main(out: str, seed: int = SEED) -> int:
     mean = var = None
     opt = th.optim.Adam(list(pol.mlp_extractor.policy_net.parameters()) + list(pol.action_net.parameters()), lr=1e-3)
 
+    def actor_mean(z: th.Tensor) -> th.Tensor:  # the deterministic action of normalised observations
+        return pol.action_net(pol.mlp_extractor.forward_actor(pol.extract_features(z, pol.pi_features_extractor)))
+
     def student(obs: np.ndarray) -> np.ndarray:
         z = np.clip((obs - mean) / np.sqrt(var + 1e-8), -10.0, 10.0).astype(np.float32)
         with th.no_grad():
-            m = pol.action_net(pol.mlp_extractor.forward_actor(pol.extract_features(th.as_tensor(z), pol.pi_features_extractor)))
+            m = actor_mean(th.as_tensor(z))
         return np.clip(m.numpy(), -1.0, 1.0)
 
     for it in range(ITERATIONS):
@@ -126,7 +129,7 @@ def main(out: str, seed: int = SEED) -> int:
             perm = th.randperm(len(z), generator=gen)
             for s in range(0, len(z), 1024):
                 b = perm[s:s + 1024]
-                m = pol.action_net(pol.mlp_extractor.forward_actor(pol.extract_features(z[b], pol.pi_features_extractor)))
+                m = actor_mean(z[b])
                 loss = (w[b, None] * (m - yt[b]) ** 2).mean()
                 opt.zero_grad()
                 loss.backward()
