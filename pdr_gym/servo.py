@@ -96,9 +96,9 @@ from pdr_gym.servo_layout import (  # noqa: F401  (the layout tables, column con
     _R_WIDTH_0, _R_WIDTH_PER_POINT, _FZW, _FZSW, FUZZY_GAINS, PD_GAINS, N_GAINS, TASK, COST_SHAPES, C_LAYOUT, NC,
     C_CTRL, C_DT, C_NSUB, C_MINEL, C_RSCALE, C_OWNRES, C_HM, C_HC, C_PERTURB, C_LOGBW, C_BWBETA, C_ERR, C_ACTC, C_MAXC, C_PEN, C_CLIP,
     C_POS, C_VEL, C_ACC, C_FORCE, C_METHOD, C_NINT, C_RATEC, C_SHAPE, C_PREVOBS, C_GAINS, C_FZ, C_TASK, C_FZGAIN, C_FZLO,
-    C_FZHI, C_FZSAMPLED, C_FZM, C_KP, C_KD, C_COMP, C_FZS, BLOCK, SERIAL_MAX, pack_params, pack_controller,
+    C_FZHI, C_FZSAMPLED, C_FZM, C_KP, C_KD, C_COMP, C_RDELAY, C_FZS, BLOCK, SERIAL_MAX, pack_params, pack_controller,
     fuzzy_table, fuzzy_sample_table, pack_task, pack_constants, W_LAYOUT, W_D, W_V, W_T, W_U, W_F, W_E, W_M, W_SF,
-    W_Q, W_ALIVE, W_ST, W_R, W_RV, W_RA, W_Y, W_YV, W_B, W_BOK, W_QC, W_SD, W_SV, W_KA, W_KS, W_ND, W_NV, W_OK,
+    W_Q, W_ALIVE, W_ST, W_R, W_RV, W_RA, W_RH, W_RHV, W_Y, W_YV, W_B, W_BOK, W_QC, W_SD, W_SV, W_KA, W_KS, W_ND, W_NV, W_OK,
     W_EL, W_FR, W_IV, W_IA, W_G, W_P, W_MP, NW, LayoutFields,
 )
 from pdr_gym.servo_plant import (  # noqa: F401  (the compiled plant and the decorators of compiled code)
@@ -106,7 +106,7 @@ from pdr_gym.servo_plant import (  # noqa: F401  (the compiled plant and the dec
     _jacobian_s, _accel_blk, _invdyn_blk, _elevation_blk, _rk4_blk, _euler_blk,
 )
 from pdr_gym.servo_kernels import (  # noqa: F401  (the compiled stages of a block)
-    _fz_cut, _fuzzy_sampled_blk, _fuzzy_blk, _baseline_blk, _segment, _reference_blk, _measure_blk, _actuate_blk,
+    _fz_cut, _fuzzy_sampled_blk, _fuzzy_blk, _baseline_blk, _segment, _reference_blk, _delayed_reference_blk, _measure_blk, _actuate_blk,
     _gather, _measure_exact, _plant_step, _integrate_blk, _finish, _servo_block,
 )
 

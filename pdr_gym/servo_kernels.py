@@ -16,11 +16,11 @@ import math
 
 from pdr_gym.servo_layout import (
     _B, _DMAX, _DMIN, _FC, _FMAX, _FZSW, _FZW, _M_TO_CM, _VEPS, BLOCK, CMD_W, CTRL_FUZZY, CTRL_NONE, CTRL_PD, C_ACC,
-    C_ACTC, C_CLIP, C_COMP, C_CTRL, C_DT, C_ERR, C_FORCE, C_FZ, C_FZGAIN, C_FZHI, C_FZLO, C_FZM, C_FZS, C_FZSAMPLED,
+    C_ACTC, C_CLIP, C_COMP, C_CTRL, C_RDELAY, C_DT, C_ERR, C_FORCE, C_FZ, C_FZGAIN, C_FZHI, C_FZLO, C_FZM, C_FZS, C_FZSAMPLED,
     C_HC, C_HM, C_KD, C_KP, C_MAXC, C_METHOD, C_MINEL, C_NINT, C_NSUB, C_PEN, C_PERTURB, C_POS, C_PREVOBS, C_RATEC, C_SHAPE,
     C_VEL, MEAS_W, METHOD_CONST_ACCEL, METHOD_EULER, NX, N_PARAMS, STATUS_DIVERGED, STATUS_JOINT_LIMIT, STATUS_OK, STATUS_SINGULAR,
     W_ALIVE, W_B, W_BOK, W_D, W_E, W_EL, W_F, W_FR, W_G, W_IA, W_IV, W_M, W_MP, W_ND, W_NV, W_OK, W_P, W_Q, W_QC, W_R,
-    W_RA, W_RV, W_SF, W_ST, W_T, W_U, W_V, W_Y, W_YV, X_ACT, X_APPL, X_BASE, X_D, X_DUR, X_ERR, X_FALPHA, X_FILT,
+    W_RA, W_RH, W_RHV, W_RV, W_SF, W_ST, W_T, W_U, W_V, W_Y, W_YV, X_ACT, X_APPL, X_BASE, X_D, X_DUR, X_ERR, X_FALPHA, X_FILT,
     X_GAIN, X_LAG, X_MAXE, X_PREV, X_PUSH, X_QACT, X_RES, X_REW, X_SIGA, X_SIGP, X_SIGV, X_SQE, X_SQF, X_T, X_V, Z_ADELAY,
     Z_HEAD, Z_IDX, Z_MAXSTEPS, Z_MDELAY, Z_NSEG, Z_SEG, Z_STATUS, Z_STEPS, Z_TERM, Z_TRUNC,
 )
@@ -111,7 +111,10 @@ def _baseline_blk(W, n, C, ctrl):
     PD: ``kp e + kd e_dot`` (+ the model's gravity force); computed torque: the
     model's inverse dynamics at ``a_ref + kp e + kd e_dot`` (+ its friction). Each lane's
     gains are ``kp s^2``, ``kd s`` with ``s`` = W_G, the bandwidth scale of action_mode
-    "bandwidth" (1 otherwise: the same products, bit for bit).
+    "bandwidth" (1 otherwise: the same products, bit for bit). With the law's ``reference_delay``
+    ``h`` (C_RDELAY: seconds, or -1 for each lane's measurement age) the feedback error is
+    ``e = d_ref(t - h) - d`` (and its rate; rows W_RH, W_RHV), the feedforward ``a_ref(t)`` stays: a
+    measurement delayed by ``h`` is compared with the reference as delayed.
     """
     if ctrl == CTRL_FUZZY:
         _fuzzy_blk(W, n, C)
@@ -122,6 +125,8 @@ def _baseline_blk(W, n, C, ctrl):
                 W[(W_B + k) * BLOCK + j] = 0.0
             W[(W_BOK) * BLOCK + j] = 1.0
         return
+    # the feedback's reference: now (W_R, W_RV), or reference_delay ago (W_RH, W_RHV, by _delayed_reference_blk)
+    wr, wrv = (W_RH, W_RHV) if C[C_RDELAY] != 0.0 else (W_R, W_RV)
     if ctrl == CTRL_PD:
         if C[C_COMP] != 0.0:  # gravity compensation: the model's force at rest
             for k in range(3):
@@ -137,15 +142,15 @@ def _baseline_blk(W, n, C, ctrl):
         for k in range(3):
             for j in range(n):
                 g = W[(W_G + k) * BLOCK + j]
-                W[(W_B + k) * BLOCK + j] += (C[C_KP + k] * g * g) * (W[(W_R + k) * BLOCK + j] - W[(W_Y + k) * BLOCK + j]) + (C[C_KD + k] * g) * (W[(W_RV + k) * BLOCK + j] - W[(W_YV + k) * BLOCK + j])
+                W[(W_B + k) * BLOCK + j] += (C[C_KP + k] * g * g) * (W[(wr + k) * BLOCK + j] - W[(W_Y + k) * BLOCK + j]) + (C[C_KD + k] * g) * (W[(wrv + k) * BLOCK + j] - W[(W_YV + k) * BLOCK + j])
         return
     # computed torque
     for k in range(3):
         for j in range(n):
             g = W[(W_G + k) * BLOCK + j]
             W[(W_IV + k) * BLOCK + j] = W[(W_YV + k) * BLOCK + j]
-            W[(W_IA + k) * BLOCK + j] = (W[(W_RA + k) * BLOCK + j] + (C[C_KP + k] * g * g) * (W[(W_R + k) * BLOCK + j] - W[(W_Y + k) * BLOCK + j])
-                              + (C[C_KD + k] * g) * (W[(W_RV + k) * BLOCK + j] - W[(W_YV + k) * BLOCK + j]))
+            W[(W_IA + k) * BLOCK + j] = (W[(W_RA + k) * BLOCK + j] + (C[C_KP + k] * g * g) * (W[(wr + k) * BLOCK + j] - W[(W_Y + k) * BLOCK + j])
+                              + (C[C_KD + k] * g) * (W[(wrv + k) * BLOCK + j] - W[(W_YV + k) * BLOCK + j]))
     _invdyn_blk(W, n)
     if C[C_COMP] != 0.0:
         for j in range(n):
@@ -209,6 +214,42 @@ def _reference_blk(W, n, lo_, Z, R, vo, ko):
             W[(W_RV + k) * BLOCK + j] = dq * bv
             W[(W_RA + k) * BLOCK + j] = dq * ba
     return alive
+
+
+@_jit
+def _delayed_reference_blk(W, n, lo_, Z, R, vo, ko, h, dt):
+    """The quintic reference of the live lanes ``h`` seconds before their time: W_RH (m), W_RHV (m/s).
+
+    The PD / computed-torque feedback's reference under ``reference_delay = h`` (:func:`_baseline_blk`); ``h < 0``
+    (``"measured"``): each lane's measurement age, its measurement delay (Z_MDELAY plant steps of ``dt``). Before
+    the first knot it rests at the start point (the robot rests there before the episode), as
+    :func:`_reference_blk` does; the segment is searched from the current one without moving it.
+    """
+    for j in range(n):
+        if W[(W_ALIVE) * BLOCK + j] == 0.0:
+            continue
+        i = Z[lo_ + j, Z_IDX]
+        r = R[i]
+        ns = Z[i, Z_NSEG]
+        t = W[(W_T) * BLOCK + j] - (h if h > 0.0 else Z[i, Z_MDELAY] * dt)
+        if t <= r[ko] or t >= r[ko + ns]:
+            e = vo if t <= r[ko] else vo + 3 * ns
+            for k in range(3):
+                W[(W_RH + k) * BLOCK + j] = r[e + k]
+                W[(W_RHV + k) * BLOCK + j] = 0.0
+            continue
+        seg = _segment(r, ko, ns, t, Z[i, Z_SEG])
+        T = r[ko + seg + 1] - r[ko + seg]
+        s = (t - r[ko + seg]) / T
+        s2 = s * s
+        s3 = s2 * s
+        bp = 10.0 * s3 - 15.0 * s3 * s + 6.0 * s3 * s2
+        bv = (30.0 * s2 - 60.0 * s3 + 30.0 * s3 * s) / T
+        q = vo + 3 * seg
+        for k in range(3):
+            dq = r[q + 3 + k] - r[q + k]
+            W[(W_RH + k) * BLOCK + j] = r[q + k] + dq * bp
+            W[(W_RHV + k) * BLOCK + j] = dq * bv
 
 
 # --------------------------------------------------------------------- servo-loop perturbations
@@ -390,6 +431,8 @@ def _finish(W, n, lo_, X, Z, R, C, obs, vo, ko, ctrl):
     for j in range(n):
         W[(W_ALIVE) * BLOCK + j] = 1.0  # the reference of every lane at its final time
     _reference_blk(W, n, lo_, Z, R, vo, ko)
+    if C[C_RDELAY] != 0.0:
+        _delayed_reference_blk(W, n, lo_, Z, R, vo, ko, C[C_RDELAY], C[C_DT])
     _measure_exact(W, n)
     _baseline_blk(W, n, C, ctrl)
     es, clip = C[C_ERR], C[C_CLIP]
@@ -459,6 +502,8 @@ def _servo_block(b, m, W, X, Z, R, C, obs, noise, vo, ko):
     for kk in range(int(C[C_NSUB])):
         if _reference_blk(W, n, lo_, Z, R, vo, ko) == 0:
             break
+        if C[C_RDELAY] != 0.0:
+            _delayed_reference_blk(W, n, lo_, Z, R, vo, ko, C[C_RDELAY], C[C_DT])
         if perturbed:
             _measure_blk(W, n, lo_, X, Z, C, noise, kk)
         _plant_step(W, n, C, ctrl, perturbed)

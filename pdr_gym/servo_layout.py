@@ -195,7 +195,10 @@ assert all(r_layout(k).start("via", "knots") == (R_VIA, _R_KNOTS_0 + _R_KNOTS_PE
 _FZW, _FZSW = 9, 6
 #: Gains of the fuzzy law, and of PD and computed torque (:meth:`Controller.kernel_form`), at ``C[C_GAINS:]``.
 FUZZY_GAINS = Layout((("output_gain", ()), ("u_min", ()), ("u_max", ()), ("sampled", ()), ("n_samples", ())))
-PD_GAINS = Layout((("kp", (3,)), ("kd", (3,)), ("compensation", ())))
+#: PD and computed torque: gains (1/s^2 and 1/s for computed torque, N/m and N s/m for PD), the model's
+#: gravity (PD) or friction (computed torque) compensation flag, and ``reference_delay`` (s): the feedback
+#: compares the measurement with the reference that long ago (0: the reference now).
+PD_GAINS = Layout((("kp", (3,)), ("kd", (3,)), ("compensation", ()), ("reference_delay", ())))
 N_GAINS = max(FUZZY_GAINS.width, PD_GAINS.width)
 #: The task's constants (:func:`pack_task`), in this order.
 TASK = Layout((("error_scale", ()), ("action_cost", ()), ("max_step_cost", ()), ("termination_penalty", ()),
@@ -217,7 +220,7 @@ NC = C_LAYOUT.width
  C_PREVOBS, C_GAINS, C_FZ) = C_LAYOUT.start(*C_LAYOUT.names)
 C_TASK = C_LAYOUT.span(TASK.names[0], TASK.names[-1])
 C_FZGAIN, C_FZLO, C_FZHI, C_FZSAMPLED, C_FZM = (C_GAINS + o for o in FUZZY_GAINS.start(*FUZZY_GAINS.names))
-C_KP, C_KD, C_COMP = (C_GAINS + o for o in PD_GAINS.start(*PD_GAINS.names))
+C_KP, C_KD, C_COMP, C_RDELAY = (C_GAINS + o for o in PD_GAINS.start(*PD_GAINS.names))
 C_FZS = NC
 #: Robots per block (lanes of the vectorised loops).
 BLOCK = 64
@@ -338,6 +341,7 @@ W_LAYOUT = Layout((
     ("d", (3,)), ("v", (3,)), ("t", ()), ("u", (3,)), ("f", (3,)),  # state (m, m/s, s), residual (N), platform force (N)
     ("e", (3,)), ("m", (3,)), ("sf", (3,)), ("q", (3,)), ("alive", ()), ("st", ()),  # sums of e^2, max |e|, sums of Q^2, applied Q, status
     ("r", (3,)), ("rv", (3,)), ("ra", (3,)),  # reference
+    ("rh", (3,)), ("rhv", (3,)),  # the reference reference_delay ago (position, velocity): the PD / CT feedback's
     ("y", (3,)), ("yv", (3,)),  # measured state (adjacent: the perturbed loop treats them as 6 rows)
     ("b", (3,)), ("bok", ()), ("qc", (3,)),  # baseline force and its validity, the command (saturated)
     ("sd", (3,)), ("sv", (3,)), ("ka", (3,)), ("ks", (6,)),  # RK4 stage state, its acceleration, the sums of the k's
@@ -346,7 +350,7 @@ W_LAYOUT = Layout((
     ("g", (3,)),  # the scale s of each joint's feedback bandwidth (X's gain; 1 unless action_mode "bandwidth")
     ("p", (N_PARAMS,)), ("mp", (N_PARAMS,)),  # plant parameters, then the controller's model parameters
 ))
-(W_D, W_V, W_T, W_U, W_F, W_E, W_M, W_SF, W_Q, W_ALIVE, W_ST, W_R, W_RV, W_RA, W_Y, W_YV, W_B, W_BOK, W_QC,
+(W_D, W_V, W_T, W_U, W_F, W_E, W_M, W_SF, W_Q, W_ALIVE, W_ST, W_R, W_RV, W_RA, W_RH, W_RHV, W_Y, W_YV, W_B, W_BOK, W_QC,
  W_SD, W_SV, W_KA, W_KS, W_ND, W_NV, W_OK, W_EL, W_FR, W_IV, W_IA, W_G, W_P, W_MP) = W_LAYOUT.start(*W_LAYOUT.names)
 NW = W_LAYOUT.width
 assert W_YV == W_Y + 3

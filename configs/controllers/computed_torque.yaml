@@ -3,3 +3,4 @@
 kp: 900.0             # 1/s^2  (natural frequency 30 rad/s)
 kd: 60.0              # 1/s    (damping ratio 1)
 friction_compensation: true
+reference_delay: 0.0      # s: the feedback compares the measurement with the reference this long ago; "measured": the measurement's age (timestamp)

@@ -50,4 +50,5 @@ bandwidth_tau: 0.0           # s, action_mode bandwidth: low-pass of ln s at the
 bandwidth_start: 0.0         # action_mode bandwidth: s = ratio ** bandwidth_start at each reset
 obs_bandwidth: false         # action_mode bandwidth: append ln s / ln ratio per joint (the bandwidth state) to the observation
 obs_startup: 0               # append the velocity errors of the episode's first k agent steps, held for the episode
+obs_measurement_age: false   # append the measurement's age from its timestamp (the measurement delay), in 10 ms
 randomize_mode: all          # all | one: every randomize entry each episode, or one of them (or none) chosen uniformly

@@ -47,6 +47,30 @@ def _scaled(kp: Array, kd: Array, bandwidth: ArrayLike | None) -> tuple[Array, A
     return kp * g * g, kd * g
 
 
+#: The longest ``reference_delay`` a PD or computed-torque law takes (s).
+MAX_REFERENCE_DELAY = 1.0
+
+
+#: ``reference_delay="measured"``: the measurement's own age (its timestamp), the servo's measurement delay.
+MEASURED = "measured"
+
+
+def _delay(value: Any, name: str) -> float | str:
+    if isinstance(value, str) and value == MEASURED:
+        return MEASURED
+    if (isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating))
+            or not np.isfinite(value) or not 0.0 <= float(value) <= MAX_REFERENCE_DELAY):
+        raise ConfigError(f"{name} must be a number of seconds in [0, {MAX_REFERENCE_DELAY:g}] (how long ago the reference "
+                          f"the feedback compares the measurement with is; 0: now) or {MEASURED!r} (the measurement's "
+                          f"age, from its timestamp), got {value!r}")
+    return float(value)
+
+
+def _packed_delay(value: float | str) -> float:
+    """The kernel's ``reference_delay``: seconds, or -1 for ``"measured"``."""
+    return -1.0 if value == MEASURED else float(value)
+
+
 def _flag(value: Any, name: str) -> bool:
     if isinstance(value, (bool, np.bool_)) or (isinstance(value, (int, np.integer)) and value in (0, 1)):
         return bool(value)
@@ -76,11 +100,17 @@ class PDController(_YamlMixin, Controller):
         kp: proportional gain (N/m), scalar or per joint.
         kd: derivative gain (N s/m), scalar or per joint.
         gravity_compensation: add ``G(d)``.
+        reference_delay: s, in [0, 1]. The env's servo loop feeds the feedback the reference this long ago,
+            ``d_ref(t - h)`` and its rate (a measurement delayed by ``h`` compared with the reference as delayed;
+            before the episode the reference rests at its start); 0, the default: the reference now;
+            ``"measured"``: ``h`` is the measurement's age (its timestamp: the servo's measurement delay of
+            this episode). Applied by the env (compiled kernel and generic loop alike), not by
+            :meth:`compute`, which takes the reference it is given.
         model_params: the controller's model of the robot (default: nominal).
     """
 
     name = "pd"
-    _keys = ("kp", "kd", "gravity_compensation")
+    _keys = ("kp", "kd", "gravity_compensation", "reference_delay")
 
     def __init__(
         self,
@@ -88,10 +118,12 @@ class PDController(_YamlMixin, Controller):
         kd: ArrayLike = 50.0,
         gravity_compensation: bool = True,
         model_params: RobotParams | None = None,
+        reference_delay: float | str = 0.0,
     ) -> None:
         self.kp = _gain(kp, "PDController.kp")
         self.kd = _gain(kd, "PDController.kd")
         self.gravity_compensation = _flag(gravity_compensation, "PDController.gravity_compensation")
+        self.reference_delay = _delay(reference_delay, "PDController.reference_delay")
         self.model_params = model_params or RobotParams()
 
     def compute(self, d: Array, d_dot: Array, d_ref: Array, d_ref_dot: Array, d_ref_ddot: Array,
@@ -110,11 +142,13 @@ class PDController(_YamlMixin, Controller):
             return None
         from pdr_gym import servo
 
-        gains = servo.PD_GAINS.pack(kp=self.kp, kd=self.kd, compensation=float(self.gravity_compensation))
+        gains = servo.PD_GAINS.pack(kp=self.kp, kd=self.kd, compensation=float(self.gravity_compensation),
+                                    reference_delay=_packed_delay(self.reference_delay))
         return KernelForm(servo.CTRL_PD, gains, (), self.model_params)
 
     def __repr__(self) -> str:
-        return f"PDController(kp={self.kp.tolist()}, kd={self.kd.tolist()})"
+        extra = f", reference_delay={self.reference_delay!r}" if self.reference_delay else ""
+        return f"PDController(kp={self.kp.tolist()}, kd={self.kd.tolist()}{extra})"
 
 
 class ComputedTorqueController(_YamlMixin, Controller):
@@ -132,11 +166,18 @@ class ComputedTorqueController(_YamlMixin, Controller):
         kp: stiffness of the error dynamics (1/s^2), scalar or per joint.
         kd: damping of the error dynamics (1/s), scalar or per joint.
         friction_compensation: cancel the model's friction.
+        reference_delay: s, in [0, 1]. The env's servo loop feeds the feedback the reference this long ago,
+            ``e = d_ref(t - h) - d`` and its rate, the feedforward ``d_ref_ddot(t)`` unchanged: under a
+            measurement delay ``h`` the feedback then compares like with like (before the episode the
+            reference rests at its start); 0, the default: the reference now; ``"measured"``: ``h`` is the
+            measurement's age (its timestamp: the servo's measurement delay of this episode, which a real
+            servo bus reports). Applied by the env (compiled kernel and generic loop alike), not by
+            :meth:`compute`, which takes the reference it is given.
         model_params: the controller's model of the robot (default: nominal).
     """
 
     name = "computed_torque"
-    _keys = ("kp", "kd", "friction_compensation")
+    _keys = ("kp", "kd", "friction_compensation", "reference_delay")
 
     def __init__(
         self,
@@ -144,10 +185,12 @@ class ComputedTorqueController(_YamlMixin, Controller):
         kd: ArrayLike = 60.0,
         friction_compensation: bool = True,
         model_params: RobotParams | None = None,
+        reference_delay: float | str = 0.0,
     ) -> None:
         self.kp = _gain(kp, "ComputedTorqueController.kp")
         self.kd = _gain(kd, "ComputedTorqueController.kd")
         self.friction_compensation = _flag(friction_compensation, "ComputedTorqueController.friction_compensation")
+        self.reference_delay = _delay(reference_delay, "ComputedTorqueController.reference_delay")
         self.model_params = model_params or RobotParams()
 
     def compute(self, d: Array, d_dot: Array, d_ref: Array, d_ref_dot: Array, d_ref_ddot: Array,
@@ -168,8 +211,10 @@ class ComputedTorqueController(_YamlMixin, Controller):
             return None
         from pdr_gym import servo
 
-        gains = servo.PD_GAINS.pack(kp=self.kp, kd=self.kd, compensation=float(self.friction_compensation))
+        gains = servo.PD_GAINS.pack(kp=self.kp, kd=self.kd, compensation=float(self.friction_compensation),
+                                    reference_delay=_packed_delay(self.reference_delay))
         return KernelForm(servo.CTRL_CT, gains, (), self.model_params)
 
     def __repr__(self) -> str:
-        return f"ComputedTorqueController(kp={self.kp.tolist()}, kd={self.kd.tolist()})"
+        extra = f", reference_delay={self.reference_delay!r}" if self.reference_delay else ""
+        return f"ComputedTorqueController(kp={self.kp.tolist()}, kd={self.kd.tolist()}{extra})"

@@ -102,6 +102,7 @@ class EnvConfig:
     obs_perturbation: bool | Sequence[str] = False
     obs_bandwidth: bool = False
     obs_startup: int = 0
+    obs_measurement_age: bool = False
     action_mean_cost: float = 0.0
     action_mean_tau: float = 0.1
     randomize_mode: str = "all"
@@ -179,7 +180,7 @@ class EnvConfig:
             object.__setattr__(self, "obs_perturbation", tuple(op))
         elif not isinstance(op, (bool, np.bool_)):
             raise ConfigError(f"obs_perturbation must be true, false or a list of names from {PERTURBATIONS}, got {op!r}")
-        for name in ("obs_measured", "obs_error_integral", "obs_bandwidth"):
+        for name in ("obs_measured", "obs_error_integral", "obs_bandwidth", "obs_measurement_age"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise ConfigError(f"{name} must be true or false, got {getattr(self, name)!r}")
             object.__setattr__(self, name, bool(getattr(self, name)))
@@ -398,7 +399,8 @@ class EnvConfig:
         """Whether the observation is (re)written in Python after the kernel's step (noise, measured, extra blocks)."""
         return bool(self.obs_noise_position > 0 or self.obs_noise_velocity > 0 or self.obs_measured
                     or self.obs_error_integral or self.obs_reference_preview or self.obs_history
-                    or self.obs_bandwidth or self.obs_startup or bool(self.observed_perturbations))
+                    or self.obs_bandwidth or self.obs_startup or self.obs_measurement_age
+                    or bool(self.observed_perturbations))
 
     @property
     def observed_perturbations(self) -> tuple[str, ...]:

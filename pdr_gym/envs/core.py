@@ -90,6 +90,12 @@ def startup_names(k: int) -> tuple[str, ...]:
     return tuple(f"startup{j}_v_err{i}" for j in range(1, k + 1) for i in (1, 2, 3))
 
 
+#: ``obs_measurement_age``: how old the servo's measurement is, from its timestamp (its measurement delay), in 10 ms.
+MEASUREMENT_AGE_NAMES: tuple[str, ...] = ("meas_age",)
+#: Its divisor (s).
+MEASUREMENT_AGE_SCALE = 0.01
+
+
 def preview_names(k: int) -> tuple[str, ...]:
     """``obs_reference_preview=k``: the reference accelerations k agent steps ahead (m/s^2, scaled by 3 m/s^2)."""
     return tuple(f"d_ref_ddot{i}_ahead{j}" for j in range(1, k + 1) for i in (1, 2, 3))
@@ -118,7 +124,7 @@ def obs_names(config: EnvConfig) -> tuple[str, ...]:
     return (OBS_NAMES + (PREV_ACTION_NAMES if config.obs_previous_action else ())
             + (ERR_INT_NAMES if config.obs_error_integral else ()) + preview_names(config.obs_reference_preview)
             + history_names(config.obs_history) + (BANDWIDTH_NAMES if config.obs_bandwidth else ())
-            + startup_names(config.obs_startup)
+            + startup_names(config.obs_startup) + (MEASUREMENT_AGE_NAMES if config.obs_measurement_age else ())
             + tuple(f"p_{k}" for k in config.observed_perturbations))
 
 
@@ -216,6 +222,10 @@ class TrackingCore(servo.LayoutFields):
         self.cfg = config
         p = cast(RobotParams, config.params)  # EnvConfig's __post_init__ made it one
         self.baseline = make_baseline(config.baseline, config.baseline_kwargs, config.controller_model)
+        # PD / computed torque's reference_delay (s): their feedback takes the reference that long ago (the kernel's
+        # _delayed_reference_blk; here _feedback_reference)
+        # ("measured": each robot's measurement age, its measurement delay)
+        self._ref_delay: float | str = getattr(self.baseline, "reference_delay", 0.0) or 0.0
         self.residual_scale = config.effective_residual_scale
         S = servo
         perturbed = config.loop_perturbed
@@ -595,11 +605,24 @@ class TrackingCore(servo.LayoutFields):
         s = self.state
         return self._baseline_force(idx, s.d[idx], s.v[idx], r, rv, ra)
 
+    def _feedback_reference(self, idx: NDArray[np.integer], r: Array, rv: Array) -> tuple[Array, Array]:
+        """The reference position (m) and velocity (m/s) the baseline's feedback compares robots ``idx`` with: the
+        reference now (``r``, ``rv``), or with a PD / computed-torque ``reference_delay`` h the reference at ``t - h``
+        (at rest at its start before the episode; the kernel's ``_delayed_reference_blk``)."""
+        if not self._ref_delay:
+            return r, rv
+        s = self.state
+        h = s.meas_delay[idx] * self.cfg.dt if self._ref_delay == "measured" else float(self._ref_delay)
+        rh, rvh, _ = quintic_reference(s.t[idx] - h, s.knots, s.via, s.nseg[idx], rows=idx)
+        return rh, rvh
+
     def _baseline_force(self, idx: NDArray[np.integer], d: Array, v: Array, r: Array, rv: Array, ra: Array) -> Array:
-        """The baseline's force (N) on state ``d, v`` of robots ``idx`` (with action_mode "bandwidth": at their gains)."""
+        """The baseline's force (N) on state ``d, v`` of robots ``idx`` (with action_mode "bandwidth": at their gains;
+        with a ``reference_delay``, against the reference that long ago)."""
         ctrl = self.baseline
         if ctrl is None:
             return np.zeros((len(idx), 3))
+        r, rv = self._feedback_reference(idx, r, rv)
         if self._bandwidth:
             return ctrl.compute(d, v, r, rv, ra, bandwidth=self.state.gain[idx])  # type: ignore[call-arg]
         return np.asarray(ctrl(d, v, r, rv, ra), dtype=np.float64).reshape(len(idx), 3)
@@ -917,7 +940,7 @@ class TrackingCore(servo.LayoutFields):
                 mz = np.stack([cast(np.random.Generator, self._meas_rngs[i]).standard_normal(6) for i in idx]) \
                     if len(idx) else np.zeros((0, 6))
             d, v = self._measured(idx, d, v, mz)
-            base = self._baseline_on(d, v, r, rv, ra)
+            base = self._baseline_on(idx, d, v, r, rv, ra)
         elif self._obs_noise:
             assert nz is not None
             d = d + cfg.obs_noise_position * nz[:, :3]
@@ -965,6 +988,9 @@ class TrackingCore(servo.LayoutFields):
                 self._startup[idx[now], step[now] - 1] = np.clip((v[now] - rv[now]) / VEL_SCALE, -OBS_CLIP, OBS_CLIP)
             o[idx, col:col + 3 * k] = self._startup[idx].reshape(len(idx), 3 * k)
             col += 3 * k
+        if cfg.obs_measurement_age:  # the measurement's timestamp: its age is the servo's measurement delay
+            o[idx, col] = s.meas_delay[idx] * cfg.dt / MEASUREMENT_AGE_SCALE
+            col += 1
         if self._perturbation_cols:
             o[idx, col:] = self._perturbation[idx]
         o[idx] = np.clip(o[idx], -OBS_CLIP, OBS_CLIP)
@@ -1014,10 +1040,12 @@ class TrackingCore(servo.LayoutFields):
             y[on] = ring[a, (s.ring_head[a] + 1 - md[on]) % ring.shape[1]]
         return y[:, :3], y[:, 3:]
 
-    def _baseline_on(self, y: Array, yv: Array, r: Array, rv: Array, ra: Array) -> Array:
-        """The baseline's force (N) on a measured state ``y``, ``yv`` against the reference."""
+    def _baseline_on(self, idx: NDArray[np.integer], y: Array, yv: Array, r: Array, rv: Array, ra: Array) -> Array:
+        """The baseline's force (N) on a measured state ``y``, ``yv`` of robots ``idx`` against the reference
+        (with a ``reference_delay``, the reference that long ago)."""
         if self.baseline is None:
             return np.zeros_like(y)
+        r, rv = self._feedback_reference(idx, r, rv)
         return np.asarray(self.baseline(y, yv, r, rv, ra), dtype=np.float64).reshape(y.shape)
 
     def info_arrays(self, idx: NDArray[np.integer] | slice = slice(None)) -> dict[str, Any]:
