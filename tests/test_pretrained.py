@@ -84,21 +84,24 @@ def test_every_shipped_model_loads_and_drives_the_env_of_its_version(name):
 
 
 @pytest.mark.parametrize("perturbation", [{"actuator_lag": 0.005}, {"actuator_lag": 0.02}, {"meas_filter_cutoff": 50.0},
-                                          {"pushes": {"count": 3, "duration": 0.1, "force": 24.0}}])
+                                          {"pushes": {"count": 3, "duration": 0.1, "force": 24.0}},
+                                          {"meas_delay": 0.016}])
 def test_robust_model_survives_the_loop_lags_that_break_the_fuzzy_law(perturbation):
     """ppo_residual_robust on the paper trajectory, observing the servo's measurement: max |error| < 5 mm (the
     leaderboard's success) under 5 or 20 ms of actuator lag, a 50 Hz measurement filter (3 ms of lag) or three
-    24 N pushes; the first three drive the fuzzy law alone into its limit cycle (max error 9.7-62 mm), the pushes
-    throw computed torque with its default gains out of the 5 mm."""
+    24 N pushes, or a 16 ms measurement delay (its servo reads the measurement's timestamp); the first three drive the
+    fuzzy law alone into its limit cycle (max error 9.7-62 mm), the pushes and the measurement delay throw computed
+    torque with its default gains out of the 5 mm (13.4 mm under the delay)."""
     policy = load("ppo_residual_robust")
-    assert policy.env_kwargs["baseline"] == "computed_torque" and policy.env_kwargs["baseline_kwargs"] == {"kp": 3600.0, "kd": 120.0}
+    assert policy.env_kwargs["baseline"] == "computed_torque"
+    assert policy.env_kwargs["baseline_kwargs"] == {"kp": 3600.0, "kd": 120.0, "reference_delay": "measured"}
     kw = {k: v for k, v in policy.env_kwargs.items() if k not in ("randomize", "randomize_mode", "pushes")}
     kw = {**kw, "trajectory": "paper", "obs_measured": True, **perturbation}
     agent = run_episodes(kw, policy, None, "robust", record=False)
     assert not agent.termination[0] and agent.max_error[0].max() < 5e-3
     own = ("baseline_kwargs", "residual_scale", "action_mode", "bandwidth_ratio", "bandwidth_tau", "bandwidth_start",
-           "obs_bandwidth", "obs_startup")
+           "obs_bandwidth", "obs_startup", "obs_measurement_age")
     rival = {k: v for k, v in kw.items() if k not in own}
-    rival["baseline"] = "computed_torque" if "pushes" in perturbation else "fuzzy"
+    rival["baseline"] = "computed_torque" if ("pushes" in perturbation or "meas_delay" in perturbation) else "fuzzy"
     alone = run_episodes(rival, None, None, rival["baseline"], record=False)
     assert alone.max_error[0].max() > 5e-3

@@ -11,8 +11,13 @@ student (the supervisor labels what the student visits; its rule reads only the 
 The observation's normalisation (``vecnormalize.pkl``) is the data's mean and variance.
 
     python docs/robustness/delay_supervisor/distill.py docs/robustness/delay_supervisor/student [SEED, default 0]
+    python docs/robustness/delay_supervisor/distill.py docs/robustness/delay_supervisor/student_timestamped 0 --timestamped
     pdr-robustness --split validation --n-trajectories 10 --controllers \\
         --model docs/robustness/delay_supervisor/student/model.zip -o docs/robustness/delay_supervisor/student_validation
+
+``--timestamped``: the v19 env (``configs/agents/ppo_robust_v19_timestamped.yaml``: v18's with the measurement's
+timestamp, ``reference_delay: measured`` and ``obs_measurement_age``) and the supervisor's age rule (soft from
+``supervisor.AGE_SOFT`` on).
 
 (The value head is left as initialised: the student is not trained by PPO here.)
 """
@@ -35,9 +40,11 @@ from pdr_gym.envs.core import TrackingCore, obs_names
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from supervisor import Supervisor  # noqa: E402
+from supervisor import AGE_SOFT, Supervisor  # noqa: E402
 
 CONFIG = HERE.parents[2] / "configs/agents/ppo_robust_v18_startup.yaml"
+#: --timestamped: the v19 env (v18's with the measurement's timestamp) and the supervisor's age rule
+CONFIG_TIMESTAMPED = HERE.parents[2] / "configs/agents/ppo_robust_v19_timestamped.yaml"
 
 SOFT_TARGET = -1.25
 N_ENVS = 128
@@ -51,8 +58,8 @@ EPOCHS = 30
 SEED = 0
 
 
-def env_kwargs() -> dict:
-    conf = yaml.safe_load(CONFIG.read_text())["PDR-Track-v1"]
+def env_kwargs(config: Path = CONFIG) -> dict:
+    conf = yaml.safe_load(config.read_text())["PDR-Track-v1"]
     return dict(conf["env_kwargs"])
 
 
@@ -85,12 +92,13 @@ def collect(core: TrackingCore, teacher: Supervisor, act, rng: np.random.Generat
     return np.concatenate(xs).astype(np.float32), np.concatenate(ys).astype(np.float32)
 
 
-def main(out: str, seed: int = SEED) -> int:
+def main(out: str, seed: int = SEED, timestamped: bool = False) -> int:
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
     th.manual_seed(seed)
-    kw = env_kwargs()
+    config = CONFIG_TIMESTAMPED if timestamped else CONFIG
+    kw = env_kwargs(config)
     kw.pop("trajectory", None)
     names = obs_names(EnvConfig.from_kwargs(**resolve_env_kwargs("PDR-Track-v1", kw)))
     core = TrackingCore(N_ENVS, EnvConfig.from_kwargs(**resolve_env_kwargs("PDR-Track-v1", {**kw, "trajectory": "random"})))
@@ -99,7 +107,7 @@ def main(out: str, seed: int = SEED) -> int:
     model = PPO("MlpPolicy", single, seed=seed, use_sde=True, device="cpu",
                 policy_kwargs=dict(net_arch=dict(pi=[128, 128], vf=[128, 128]), log_std_init=-2.0, ortho_init=False))
     pol = model.policy
-    teacher = Supervisor(names)
+    teacher = Supervisor(names, age_soft=AGE_SOFT if timestamped else None)
     X = np.zeros((0, len(names)), np.float32)
     Y = np.zeros(0, np.float32)
     mean = var = None
@@ -146,12 +154,14 @@ def main(out: str, seed: int = SEED) -> int:
     vn.obs_rms.mean, vn.obs_rms.var = mean, var
     vn.save(str(o / "vecnormalize.pkl"))
     (o / "config.yml").write_text(
-        f"# The delay supervisor distilled by imitation: python docs/robustness/delay_supervisor/distill.py {out} {seed}\n"
+        f"# The delay supervisor distilled by imitation: python docs/robustness/delay_supervisor/distill.py {out} {seed}"
+        + (" --timestamped" if timestamped else "") + "\n"
         + yaml.safe_dump({"algo": "ppo", "env": "PDR-Track-v1", "seed": seed,
-                          "env_kwargs": {**env_kwargs(), "trajectory": "random"}}, sort_keys=False))
+                          "env_kwargs": {**env_kwargs(config), "trajectory": "random"}}, sort_keys=False))
     return 0
 
 
 if __name__ == "__main__":
-    raise SystemExit(main(sys.argv[1] if len(sys.argv) > 1 else str(HERE / "student"),
-                          int(sys.argv[2]) if len(sys.argv) > 2 else SEED))
+    args = [a for a in sys.argv[1:] if a != "--timestamped"]
+    raise SystemExit(main(args[0] if args else str(HERE / "student"), int(args[1]) if len(args) > 1 else SEED,
+                          timestamped="--timestamped" in sys.argv[1:]))

@@ -24,6 +24,13 @@ stiff (a = 0). Run (823 s here for the three controllers, cached in the output f
 It calls ``pdr-robustness --split validation --n-trajectories 10 --controllers computed_torque`` with the
 supervisor as its one model (``--model supervisor``, patched in here) and the stiff zero policy beside it
 (``--model stiff``: a = 0 always) so that what the switch adds shows.
+
+``--timestamped`` (v19, ``configs/agents/ppo_robust_v19_timestamped.yaml``): the same rule in v18's env with the
+measurement's timestamp, the baseline's ``reference_delay: measured`` (its feedback compares the measurement with the
+reference as old) and the observed age ``meas_age`` (``obs_measurement_age``), plus one clause: soft also when the
+measurement is at least ``AGE_SOFT`` old (1308 s here for the two models; computed torque not rerun)::
+
+    python docs/robustness/delay_supervisor/supervisor.py docs/robustness/delay_supervisor/validation_timestamped --timestamped
 """
 
 from __future__ import annotations
@@ -37,18 +44,24 @@ import yaml
 
 import pdr_gym.agents.robustness as rb
 from pdr_gym.envs.config import EnvConfig
-from pdr_gym.envs.core import obs_names
+from pdr_gym.envs.core import MEASUREMENT_AGE_SCALE, obs_names
 
 ROOT = Path(__file__).resolve().parents[3]
 CONFIG = ROOT / "configs/agents/ppo_robust_v17_bandwidth_observed.yaml"
+#: --timestamped: the v19 env (v18's with the measurement's timestamp: reference_delay "measured", obs_measurement_age)
+CONFIG_TIMESTAMPED = ROOT / "configs/agents/ppo_robust_v19_timestamped.yaml"
+#: --timestamped: soft from this measurement age on (s). Told its delay, computed torque at the stiff gains holds
+#: 4-12 ms on the 10 validation trajectories but not the paper's at 12 ms, and is unstable from 16 ms; the default
+#: gains hold 0-28 ms (docs/robustness/delay_compensation/ceiling.json): soft from between 8 and 12 ms.
+AGE_SOFT = 0.010
 WINDOW = 12  # agent steps (60 ms) in which the fall and the commands' arrival are looked for
 FALL = 0.025  # m/s per agent step
 FREE = 0.8  # the second step's fall over the first's
 JERK = 0.02  # m/s per agent step, per agent step
 
 
-def agent_env() -> dict[str, Any]:
-    env = dict(yaml.safe_load(CONFIG.read_text())["PDR-Track-v1"]["env_kwargs"])
+def agent_env(config: Path = CONFIG) -> dict[str, Any]:
+    env = dict(yaml.safe_load(config.read_text())["PDR-Track-v1"]["env_kwargs"])
     for key in list(env):
         if key in rb.SUITE_KEYS or key in rb.PERTURBATION_KEYS:
             env.pop(key)
@@ -60,11 +73,14 @@ class Supervisor:
     """The rule above as a batched policy ``obs (N, dim) -> action (N, 3)``; its state per robot restarts with
     each episode (the observation's ``phase`` going back)."""
 
-    def __init__(self, names: tuple[str, ...], switch: bool = True) -> None:
+    def __init__(self, names: tuple[str, ...], switch: bool = True, age_soft: float | None = None) -> None:
         self.iv = [names.index(f"d_dot{j}") for j in (1, 2, 3)]
         self.ir = [names.index(f"d_ref_dot{j}") for j in (1, 2, 3)]
         self.ip = names.index("phase")
         self.switch = switch
+        # --timestamped: also soft when the measurement is at least age_soft s old (observed meas_age, in 10 ms)
+        self.age_soft = age_soft
+        self.ia = names.index("meas_age") if age_soft is not None else -1
         self.n = -1
 
     def _restart(self, n: int) -> None:
@@ -90,26 +106,38 @@ class Supervisor:
             if fall and np.max(np.diff(dv)) > JERK:
                 self.soft[i] = True
         self.k += 1
-        a = np.where(self.soft, -1.0, 0.0) if self.switch else np.zeros(n)
+        soft = self.soft
+        if self.age_soft is not None:
+            soft = soft | (obs[:, self.ia].astype(np.float64) * MEASUREMENT_AGE_SCALE >= self.age_soft - 1e-9)
+        a = np.where(soft, -1.0, 0.0) if self.switch else np.zeros(n)
         return np.repeat(a[:, None], 3, axis=1)
 
 
-def main(out: str) -> int:
-    env = agent_env()
+def main(out: str, timestamped: bool = False) -> int:
+    env = agent_env(CONFIG_TIMESTAMPED if timestamped else CONFIG)
     names = obs_names(EnvConfig.from_kwargs(**env))
 
     def entry(path: str, _env: Any, _algo: Any, _observes: str = "measured") -> rb.Entry:
         params = f"w{WINDOW}-f{FALL}-r{FREE}-j{JERK}"
+        if path == "supervisor" and timestamped:
+            return rb.Entry("delay_supervisor/fall_switch_timestamped", {**env, **_env},
+                            Supervisor(names, age_soft=AGE_SOFT), f"supervisor:{params}-age{AGE_SOFT}")
         if path == "supervisor":
             return rb.Entry("delay_supervisor/fall_switch", {**env, **_env}, Supervisor(names), f"supervisor:{params}")
         if path == "stiff":
-            return rb.Entry("delay_supervisor/stiff", {**env, **_env}, Supervisor(names, switch=False), "supervisor:stiff")
+            name = "delay_supervisor/stiff_timestamped" if timestamped else "delay_supervisor/stiff"
+            return rb.Entry(name, {**env, **_env}, Supervisor(names, switch=False),
+                            "supervisor:stiff-timestamped" if timestamped else "supervisor:stiff")
         raise SystemExit(f"unknown model {path!r}")
 
     rb.model_entry = entry
-    return rb.main(["--split", "validation", "--n-trajectories", "10", "--controllers", "computed_torque",
-                    "--model", "supervisor", "stiff", "-o", out, "--no-plots"])
+    # (--timestamped: computed torque's validation row is the plain run's, ../delay_supervisor/validation)
+    return rb.main(["--split", "validation", "--n-trajectories", "10", "--controllers",
+                    *([] if timestamped else ["computed_torque"]), "--model", "supervisor", "stiff", "-o", out,
+                    "--no-plots"])
 
 
 if __name__ == "__main__":
-    raise SystemExit(main(sys.argv[1] if len(sys.argv) > 1 else "docs/robustness/delay_supervisor/validation"))
+    args = [a for a in sys.argv[1:] if a != "--timestamped"]
+    raise SystemExit(main(args[0] if args else "docs/robustness/delay_supervisor/validation",
+                          timestamped="--timestamped" in sys.argv[1:]))

@@ -1,4 +1,4 @@
-# The delay supervisor distilled by imitation: python docs/robustness/delay_supervisor/distill.py docs/robustness/delay_supervisor/student
+# The delay supervisor distilled by imitation: python docs/robustness/delay_supervisor/distill.py docs/robustness/delay_supervisor/student_timestamped 0 --timestamped
 algo: ppo
 env: PDR-Track-v1
 seed: 0
@@ -8,6 +8,7 @@ env_kwargs:
   baseline_kwargs:
     kp: 3600.0
     kd: 120.0
+    reference_delay: measured
   action_mode: bandwidth
   bandwidth_ratio: 2.0
   bandwidth_tau: 0.05
@@ -23,6 +24,7 @@ env_kwargs:
   obs_history: 4
   obs_bandwidth: true
   obs_startup: 12
+  obs_measurement_age: true
   pushes:
     count: 3
     duration: 0.1
