@@ -8,6 +8,11 @@ sampled centroid), the quintic reference (:func:`_reference_blk`), the servo-loo
 (:func:`_measure_blk`, :func:`_actuate_blk`), and one block's agent step: gather, ``n_sub`` plant
 steps (:func:`_plant_step`, :func:`_integrate_blk` with the plant of :mod:`pdr_gym.servo_plant`),
 write-back with reward, flags and observation (:func:`_finish`).
+
+Vectorisation rules the loops keep (checked in the generated code: LLVM leaves a lane loop scalar otherwise):
+a lane loop ``for j in range(n)`` reads and writes rows at compile-time offsets and has no loop inside that
+stores (per-joint work is ``for k in range(3): for j in range(n):``, joints outside), and reads no per-robot
+array through ``Z_IDX`` (the reference keeps its segment in rows, :func:`_reference_blk`).
 """
 
 from __future__ import annotations
@@ -19,8 +24,8 @@ from pdr_gym.servo_layout import (
     C_ACTC, C_CLIP, C_COMP, C_CTRL, C_RDELAY, C_DT, C_ERR, C_FORCE, C_FZ, C_FZGAIN, C_FZHI, C_FZLO, C_FZM, C_FZS, C_FZSAMPLED,
     C_HC, C_HM, C_KD, C_KP, C_MAXC, C_METHOD, C_MINEL, C_NINT, C_NSUB, C_PEN, C_PERTURB, C_POS, C_PREVOBS, C_RATEC, C_SHAPE,
     C_VEL, MEAS_W, METHOD_CONST_ACCEL, METHOD_EULER, NX, N_PARAMS, STATUS_DIVERGED, STATUS_JOINT_LIMIT, STATUS_OK, STATUS_SINGULAR,
-    W_ALIVE, W_B, W_BOK, W_D, W_E, W_EL, W_F, W_FR, W_G, W_IA, W_IV, W_M, W_MP, W_ND, W_NV, W_OK, W_P, W_Q, W_QC, W_R,
-    W_RA, W_RH, W_RHV, W_RV, W_SF, W_ST, W_T, W_U, W_V, W_Y, W_YV, X_ACT, X_APPL, X_BASE, X_D, X_DUR, X_ERR, X_FALPHA, X_FILT,
+    W_ALIVE, W_B, W_BOK, W_D, W_E, W_EL, W_F, W_FR, W_G, W_IA, W_IV, W_M, W_MF, W_MP, W_MU, W_ND, W_NV, W_OK, W_P, W_Q, W_QC, W_R,
+    W_RA, W_RH, W_RHV, W_RV, W_SG0, W_SG1, W_SGB, W_SGD, W_SGQ, W_SGT, W_SF, W_ST, W_T, W_U, W_V, W_Y, W_YV, X_ACT, X_APPL, X_BASE, X_D, X_DUR, X_ERR, X_FALPHA, X_FILT,
     X_GAIN, X_LAG, X_MAXE, X_PREV, X_PUSH, X_QACT, X_RES, X_REW, X_SIGA, X_SIGP, X_SIGV, X_SQE, X_SQF, X_T, X_V, Z_ADELAY,
     Z_HEAD, Z_IDX, Z_MAXSTEPS, Z_MDELAY, Z_NSEG, Z_SEG, Z_STATUS, Z_STEPS, Z_TERM, Z_TRUNC,
 )
@@ -104,6 +109,16 @@ def _fuzzy_blk(W, n, C):
         W[(W_BOK) * BLOCK + j] = 1.0
 
 
+@_inline
+def _no_force(W, n):
+    """A zero baseline force, valid: W_B = 0, W_BOK = 1."""
+    for k in range(3):
+        for j in range(n):
+            W[(W_B + k) * BLOCK + j] = 0.0
+    for j in range(n):
+        W[(W_BOK) * BLOCK + j] = 1.0
+
+
 @_jit
 def _baseline_blk(W, n, C, ctrl):
     """Baseline force (N) of the built-in controller on the measured state (W_Y, W_YV): W_B, W_BOK.
@@ -120,10 +135,7 @@ def _baseline_blk(W, n, C, ctrl):
         _fuzzy_blk(W, n, C)
         return
     if ctrl == CTRL_NONE:
-        for j in range(n):
-            for k in range(3):
-                W[(W_B + k) * BLOCK + j] = 0.0
-            W[(W_BOK) * BLOCK + j] = 1.0
+        _no_force(W, n)
         return
     # the feedback's reference: now (W_R, W_RV), or reference_delay ago (W_RH, W_RHV, by _delayed_reference_blk)
     wr, wrv = (W_RH, W_RHV) if C[C_RDELAY] != 0.0 else (W_R, W_RV)
@@ -135,10 +147,7 @@ def _baseline_blk(W, n, C, ctrl):
                     W[(W_IA + k) * BLOCK + j] = 0.0
             _invdyn_blk(W, n)
         else:
-            for j in range(n):
-                for k in range(3):
-                    W[(W_B + k) * BLOCK + j] = 0.0
-                W[(W_BOK) * BLOCK + j] = 1.0
+            _no_force(W, n)
         for k in range(3):
             for j in range(n):
                 g = W[(W_G + k) * BLOCK + j]
@@ -153,10 +162,9 @@ def _baseline_blk(W, n, C, ctrl):
                               + (C[C_KD + k] * g) * (W[(wrv + k) * BLOCK + j] - W[(W_YV + k) * BLOCK + j]))
     _invdyn_blk(W, n)
     if C[C_COMP] != 0.0:
-        for j in range(n):
-            b = W[(W_MP + _B) * BLOCK + j]
-            for k in range(3):
-                W[(W_B + k) * BLOCK + j] += b * W[(W_YV + k) * BLOCK + j]
+        for k in range(3):
+            for j in range(n):
+                W[(W_B + k) * BLOCK + j] += W[(W_MP + _B) * BLOCK + j] * W[(W_YV + k) * BLOCK + j]
         for j in range(n):
             fc, veps = W[(W_MP + _FC) * BLOCK + j], W[(W_MP + _VEPS) * BLOCK + j]
             if fc > 0.0:
@@ -175,44 +183,118 @@ def _segment(r, ko, nseg, t, k):
     return k
 
 
+#: Lanes below which :func:`_reference_blk` goes lane by lane (the vector loops' width: 8 doubles in AVX-512).
+_VECTOR_LANES = 8
+
+
+@_inline
+def _quintic_basis(s, T):
+    """The quintic's basis (eq 48) at ``s = (t - t_0) / T`` of a segment of ``T`` s: position (1), velocity (1/s),
+    acceleration (1/s^2); a segment's reference is ``q_0 + (q_1 - q_0)`` times each."""
+    s2 = s * s
+    s3 = s2 * s
+    bp = 10.0 * s3 - 15.0 * s3 * s + 6.0 * s3 * s2
+    bv = (30.0 * s2 - 60.0 * s3 + 30.0 * s3 * s) / T
+    ba = (60.0 * s - 180.0 * s2 + 120.0 * s3) / (T * T)
+    return bp, bv, ba
+
+
+@_inline
+def _inside_segment(W, j):
+    """Whether lane j's time is strictly inside the segment of its rows W_SG0 .. W_SGD."""
+    t = W[(W_T) * BLOCK + j]
+    return (t > W[(W_SG0) * BLOCK + j]) & (t < W[(W_SG1) * BLOCK + j])
+
+
+@_jit
+def _reference_lane(W, j, i, Z, R, vo, ko):
+    """Lane j's reference at its time, from its trajectory (robot i: knots, via points; the segment searched from
+    Z_SEG), and its segment rows W_SG0 .. W_SGD (:func:`_reference_blk`). Before the first knot and after the last
+    the reference rests at the end point (and the segment rows are empty: ``t_0 = t_1``)."""
+    r = R[i]
+    ns = Z[i, Z_NSEG]
+    t = W[(W_T) * BLOCK + j]
+    if t <= r[ko] or t >= r[ko + ns]:
+        e = vo if t <= r[ko] else vo + 3 * ns
+        W[(W_SG0) * BLOCK + j] = W[(W_SG1) * BLOCK + j] = t
+        for k in range(3):
+            W[(W_R + k) * BLOCK + j] = r[e + k]
+            W[(W_RV + k) * BLOCK + j] = 0.0
+            W[(W_RA + k) * BLOCK + j] = 0.0
+        return
+    seg = _segment(r, ko, ns, t, Z[i, Z_SEG])
+    Z[i, Z_SEG] = seg
+    _segment_rows(W, j, r, vo, ko, seg)
+    _segment_reference(W, j)
+
+
+@_inline
+def _segment_reference(W, j):
+    """Lane j's reference on the segment of its rows W_SG0 .. W_SGD, at its time (one lane: no basis rows)."""
+    T = W[(W_SGT) * BLOCK + j]
+    bp, bv, ba = _quintic_basis((W[(W_T) * BLOCK + j] - W[(W_SG0) * BLOCK + j]) / T, T)
+    for k in range(3):
+        dq = W[(W_SGD + k) * BLOCK + j]
+        W[(W_R + k) * BLOCK + j] = W[(W_SGQ + k) * BLOCK + j] + dq * bp
+        W[(W_RV + k) * BLOCK + j] = dq * bv
+        W[(W_RA + k) * BLOCK + j] = dq * ba
+
+
+@_inline
+def _segment_rows(W, j, r, vo, ko, seg):
+    """Lane j's segment rows for segment ``seg`` of the trajectory row r: its knots, length, start point, increment."""
+    W[(W_SG0) * BLOCK + j] = r[ko + seg]
+    W[(W_SG1) * BLOCK + j] = r[ko + seg + 1]
+    W[(W_SGT) * BLOCK + j] = r[ko + seg + 1] - r[ko + seg]
+    q = vo + 3 * seg
+    for k in range(3):
+        W[(W_SGQ + k) * BLOCK + j] = r[q + k]
+        W[(W_SGD + k) * BLOCK + j] = r[q + 3 + k] - r[q + k]
+
+
 @_jit
 def _reference_blk(W, n, lo_, Z, R, vo, ko):
     """Quintic reference (eq 48) of the live lanes at their time: W_R (m), W_RV (m/s), W_RA (m/s^2).
 
-    Before the first knot and after the last the reference rests at the end
-    point. Returns the number of live lanes.
+    A lane inside the segment of its rows W_SG0 .. W_SGD (set by :func:`_gather` from Z_SEG) is evaluated
+    there, in one branch-free loop over the block that reads no trajectory (it vectorises); the others (a
+    new segment, before the first knot, after the last: where it rests at the end point) by
+    :func:`_reference_lane`, which also moves their segment rows. Dead lanes keep their rows.
+    Returns the number of live lanes.
     """
     alive = 0
-    for j in range(n):
-        if W[(W_ALIVE) * BLOCK + j] == 0.0:
-            continue
-        alive += 1
-        i = Z[lo_ + j, Z_IDX]
-        r = R[i]
-        ns = Z[i, Z_NSEG]
-        t = W[(W_T) * BLOCK + j]
-        if t <= r[ko] or t >= r[ko + ns]:
-            e = vo if t <= r[ko] else vo + 3 * ns
-            for k in range(3):
-                W[(W_R + k) * BLOCK + j] = r[e + k]
-                W[(W_RV + k) * BLOCK + j] = 0.0
-                W[(W_RA + k) * BLOCK + j] = 0.0
-            continue
-        seg = _segment(r, ko, ns, t, Z[i, Z_SEG])
-        Z[i, Z_SEG] = seg
-        T = r[ko + seg + 1] - r[ko + seg]
-        s = (t - r[ko + seg]) / T
-        s2 = s * s
-        s3 = s2 * s
-        bp = 10.0 * s3 - 15.0 * s3 * s + 6.0 * s3 * s2
-        bv = (30.0 * s2 - 60.0 * s3 + 30.0 * s3 * s) / T
-        ba = (60.0 * s - 180.0 * s2 + 120.0 * s3) / (T * T)
-        q = vo + 3 * seg
-        for k in range(3):
-            dq = r[q + 3 + k] - r[q + k]
-            W[(W_R + k) * BLOCK + j] = r[q + k] + dq * bp
-            W[(W_RV + k) * BLOCK + j] = dq * bv
-            W[(W_RA + k) * BLOCK + j] = dq * ba
+    if n < _VECTOR_LANES:  # a few lanes (a single env): lane by lane, no vector loop to enter
+        for j in range(n):
+            if W[(W_ALIVE) * BLOCK + j] == 0.0:
+                continue
+            alive += 1
+            if _inside_segment(W, j):
+                _segment_reference(W, j)
+            else:
+                _reference_lane(W, j, Z[lo_ + j, Z_IDX], Z, R, vo, ko)
+        return alive
+    outside = 0
+    for j in range(n):  # the basis of every lane (rows W_SGB), two loops: a loop over the joints inside does not vectorise
+        al = W[(W_ALIVE) * BLOCK + j] != 0.0
+        inside = _inside_segment(W, j)
+        T = W[(W_SGT) * BLOCK + j]
+        bp, bv, ba = _quintic_basis((W[(W_T) * BLOCK + j] - W[(W_SG0) * BLOCK + j]) / T, T)
+        W[(W_SGB) * BLOCK + j] = bp
+        W[(W_SGB + 1) * BLOCK + j] = bv
+        W[(W_SGB + 2) * BLOCK + j] = ba
+        alive += 1 if al else 0
+        outside += 1 if (al and not inside) else 0
+    for k in range(3):
+        for j in range(n):
+            al = W[(W_ALIVE) * BLOCK + j] != 0.0
+            dq = W[(W_SGD + k) * BLOCK + j]
+            W[(W_R + k) * BLOCK + j] = W[(W_SGQ + k) * BLOCK + j] + dq * W[(W_SGB) * BLOCK + j] if al else W[(W_R + k) * BLOCK + j]
+            W[(W_RV + k) * BLOCK + j] = dq * W[(W_SGB + 1) * BLOCK + j] if al else W[(W_RV + k) * BLOCK + j]
+            W[(W_RA + k) * BLOCK + j] = dq * W[(W_SGB + 2) * BLOCK + j] if al else W[(W_RA + k) * BLOCK + j]
+    if outside:
+        for j in range(n):
+            if W[(W_ALIVE) * BLOCK + j] != 0.0 and not _inside_segment(W, j):
+                _reference_lane(W, j, Z[lo_ + j, Z_IDX], Z, R, vo, ko)
     return alive
 
 
@@ -240,11 +322,7 @@ def _delayed_reference_blk(W, n, lo_, Z, R, vo, ko, h, dt):
             continue
         seg = _segment(r, ko, ns, t, Z[i, Z_SEG])
         T = r[ko + seg + 1] - r[ko + seg]
-        s = (t - r[ko + seg]) / T
-        s2 = s * s
-        s3 = s2 * s
-        bp = 10.0 * s3 - 15.0 * s3 * s + 6.0 * s3 * s2
-        bv = (30.0 * s2 - 60.0 * s3 + 30.0 * s3 * s) / T
+        bp, bv, _ba = _quintic_basis((t - r[ko + seg]) / T, T)
         q = vo + 3 * seg
         for k in range(3):
             dq = r[q + 3 + k] - r[q + k]
@@ -321,7 +399,9 @@ def _actuate_blk(W, n, lo_, X, Z, C, noise, kk):
 
 # --------------------------------------------------------------------- one block
 @_jit
-def _gather(W, n, lo_, X, Z, R):
+def _gather(W, n, lo_, X, Z, R, vo, ko):
+    """The block's lanes from the batch: state, residual, force, parameters, the current segment's rows; whether any
+    robot has Coulomb friction."""
     coulomb = False
     for j in range(n):
         i = Z[lo_ + j, Z_IDX]
@@ -343,6 +423,7 @@ def _gather(W, n, lo_, X, Z, R):
         W[(W_ST) * BLOCK + j] = STATUS_OK
         for c in range(2 * N_PARAMS):
             W[(W_P + c) * BLOCK + j] = r[c]
+        _segment_rows(W, j, r, vo, ko, Z[i, Z_SEG])
         coulomb = coulomb or r[_FC] > 0.0
     return coulomb
 
@@ -360,9 +441,9 @@ def _measure_exact(W, n):
 def _plant_step(W, n, C, ctrl, perturbed):
     """Error sums at t_k, the baseline on the measured state, command = baseline + residual."""
     # the error at t_k counts for every live lane; unperturbed, the controller measures the state
-    for j in range(n):
-        mk = W[(W_ALIVE) * BLOCK + j]
-        for k in range(3):
+    for k in range(3):  # joints outside, lanes inside: the lane loops vectorise (not with a joint loop inside)
+        for j in range(n):
+            mk = W[(W_ALIVE) * BLOCK + j]
             e = W[(W_R + k) * BLOCK + j] - W[(W_D + k) * BLOCK + j]
             W[(W_E + k) * BLOCK + j] += mk * (e * e)
             W[(W_M + k) * BLOCK + j] = max(W[(W_M + k) * BLOCK + j], mk * abs(e))
@@ -381,12 +462,13 @@ def _integrate_blk(W, n, C, coulomb):
     min_elev = C[C_MINEL]
     n_int = int(C[C_NINT])
     h = dt / n_int
-    for j in range(n):
-        fmax = W[(W_P + _FMAX) * BLOCK + j]
-        for k in range(3):
+    for k in range(3):
+        for j in range(n):
+            fmax = W[(W_P + _FMAX) * BLOCK + j]
             W[(W_QC + k) * BLOCK + j] = min(max(W[(W_QC + k) * BLOCK + j], -fmax), fmax)
             W[(W_ND + k) * BLOCK + j] = W[(W_D + k) * BLOCK + j]
             W[(W_NV + k) * BLOCK + j] = W[(W_V + k) * BLOCK + j]
+    for j in range(n):
         W[(W_OK) * BLOCK + j] = 1.0
     method = int(C[C_METHOD])
     if method == METHOD_EULER:
@@ -409,19 +491,23 @@ def _integrate_blk(W, n, C, coulomb):
         inlim = (nd0 >= lo) & (nd1 >= lo) & (nd2 >= lo) & (nd0 <= hi) & (nd1 <= hi) & (nd2 <= hi)
         st = (STATUS_OK if W[(W_EL) * BLOCK + j] >= min_elev else STATUS_SINGULAR) if inlim else STATUS_JOINT_LIMIT
         st = st if (bok & iok) else STATUS_DIVERGED
-        # the force counts once the baseline is valid, the new state once the integration is valid
+        # the force counts once the baseline is valid, the new state once the integration is valid (masks W_MF, W_MU)
         fq = al & bok
         up = fq & iok
-        mf = 1.0 if fq else 0.0
-        for k in range(3):
-            q = W[(W_QC + k) * BLOCK + j]
-            W[(W_SF + k) * BLOCK + j] += mf * (q * q)
-            W[(W_Q + k) * BLOCK + j] = q if fq else W[(W_Q + k) * BLOCK + j]
-            W[(W_D + k) * BLOCK + j] = W[(W_ND + k) * BLOCK + j] if up else W[(W_D + k) * BLOCK + j]
-            W[(W_V + k) * BLOCK + j] = W[(W_NV + k) * BLOCK + j] if up else W[(W_V + k) * BLOCK + j]
+        W[(W_MF) * BLOCK + j] = 1.0 if fq else 0.0
+        W[(W_MU) * BLOCK + j] = 1.0 if up else 0.0
         W[(W_T) * BLOCK + j] += dt if up else 0.0
         W[(W_ST) * BLOCK + j] = st if al else W[(W_ST) * BLOCK + j]
         W[(W_ALIVE) * BLOCK + j] = 1.0 if (al and st == STATUS_OK) else 0.0
+    for k in range(3):
+        for j in range(n):
+            fq = W[(W_MF) * BLOCK + j] != 0.0
+            up = W[(W_MU) * BLOCK + j] != 0.0
+            q = W[(W_QC + k) * BLOCK + j]
+            W[(W_SF + k) * BLOCK + j] += W[(W_MF) * BLOCK + j] * (q * q)
+            W[(W_Q + k) * BLOCK + j] = q if fq else W[(W_Q + k) * BLOCK + j]
+            W[(W_D + k) * BLOCK + j] = W[(W_ND + k) * BLOCK + j] if up else W[(W_D + k) * BLOCK + j]
+            W[(W_V + k) * BLOCK + j] = W[(W_NV + k) * BLOCK + j] if up else W[(W_V + k) * BLOCK + j]
 
 
 @_jit
@@ -496,7 +582,7 @@ def _servo_block(b, m, W, X, Z, R, C, obs, noise, vo, ko):
     """
     lo_ = b * BLOCK
     n = min(BLOCK, m - lo_)
-    coulomb = _gather(W, n, lo_, X, Z, R)
+    coulomb = _gather(W, n, lo_, X, Z, R, vo, ko)
     ctrl = int(C[C_CTRL])
     perturbed = C[C_PERTURB] != 0.0
     for kk in range(int(C[C_NSUB])):

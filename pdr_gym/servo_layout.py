@@ -341,17 +341,20 @@ W_LAYOUT = Layout((
     ("d", (3,)), ("v", (3,)), ("t", ()), ("u", (3,)), ("f", (3,)),  # state (m, m/s, s), residual (N), platform force (N)
     ("e", (3,)), ("m", (3,)), ("sf", (3,)), ("q", (3,)), ("alive", ()), ("st", ()),  # sums of e^2, max |e|, sums of Q^2, applied Q, status
     ("r", (3,)), ("rv", (3,)), ("ra", (3,)),  # reference
+    ("sg0", ()), ("sg1", ()), ("sgt", ()), ("sgq", (3,)), ("sgd", (3,)),  # its segment: start, end, length (s), start point, increment (m)
+    ("sgb", (3,)),  # the quintic's basis at the lane's time (position, velocity, acceleration)
     ("rh", (3,)), ("rhv", (3,)),  # the reference reference_delay ago (position, velocity): the PD / CT feedback's
     ("y", (3,)), ("yv", (3,)),  # measured state (adjacent: the perturbed loop treats them as 6 rows)
     ("b", (3,)), ("bok", ()), ("qc", (3,)),  # baseline force and its validity, the command (saturated)
     ("sd", (3,)), ("sv", (3,)), ("ka", (3,)), ("ks", (6,)),  # RK4 stage state, its acceleration, the sums of the k's
     ("nd", (3,)), ("nv", (3,)), ("ok", ()), ("el", ()), ("fr", (3,)),  # new state, validity, elevation, Coulomb friction
+    ("mf", ()), ("mu", ()),  # masks of the step: the force counts (1 / 0), the new state is taken
     ("iv", (3,)), ("ia", (3,)),  # inverse dynamics: velocity and acceleration
     ("g", (3,)),  # the scale s of each joint's feedback bandwidth (X's gain; 1 unless action_mode "bandwidth")
     ("p", (N_PARAMS,)), ("mp", (N_PARAMS,)),  # plant parameters, then the controller's model parameters
 ))
-(W_D, W_V, W_T, W_U, W_F, W_E, W_M, W_SF, W_Q, W_ALIVE, W_ST, W_R, W_RV, W_RA, W_RH, W_RHV, W_Y, W_YV, W_B, W_BOK, W_QC,
- W_SD, W_SV, W_KA, W_KS, W_ND, W_NV, W_OK, W_EL, W_FR, W_IV, W_IA, W_G, W_P, W_MP) = W_LAYOUT.start(*W_LAYOUT.names)
+(W_D, W_V, W_T, W_U, W_F, W_E, W_M, W_SF, W_Q, W_ALIVE, W_ST, W_R, W_RV, W_RA, W_SG0, W_SG1, W_SGT, W_SGQ, W_SGD, W_SGB, W_RH, W_RHV, W_Y, W_YV, W_B, W_BOK, W_QC,
+ W_SD, W_SV, W_KA, W_KS, W_ND, W_NV, W_OK, W_EL, W_FR, W_MF, W_MU, W_IV, W_IA, W_G, W_P, W_MP) = W_LAYOUT.start(*W_LAYOUT.names)
 NW = W_LAYOUT.width
 assert W_YV == W_Y + 3
 
