@@ -106,3 +106,24 @@ def test_vector_row_with_env_options(run_py: Any) -> None:
     row.update({"reference": "EnvPool Pendulum-v1", "reference_steps_per_s": 1000.0, "ratio": row["steps_per_s"] / 1000})
     table = run_py.format_table(None, [row], [], [])
     assert "| vector N=8, integrator=const_accel |" in table and "EnvPool Pendulum-v1 1,000/s" in table
+
+
+def test_ab_benchmark_measures_this_checkout_against_a_base_commit(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """benchmarks/bench_ab.py: both checkouts measured (a worktree of the base), rows with their ratio, the
+    worktree removed after; a bad revision is a clear error. No JIT in its subprocesses (nothing compiles)."""
+    spec = importlib.util.spec_from_file_location("pdr_bench_ab", BENCH / "bench_ab.py")
+    assert spec is not None and spec.loader is not None
+    ab = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ab)
+    monkeypatch.setenv("NUMBA_DISABLE_JIT", "1")
+    out = tmp_path / "ab.json"
+    assert ab.main(["--base", "HEAD", "--n", "1", "--threads", "1", "--rounds", "1", "--json", str(out)]) == 0
+    rows = json.loads(out.read_text())["rows"]
+    assert [(r["n"], r["threads"]) for r in rows] == [(1, "1")]
+    assert _positive(rows[0]["this"]) and _positive(rows[0]["base"])
+    assert rows[0]["ratio"] == pytest.approx(rows[0]["this"] / rows[0]["base"])
+    assert not any("pdr_ab_" in line for line in ab.subprocess.run(
+        ["git", "worktree", "list"], cwd=ab.HERE, capture_output=True, text=True).stdout.splitlines())
+    with pytest.raises(SystemExit) as exc:
+        ab.main(["--base", "no-such-revision-xyz"])
+    assert exc.value.code == 2

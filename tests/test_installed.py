@@ -1,6 +1,7 @@
 """The product as a user gets it: a wheel built from this checkout, installed in a fresh venv, run from an empty folder.
 
-The wheel is built without build isolation (no download), installed with
+The wheel is built without build isolation (no download; or the one ``PDR_GYM_TEST_WHEEL`` names, which
+``.ci/run`` built from the same checkout just before), installed with
 ``--no-deps`` into a new virtual environment whose only view of the third-party
 dependencies is a ``.pth`` line to this environment's site-packages. The
 checkout itself is not importable there: ``pdr_gym`` must come from the wheel
@@ -38,8 +39,18 @@ def _run(cmd: list[str], cwd: Path, env: dict[str, str], timeout: float = 600) -
     return proc
 
 
+#: A wheel already built from this checkout (``.ci/run`` builds one before the tests and names it here): tested
+#: as it is instead of building another (the build compiles the shipped kernels, minutes).
+WHEEL_ENV = "PDR_GYM_TEST_WHEEL"
+
+
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    given = os.environ.get(WHEEL_ENV)
+    if given:
+        whl = Path(given)
+        assert whl.is_file() and whl.name.startswith("pdr_gym-") and whl.suffix == ".whl", f"{WHEEL_ENV}={given!r}"
+        return whl
     out = tmp_path_factory.mktemp("wheel")
     _run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(out), str(REPO)],
          cwd=out, env=dict(os.environ))

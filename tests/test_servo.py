@@ -59,20 +59,20 @@ def test_fuzzy_kernel_with_gaps_gives_zero():
 @pytest.mark.parametrize("ctrl", [FuzzyController(), PDController(), ComputedTorqueController()], ids=lambda c: c.name)
 def test_closed_loop_matches_reference_rollout(ctrl, integrator, substeps):
     """Same plant steps, same controller: the kernel reproduces rollout() to 1e-9 m."""
-    tr = paper_trajectory(P, segment_time=0.5)  # fast moves, 2 s of it
-    ref = rollout(ctrl, tr, P, duration=2.0, integrator=integrator, substeps=substeps)
+    tr = paper_trajectory(P, segment_time=0.5)  # fast moves, 1 s of it: two segments and the knot between them
+    ref = rollout(ctrl, tr, P, duration=1.0, integrator=integrator, substeps=substeps)
     core = TrackingCore(1, EnvConfig(params=P, baseline=ctrl, segment_time=0.5, integrator=integrator,
                                      integrator_substeps=substeps))
     assert core.compiled
     core.reset_envs([0], [np.random.default_rng(0)], None)
     sq, mx = np.zeros(3), np.zeros(3)
-    for k in range(200):
+    for k in range(100):
         core.step(np.zeros((1, 3)), np.ones(1, bool))
         sq += core.sq_err[0]
         mx = np.maximum(mx, core.max_err[0])
         np.testing.assert_allclose(core.d[0], ref.d[10 * (k + 1)], rtol=0, atol=1e-9)
         np.testing.assert_allclose(core.v[0], ref.d_dot[10 * (k + 1)], rtol=0, atol=1e-8)
-    assert core.status[0] == S.STATUS_OK and core.steps[0] == 200
+    assert core.status[0] == S.STATUS_OK and core.steps[0] == 100
     np.testing.assert_allclose(sq, np.sum(ref.error[:-1] ** 2, axis=0), rtol=1e-7)
     np.testing.assert_allclose(mx, np.max(np.abs(ref.error[:-1]), axis=0), rtol=1e-7)
     np.testing.assert_allclose(core.obs[0, 15:18], (ref.d_ref[-1] - ref.d[-1]) / 0.005, rtol=1e-5, atol=1e-5)

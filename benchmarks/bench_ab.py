@@ -1,0 +1,112 @@
+"""The vector env of this checkout against the same env at another commit, alternating in one run.
+
+    python benchmarks/bench_ab.py --base HEAD~1                 # N = 4096, one thread and the default threads
+    python benchmarks/bench_ab.py --base 7141e6a --n 1 64 4096 --rounds 3 --json ab.json
+
+On a shared machine the speed of the same code varies by 2-5x from hour to hour, so a change's effect is
+measured here against its base in the same run: ``git worktree add`` puts the base commit in a temporary
+folder, then each round measures both checkouts (in turn, each a fresh process with ``PYTHONPATH`` set to its
+checkout, so that it imports its own ``pdr_gym``) at every N and thread setting, the order swapped each round.
+A measurement is ``gym.make_vec("PDR-Track-v0", num_envs=N)`` stepped with fixed random actions: the best of 5
+loops of 0.6 s, agent steps per second (autoresets included). Both compile their kernels for the same CPU target
+(``NUMBA_CPU_NAME=x86-64-v4``, 512-bit vectors, as the shipped kernels; ``--host-cpu`` for this machine's own),
+with the shipped kernels switched off (the base's may be stale). Reported: each side's best over the rounds and
+the ratio this / base; the exit status is 1 when this checkout is slower than ``--fail-below`` times the base.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent.parent
+
+_RATE = """
+import sys, time, numpy as np, gymnasium as gym, pdr_gym
+n = int(sys.argv[1])
+assert pdr_gym.__file__.startswith(sys.argv[2]), (pdr_gym.__file__, sys.argv[2])  # this checkout's package
+env = gym.make_vec("PDR-Track-v0", num_envs=n, vectorization_mode="vector_entry_point")
+env.reset(seed=0)
+a = np.random.default_rng(0).uniform(-1, 1, (n, 3)).astype(np.float32)
+for _ in range(20):
+    env.step(a)
+best = 0.0
+for _ in range(5):
+    k, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < 0.6:
+        env.step(a)
+        k += 1
+    best = max(best, k * n / (time.perf_counter() - t0))
+print(best)
+"""
+
+
+def rate(tree: Path, n: int, threads: int | None, host_cpu: bool) -> float:
+    """Agent steps per second of the vector env of ``tree`` at N = n (a fresh process)."""
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "NUMBA_NUM_THREADS", "OMP_NUM_THREADS")}
+    env.update(PYTHONPATH=str(tree), PDR_GYM_SHIPPED_KERNELS="0", PYTHONWARNINGS="ignore")
+    if not host_cpu:
+        env.update(NUMBA_CPU_NAME="x86-64-v4", NUMBA_CPU_FEATURES="-prefer-256-bit")
+    if threads is not None:
+        env.update(NUMBA_NUM_THREADS=str(threads), OMP_NUM_THREADS=str(threads))
+    out = subprocess.run([sys.executable, "-c", _RATE, str(n), str(tree / "pdr_gym")], cwd=tree, env=env,
+                         capture_output=True, text=True, check=True)
+    return float(out.stdout.strip().splitlines()[-1])
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--base", required=True, help="the commit to compare with (any git revision)")
+    ap.add_argument("--n", type=int, nargs="+", default=[4096], help="batch sizes (default 4096)")
+    ap.add_argument("--threads", nargs="+", default=["1", "default"],
+                    help="numba thread settings: a count or 'default' (default: 1 and default)")
+    ap.add_argument("--rounds", type=int, default=2, help="rounds of alternating measurements (default 2)")
+    ap.add_argument("--host-cpu", action="store_true", help="compile for this machine's CPU, not x86-64-v4")
+    ap.add_argument("--fail-below", type=float, default=0.0, help="exit 1 when a ratio this / base is below it")
+    ap.add_argument("--json", type=Path, help="write the rows here")
+    args = ap.parse_args(argv)
+    if args.rounds < 1:
+        ap.error(f"--rounds must be >= 1, got {args.rounds}")
+    if any(n < 1 for n in args.n):
+        ap.error(f"--n must be >= 1, got {args.n}")
+    threads = [None if t == "default" else int(t) for t in args.threads]
+    rev = subprocess.run(["git", "rev-parse", "--short", args.base], cwd=HERE, capture_output=True, text=True)
+    if rev.returncode != 0:
+        ap.error(f"--base {args.base!r} is not a revision of {HERE}: {rev.stderr.strip()}")
+    with tempfile.TemporaryDirectory(prefix="pdr_ab_") as tmp:
+        base = Path(tmp) / "base"
+        subprocess.run(["git", "worktree", "add", "--detach", "-q", str(base), rev.stdout.strip()], cwd=HERE, check=True)
+        try:
+            trees = {"this": HERE, "base": base}
+            best: dict[tuple[str, int, str], float] = {}
+            for r in range(args.rounds):
+                order = ("this", "base") if r % 2 else ("base", "this")
+                for n in args.n:
+                    for t in threads:
+                        for side in order:
+                            key = (side, n, "default" if t is None else str(t))
+                            best[key] = max(best.get(key, 0.0), rate(trees[side], n, t, args.host_cpu))
+        finally:
+            subprocess.run(["git", "worktree", "remove", "--force", str(base)], cwd=HERE, check=False)
+    rows = []
+    print(f"this checkout against {args.base} ({rev.stdout.strip()}), best of {args.rounds} alternating rounds, "
+          f"agent steps/s of PDR-Track-v0")
+    print("| N | threads | this | base | this / base |\n|---|---|---|---|---|")
+    for n in args.n:
+        for t in threads:
+            tn = "default" if t is None else str(t)
+            a, b = best[("this", n, tn)], best[("base", n, tn)]
+            rows.append({"n": n, "threads": tn, "this": a, "base": b, "ratio": a / b})
+            print(f"| {n} | {tn} | {a:,.0f} | {b:,.0f} | {a / b:.2f} |")
+    if args.json:
+        args.json.write_text(json.dumps({"base": args.base, "base_commit": rev.stdout.strip(), "rows": rows}, indent=1))
+    return 1 if any(row["ratio"] < args.fail_below for row in rows) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
