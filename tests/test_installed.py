@@ -48,7 +48,7 @@ WHEEL_ENV = "PDR_GYM_TEST_WHEEL"
 def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
     given = os.environ.get(WHEEL_ENV)
     if given:
-        whl = Path(given)
+        whl = Path(given).resolve()  # the tests run pip from other folders
         assert whl.is_file() and whl.name.startswith("pdr_gym-") and whl.suffix == ".whl", f"{WHEEL_ENV}={given!r}"
         return whl
     out = tmp_path_factory.mktemp("wheel")
