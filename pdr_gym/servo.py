@@ -89,7 +89,7 @@ from pdr_gym import _compile_notice  # noqa: F401  (says so on stderr when the k
 from pdr_gym.servo_layout import (  # noqa: F401  (the layout tables, column constants, codes and packing)
     _M_TO_CM, Layout, PARAMS, N_PARAMS, _RHO, _L, _LOFF, _MC, _MP, _G, _B, _FC, _VEPS, _FMAX, _DMIN, _DMAX,
     IDX_FMAX, IDX_DMIN, IDX_DMAX, CTRL_NONE, CTRL_FUZZY, CTRL_PD, CTRL_CT, STATUS_OK, STATUS_JOINT_LIMIT,
-    STATUS_SINGULAR, STATUS_DIVERGED, STATUS_NAMES, METHOD_RK4, METHOD_EULER, METHODS, MEAS_W, CMD_W, x_layout, X_D,
+    STATUS_SINGULAR, STATUS_DIVERGED, STATUS_NAMES, METHOD_RK4, METHOD_EULER, METHOD_CONST_ACCEL, METHODS, MEAS_W, CMD_W, x_layout, X_D,
     X_V, X_T, X_ERR, X_BASE, X_APPL, X_RES, X_SQE, X_MAXE, X_SQF, X_PUSH, X_ACT, X_REW, X_DUR, X_PREV, X_GAIN, X_SIGP,
     X_SIGV, X_SIGA, X_LAG, X_FALPHA, X_QACT, X_FILT, NX, Z_LAYOUT, NZ, Z_STATUS, Z_STEPS, Z_MAXSTEPS, Z_NSEG,
     Z_TERM, Z_TRUNC, Z_MDELAY, Z_ADELAY, Z_HEAD, Z_SEG, Z_IDX, r_layout, R_VIA, _R_KNOTS_0, _R_KNOTS_PER_POINT,
@@ -103,10 +103,10 @@ from pdr_gym.servo_layout import (  # noqa: F401  (the layout tables, column con
 )
 from pdr_gym.servo_plant import (  # noqa: F401  (the compiled plant and the decorators of compiled code)
     cached_njit, _FM, _jit, _inline, _COS, _SIN, _C0, _C1, _C2, _S0, _S1, _S2, platform_s, _pose_s, elevation_s,
-    _jacobian_s, _accel_blk, _invdyn_blk, _elevation_blk, _rk4_blk, _euler_blk,
+    _jacobian_s, _accel_blk, _invdyn_blk, _elevation_blk, _accel_at_state, _rk4_blk, _euler_blk, _const_accel_blk,
 )
 from pdr_gym.servo_kernels import (  # noqa: F401  (the compiled stages of a block)
-    _fz_cut, _fuzzy_sampled_blk, _fuzzy_blk, _baseline_blk, _segment, _quintic_basis, _inside_segment, _reference_lane, _segment_reference, _segment_rows, _reference_blk, _delayed_reference_blk, _measure_blk, _actuate_blk,
+    _fz_cut, _fuzzy_sampled_blk, _fuzzy_blk, _no_force, _baseline_blk, _VECTOR_LANES, _segment, _quintic_basis, _inside_segment, _reference_lane, _segment_reference, _segment_rows, _reference_blk, _delayed_reference_blk, _measure_blk, _actuate_blk,
     _gather, _measure_exact, _plant_step, _integrate_blk, _finish, _servo_block,
 )
 
