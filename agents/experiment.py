@@ -38,7 +38,7 @@ from typing import Any
 
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback
-from stable_baselines3.common.logger import CSVOutputFormat, Logger, make_output_format
+from stable_baselines3.common.logger import CSVOutputFormat, HumanOutputFormat, Logger, make_output_format
 from stable_baselines3.common.monitor import ResultsWriter
 from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize
@@ -173,8 +173,13 @@ class _AppendingCSV(CSVOutputFormat):
             self.keys = next(csv.reader([old.splitlines()[0]]))
 
 
-def _make_logger(run_dir: Path, tensorboard_log: str, algo: str, verbose: int, append: bool) -> Logger:
-    """stdout (verbose >= 1), ``progress.csv`` in the run folder, TensorBoard in ``-tb/<algo>/<run>``."""
+def _make_logger(run_dir: Path | None, tensorboard_log: str, algo: str, verbose: int, append: bool) -> Logger:
+    """stdout (verbose >= 1), ``progress.csv`` in the run folder, TensorBoard in ``-tb/<algo>/<run>``.
+
+    Without a run folder (a tuning trial): stdout only (verbose >= 1), no file and no folder anywhere.
+    """
+    if run_dir is None:
+        return Logger(folder=None, output_formats=[HumanOutputFormat(sys.stdout)] if verbose >= 1 else [])
     formats = [_AppendingCSV(str(run_dir / "progress.csv")) if append else make_output_format("csv", str(run_dir))]
     if verbose >= 1:
         formats.insert(0, make_output_format("stdout", str(run_dir)))
@@ -336,9 +341,9 @@ class Experiment:
         if self.eval_env is not None:
             self.eval_env = _normalize(VecMonitor(self.eval_env), self.norm_kwargs, None, eval_env=True)
         self.model = self._create_model(residual_init, new_run)
-        if run_dir is not None:
-            self.model.set_logger(_make_logger(run_dir, tensorboard_log, self.algo, self.verbose, append=append))
-            self._own_logger = True
+        # always our logger: without one SB3 makes an empty folder /tmp/SB3-<date> for every learn() (a tuning trial)
+        self.model.set_logger(_make_logger(run_dir, tensorboard_log, self.algo, self.verbose, append=append))
+        self._own_logger = True
         return self.model
 
     def _create_model(self, residual_init: str, new_run: bool) -> Any:

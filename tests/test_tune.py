@@ -24,6 +24,7 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -222,6 +223,9 @@ def test_pruning_and_total_trial_budget(tmp_path, files, monkeypatch):
         return (1.0 if len(calls) <= 3 else 2.0), 0
 
     monkeypatch.setattr(tune, "validation_rmse", fake_rmse)
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))  # where SB3 makes a folder for a model without a logger
     args = tune_args(files, tmp_path / "logs", None, "prune", "--n-evaluations", "3", "--pruner", "median",
                      "--n-startup-trials", "1", "--n-trials", "10", "--max-total-trials", "3")
     assert tune.main(args) == 0
@@ -230,6 +234,7 @@ def test_pruning_and_total_trial_budget(tmp_path, files, monkeypatch):
     assert trials[0].intermediate_values == {1: 1.0, 2: 1.0, 3: 1.0}
     assert trials[1].intermediate_values == {1: 2.0}  # pruned at its first evaluation
     assert tune.main(args) == 0 and len(study_of(tmp_path, "prune").trials) == 3  # the study's budget is spent
+    assert list(scratch.glob("SB3-*")) == []  # the trials logged to stdout only: no SB3-<date> folder left behind
 
 
 def _wait_running(url: str, study: str, n: int, procs: list[subprocess.Popen], timeout: float = 90) -> list:
