@@ -41,9 +41,12 @@ _SIN = np.sin(BETA)
 Array = NDArray[np.float64]
 
 
+_COS_SIN = np.stack([_COS, _SIN], axis=-1)  # (3, 2): the unit directions of the columns
+
+
 def column_xy(params: RobotParams) -> Array:
     """Horizontal positions ``c_i`` of the link-sphere centres, shape (3, 2), m (eq 4)."""
-    return params.rho * np.stack([_COS, _SIN], axis=-1)
+    return params.rho * _COS_SIN
 
 
 def _as_points(x: ArrayLike, name: str) -> Array:
@@ -150,21 +153,46 @@ def forward_kinematics(d: ArrayLike, params: RobotParams | None = None) -> Array
     return P
 
 
+def _cross(a: Array, b: Array) -> Array:
+    """``np.cross(a, b)`` of 3-vectors (..., 3): the same products and differences, so the same bits.
+
+    ``cp_0 = a_1 b_2 - a_2 b_1`` and cyclic, as numpy computes them, without ``np.cross``'s axis
+    handling (most of its time for a few vectors: the numpy model steps one robot at a time).
+    """
+    shape = a.shape if a.shape == b.shape else np.broadcast_shapes(a.shape, b.shape)
+    out = np.empty(shape, dtype=np.result_type(a, b))
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    np.subtract(a1 * b2, a2 * b1, out=out[..., 0])
+    np.subtract(a2 * b0, a0 * b2, out=out[..., 1])
+    np.subtract(a0 * b1, a1 * b0, out=out[..., 2])
+    return out
+
+
+def _vectors(x: ArrayLike, y: ArrayLike, z: Array) -> Array:
+    """3-vectors (..., 3) of components ``x``, ``y`` (scalars) and ``z`` (...,)."""
+    out = np.empty(z.shape + (3,), dtype=np.result_type(x, y, z))
+    out[..., 0] = x
+    out[..., 1] = y
+    out[..., 2] = z
+    return out
+
+
 def _fk_core(d: Array, params: RobotParams) -> tuple[Array, Array]:
     """FK without checks; returns ``(P, discriminant)``. ``P`` is NaN where ``discriminant <= 0``."""
     c = column_xy(params)
     z = d + params.l  # (..., 3)
     # S_j - S_1 for j = 2, 3
-    a2 = np.stack(np.broadcast_arrays(c[1, 0] - c[0, 0], c[1, 1] - c[0, 1], z[..., 1] - z[..., 0]), -1)
-    a3 = np.stack(np.broadcast_arrays(c[2, 0] - c[0, 0], c[2, 1] - c[0, 1], z[..., 2] - z[..., 0]), -1)
+    a2 = _vectors(c[1, 0] - c[0, 0], c[1, 1] - c[0, 1], z[..., 1] - z[..., 0])
+    a3 = _vectors(c[2, 0] - c[0, 0], c[2, 1] - c[0, 1], z[..., 2] - z[..., 0])
     w = np.sum(c * c, axis=-1)  # |c_i|^2, (3,)
     W = w + z * z  # |S_i|^2, (..., 3)
     b2 = 0.5 * (W[..., 1] - W[..., 0])
     b3 = 0.5 * (W[..., 2] - W[..., 0])
-    n = np.cross(a2, a3)
+    n = _cross(a2, a3)
     nn = np.sum(n * n, axis=-1)
-    P0 = (b2[..., None] * np.cross(a3, n) + b3[..., None] * np.cross(n, a2)) / nn[..., None]
-    S1 = np.stack(np.broadcast_arrays(c[0, 0], c[0, 1], z[..., 0]), -1)
+    P0 = (b2[..., None] * _cross(a3, n) + b3[..., None] * _cross(n, a2)) / nn[..., None]
+    S1 = _vectors(c[0, 0], c[0, 1], z[..., 0])
     e = P0 - S1
     # nn t^2 + 2 (n.e) t + |e|^2 - L^2 = 0
     ne = np.sum(n * e, axis=-1)
@@ -188,9 +216,9 @@ def leg_vectors(P: Array, d: Array, params: RobotParams) -> Array:
 def inv3(A: Array) -> tuple[Array, Array]:
     """Closed-form inverse of 3x3 matrices ``A`` (..., 3, 3) by cross products; returns ``(inv, det)``."""
     r0, r1, r2 = A[..., 0, :], A[..., 1, :], A[..., 2, :]
-    c0 = np.cross(r1, r2)
-    c1 = np.cross(r2, r0)
-    c2 = np.cross(r0, r1)
+    c0 = _cross(r1, r2)
+    c1 = _cross(r2, r0)
+    c2 = _cross(r0, r1)
     det = np.sum(r0 * c0, axis=-1)
     inv = np.stack([c0, c1, c2], axis=-1) / det[..., None, None]
     return inv, det

@@ -72,3 +72,22 @@ def test_unreachable_pose_raises_naming_the_pose():
         inverse_kinematics([0.0, 0.0])
     assert not is_reachable([0.5, 0.0, -0.4])
     assert is_reachable([0.0, 0.0, -0.4])
+
+
+def test_the_models_cross_product_is_numpys_bit_for_bit():
+    """kinematics._cross (the numpy model's, without np.cross's axis handling) returns np.cross's bits: the same
+    products and differences, for equal and broadcast shapes, float32 mixed in, signed zeros, inf and NaN."""
+    from pdr_gym.kinematics import _cross
+
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(400, 3)) * 10.0 ** rng.integers(-8, 8, (400, 1))
+    b = rng.normal(size=(400, 3))
+    a[:8] = [[0.0, -0.0, 1.0], [-0.0, -0.0, -0.0], [np.inf, 1.0, 2.0], [np.nan, 0.0, 1.0], [1e308, 1e308, 1.0],
+             [1.0, 1.0, 1.0], [2.0, 3.0, 5.0], [-1.0, 0.0, 0.0]]
+    b[5], b[6] = a[5], 2 * a[6]
+    cases = [(a, b), (a.reshape(20, 20, 3), b[:20]), (a[:1], b), (a[0], b), (a.astype(np.float32), b),
+             (a[:, None, :], b[None, :5, :])]
+    for x, y in cases:
+        want, got = np.cross(x, y), _cross(x, y)
+        assert got.shape == want.shape and got.dtype == want.dtype
+        assert np.array_equal(got, want, equal_nan=True) and np.array_equal(np.signbit(got), np.signbit(want))
