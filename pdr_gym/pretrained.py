@@ -62,8 +62,32 @@ class ResidualPolicy:
         if self.obs_rms is not None:
             obs = np.clip((obs - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.epsilon),
                           -self.clip_obs, self.clip_obs).astype(np.float32)
-        action, _ = self.model.predict(obs, deterministic=True)
-        return np.asarray(action, dtype=np.float32)
+        return np.asarray(self._predict(obs), dtype=np.float32)
+
+    def _predict(self, obs: NDArray[np.float32]) -> NDArray[Any]:
+        """``model.predict(obs, deterministic=True)``'s actions, computed as SB3 computes them, without its walk over
+        every torch module to set eval mode at each call (``set_training_mode(False)``: 40 % of a small policy's
+        call): eval mode is set here only when the policy or one of its parts (SB3's actor, critic) is not in it
+        (after a training step). A model without an SB3 policy (anything with SB3's ``predict``) is asked as it is."""
+        import torch as th
+        from gymnasium import spaces
+
+        found = getattr(self.model, "policy", None)
+        if not isinstance(found, th.nn.Module) or not hasattr(found, "obs_to_tensor"):
+            return self.model.predict(obs, deterministic=True)[0]
+        policy: Any = found  # an SB3 BasePolicy
+        if policy.training or any(m.training for m in policy.children()):  # SB3 switches the policy or its parts
+            policy.set_training_mode(False)
+        obs_tensor, vectorized = policy.obs_to_tensor(obs)
+        with th.no_grad():
+            actions = policy._predict(obs_tensor, deterministic=True)
+        actions = actions.cpu().numpy().reshape((-1, *policy.action_space.shape))
+        if isinstance(policy.action_space, spaces.Box):
+            if policy.squash_output:
+                actions = policy.unscale_action(actions)
+            else:
+                actions = np.clip(actions, policy.action_space.low, policy.action_space.high)
+        return actions if vectorized else actions.squeeze(axis=0)
 
 
 def companion_paths(model_path: str | os.PathLike[str]) -> tuple[Path, Path]:
