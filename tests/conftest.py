@@ -34,6 +34,19 @@ FUZZY_PAPER_RMSE = np.array([1.0302e-3, 1.0483e-3, 1.3400e-3])
 FUZZY_PAPER_MAX = np.array([1.923e-3, 1.980e-3, 2.836e-3])
 
 
+#: The modules that take longest (CI's ``--durations``), run first: pytest-xdist's ``--dist loadscope`` hands whole
+#: modules to the workers in collection order, so a long module collected last would leave the other worker idle
+#: at the end (longest first keeps the workers' finishing times close).
+LONGEST_FIRST = ("test_installed.py", "test_sweep.py", "test_robustness.py", "test_tune.py", "test_servo.py",
+                 "test_pretrained.py", "test_train_cli.py", "test_ablation.py", "test_fuzzy.py", "test_perturbations.py",
+                 "test_output_samples.py", "test_env_inputs.py", "test_structure.py")
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    rank = {name: k for k, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: the order inside a module stays
+
+
 @pytest.fixture
 def fuzzy_paper_rmse() -> np.ndarray:
     return FUZZY_PAPER_RMSE.copy()

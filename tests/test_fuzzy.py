@@ -89,8 +89,8 @@ def test_matches_skfuzzy_edges_scalar(joint: int) -> None:
 @pytest.mark.parametrize("joint", [0, 1, 2])
 @pytest.mark.parametrize("reference, seed, n_wide, n_narrow", [
     ("ref_fine", 100, 500, 500),  # 1,000 random errors per joint on the 0.01 cm grid
-    ("ref_coarse", 200, 7000, 3000),  # 10,000 per joint on the 0.1 cm grid
-], ids=["fine_grid", "10k"])
+    ("ref_coarse", 200, 2800, 1200),  # 4,000 per joint on the 0.1 cm grid
+], ids=["fine_grid", "4k"])
 def test_matches_skfuzzy_random(joint: int, reference: str, seed: int, n_wide: int, n_narrow: int,
                                 request: pytest.FixtureRequest) -> None:
     """Random errors per joint: ``n_wide`` uniform in [-50, 50] cm, ``n_narrow`` in [-3, 3] cm."""

@@ -13,13 +13,16 @@ none of them compiles a kernel (the wheel ships them compiled, pdr_gym.kernel_ca
 
 from __future__ import annotations
 
+import ast
 import json
 import os
 import site
 import subprocess
 import sys
 import sysconfig
+import tomllib
 import zipfile
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -111,36 +114,57 @@ def test_every_console_script_runs_on_its_defaults_from_an_empty_folder(installe
     env = installed
     work = tmp_path / "empty"
     work.mkdir()
-    said: list[str] = []
-
-    def cli(cmd: list[str], cwd: Path, env: dict[str, str]) -> subprocess.CompletedProcess[str]:
-        proc = _run(cmd, cwd, env)
-        said.append(proc.stderr)
-        return proc
-
-    cli(["pdr-eval", "--no-progress"], work, env)
-    assert (work / "results" / "eval" / "metrics.json").is_file()
-
-    cli(["pdr-train", "--algo", "ppo", "-n", "2000", "--verbose", "0"], work, env)
     run = work / "logs" / "ppo" / "PDR-Track-v0_1"
+    # independent chains run side by side (each script in its own process, in the same empty folder)
+    chains = [
+        [["pdr-eval", "--no-progress"]],
+        [["pdr-train", "--algo", "ppo", "-n", "2000", "--verbose", "0"],
+         ["pdr-eval", "--model", str(run / "best_model.zip"), "--no-plots", "--no-progress", "-o", "eval_agent"],
+         ["pdr-results", "logs", "--n-trajectories", "2", "--bootstrap-reps", "50", "-o", "res"]],
+        [["pdr-robustness", "--controllers", "fuzzy", "--trajectory", "paper", "--no-plots", "--no-progress", "-o", "rob"]],
+        [["pdr-tune", "--algo", "ppo", "-n", "2000", "--n-trials", "1", "--eval-episodes", "2", "-f", "tune"]],
+        [["pdr-sweep", "--algo", "ppo", "--seeds", "0", "-n", "2000", "-f", "sweep", "--n-trajectories", "2"]],
+    ]
+
+    def chain(cmds: list[list[str]]) -> list[str]:
+        return [_run(cmd, work, env).stderr for cmd in cmds]
+
+    with ThreadPoolExecutor(len(chains)) as pool:
+        said = [err for errs in pool.map(chain, chains) for err in errs]
+    assert (work / "results" / "eval" / "metrics.json").is_file()
     assert (run / "best_model.zip").is_file() and (run / "PDR-Track-v0.zip").is_file()
-
-    cli(["pdr-eval", "--model", str(run / "best_model.zip"), "--no-plots", "--no-progress", "-o", "eval_agent"], work, env)
-    cli(["pdr-results", "logs", "--n-trajectories", "2", "--bootstrap-reps", "50", "-o", "res"], work, env)
+    assert (work / "eval_agent" / "metrics.json").is_file()
     assert (work / "res" / "results.json").is_file()
-
-    cli(["pdr-robustness", "--controllers", "fuzzy", "--trajectory", "paper", "--no-plots", "--no-progress",
-          "-o", "rob"], work, env)
     assert (work / "rob" / "leaderboard.json").is_file()
-
-    cli(["pdr-tune", "--algo", "ppo", "-n", "2000", "--n-trials", "1", "--eval-episodes", "2", "-f", "tune"], work, env)
-    cli(["pdr-sweep", "--algo", "ppo", "--seeds", "0", "-n", "2000", "-f", "sweep", "--n-trajectories", "2"], work, env)
     assert sorted(p.name for p in work.iterdir()) == ["eval_agent", "logs", "res", "results", "rob", "sweep", "tune"]
-
-    for script in SCRIPTS:  # each one's --help works too (argparse, entry point)
-        assert "usage" in _run([script, "--help"], work, env).stdout
     if SHIPS:  # the wheel's compiled kernels served every script: numba's empty cache compiled nothing
         assert not any(COMPILING in err for err in said), [err[-500:] for err in said if COMPILING in err]
+
+
+_HELP = """
+import contextlib, io, sys
+from importlib.metadata import distribution
+out = {}
+for ep in distribution("pdr-gym").entry_points.select(group="console_scripts"):
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        try:
+            code = ep.load()(["--help"])  # what the script's wrapper does: sys.exit(main())
+        except SystemExit as stop:
+            code = stop.code
+    out[ep.name] = (code, buf.getvalue())
+print(repr(out))
+"""
+
+
+def test_every_console_script_has_its_help(installed: dict[str, str], tmp_path: Path) -> None:
+    """Each entry point of the wheel's metadata loads and its argparse answers ``--help`` (one process for all; the
+    scripts' own wrappers in the venv's bin/ ran in the test above)."""
+    helps = ast.literal_eval(_run([installed["PDR_TEST_PY"], "-c", _HELP], tmp_path, installed).stdout.splitlines()[-1])
+    declared = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["scripts"]
+    assert set(helps) == set(declared) >= set(SCRIPTS), sorted(helps)
+    for name, (code, text) in helps.items():
+        assert code == 0 and text.startswith("usage: ") and name in text.split("\n")[0], (name, code, text[:200])
 
 
 _COLD_START = """

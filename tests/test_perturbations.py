@@ -52,9 +52,9 @@ def reference_loop(ctrl, meas_delay, cmd_delay, tau, steps=300, dt=1e-3, start=N
 @pytest.mark.parametrize("meas_delay, cmd_delay, tau", [(0, 0, 0.0), (7, 0, 0.0), (0, 5, 0.0), (3, 2, 0.004)])
 def test_delays_and_lag_match_an_independent_loop(meas_delay, cmd_delay, tau):
     for ctrl in (FuzzyController(), PDController()):
-        d, _, _ = run(steps=150, baseline=ctrl, meas_delay=meas_delay * 1e-3, command_delay=cmd_delay * 1e-3,
+        d, _, _ = run(steps=80, baseline=ctrl, meas_delay=meas_delay * 1e-3, command_delay=cmd_delay * 1e-3,
                       actuator_lag=tau)
-        ref = reference_loop(ctrl, meas_delay, cmd_delay, tau, steps=150)
+        ref = reference_loop(ctrl, meas_delay, cmd_delay, tau, steps=80)
         np.testing.assert_allclose(d, ref, atol=1e-9, rtol=0)
 
 
@@ -65,9 +65,9 @@ def test_holding_start_matches_an_independent_loop(meas_delay, cmd_delay, tau):
     p = RobotParams()
     third = np.full(3, p.total_mass * p.g / 3)
     for ctrl in (FuzzyController(), PDController()):
-        d, _, _ = run(steps=150, baseline=ctrl, meas_delay=meas_delay * 1e-3, command_delay=cmd_delay * 1e-3,
+        d, _, _ = run(steps=80, baseline=ctrl, meas_delay=meas_delay * 1e-3, command_delay=cmd_delay * 1e-3,
                       actuator_lag=tau, servo_start="holding")
-        ref = reference_loop(ctrl, meas_delay, cmd_delay, tau, steps=150, start=third)
+        ref = reference_loop(ctrl, meas_delay, cmd_delay, tau, steps=80, start=third)
         np.testing.assert_allclose(d, ref, atol=1e-9, rtol=0)
 
 

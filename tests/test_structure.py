@@ -204,8 +204,9 @@ def _run(baseline, steps: int = 100, n: int = 3, **kw):
 def test_generic_path_with_perturbations_equals_the_kernel(law, name, user_controller):
     kw = PERTURBATIONS[name]
     inner = make_controller(law)
-    kernel, hk = _run(law, **kw)
-    generic, hg = _run(user_controller(inner), **kw)
+    steps = 100 if name == "all" else 40  # the delays, the lag and the filter act from the first steps; pushes later
+    kernel, hk = _run(law, steps, **kw)
+    generic, hg = _run(user_controller(inner), steps, **kw)
     assert kernel.compiled and not generic.compiled
     # same draws, same stages: states to 1e-9 m (rounding of the same equations in another order)
     np.testing.assert_allclose(hg[..., :3], hk[..., :3], rtol=0, atol=1e-9)
@@ -215,7 +216,7 @@ def test_generic_path_with_perturbations_equals_the_kernel(law, name, user_contr
     for field in ("q_act", "filter_state", "hist_meas", "hist_cmd", "ring_head", "status", "steps"):
         np.testing.assert_allclose(getattr(generic, field), getattr(kernel, field), rtol=0, atol=1e-7, err_msg=field)
     # and the perturbation does something (the fuzzy law ignores the velocity)
-    _, plain = _run(law)
+    _, plain = _run(law, steps)
     assert (np.max(np.abs(plain[..., :3] - hk[..., :3])) > 1e-7) != (law == "fuzzy" and name == "meas_noise_velocity")
 
 
