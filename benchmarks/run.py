@@ -66,7 +66,7 @@ except ImportError:  # a source checkout without installing
 import gymnasium as gym
 
 import pdr_gym  # noqa: F401,E402
-from pdr_gym.envs.core import _seeded_trajectory  # noqa: E402
+from pdr_gym.envs.core import clear_trajectory_cache  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 
@@ -169,7 +169,7 @@ def bench_vector(ns: list[int], min_env_steps: int, memory: bool, env_id: str = 
         m = min(n, 256)
         rngs = [np.random.default_rng(i) for i in range(n)]
         def reset() -> None:
-            _seeded_trajectory.cache_clear()  # every reset draws a new trajectory, as in training
+            clear_trajectory_cache()  # every reset draws a new trajectory, as in training
             core.reset_envs(np.arange(m), rngs, None)  # noqa: B023
 
         t_reset = _best(reset) / m

@@ -47,7 +47,7 @@ __all__ = [
     "TrackingCore", "CoreState", "STATE_FIELDS", "INFO_FIELDS", "INFO_KEYS", "STATUS_NAMES",
     "make_baseline", "OBS_DIM", "OBS_NAMES", "PREV_ACTION_NAMES", "PERTURBATION_NAMES", "obs_names",
     "TRAINING_SEED_LIMIT", "TEST_SEED_BASE", "VALIDATION_SEED_BASE", "SET_SIZE_LIMIT",
-    "training_seed", "validation_seeds", "test_seeds", "heldout_seeds", "trajectory_set",
+    "training_seed", "validation_seeds", "test_seeds", "heldout_seeds", "trajectory_set", "clear_trajectory_cache",
 ]
 
 Array = NDArray[np.float64]
@@ -139,6 +139,12 @@ _RESET_OPTIONS = ("trajectory_seed", "via_points")
 def _seeded_trajectory(seed: int, n_via_points: int, params: RobotParams, segment_time: float) -> ViaPointTrajectory:
     """The random trajectory of ``seed`` (cached: evaluation sets reuse their seeds)."""
     return random_trajectory(np.random.default_rng(seed), n_via_points, params, segment_time)
+
+
+def clear_trajectory_cache() -> None:
+    """Forget the cached random trajectories of seeds (the next reset of a seed draws and checks its trajectory
+    again, as the first did: what a benchmark of resets measures)."""
+    _seeded_trajectory.cache_clear()
 
 
 def make_baseline(
