@@ -108,16 +108,23 @@ def test_robust_model_survives_the_loop_lags_that_break_the_fuzzy_law(perturbati
 
 
 @pytest.mark.parametrize("algo", ["ppo", "sac", "td3"])
-def test_the_policy_acts_exactly_as_sb3s_predict(algo):
+def test_the_policy_acts_exactly_as_sb3s_predict(algo, tmp_path, monkeypatch):
     """ResidualPolicy computes SB3's deterministic ``predict`` without its per-call eval-mode walk: the same actions
     to the bit, one observation and a batch, also right after a training step left modules in training mode."""
+    import tempfile
+
+    from stable_baselines3.common.logger import Logger
+
     from pdr_gym.agents.common import ALGOS
     from pdr_gym.envs.sb3 import PDRTrackSB3VecEnv
     from pdr_gym.pretrained import ResidualPolicy
 
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+
     env = PDRTrackSB3VecEnv(num_envs=2, seed=0, trajectory="random", n_via_points=1)
     kw = {"n_steps": 16, "batch_size": 16} if algo == "ppo" else {"learning_starts": 8, "batch_size": 8}
     model = ALGOS[algo]("MlpPolicy", env, policy_kwargs={"net_arch": [8, 8]}, seed=0, device="cpu", **kw)
+    model.set_logger(Logger(folder=None, output_formats=[]))  # SB3's default would make a folder in /tmp
     model.learn(40)
     policy = ResidualPolicy(model, {})
     obs = np.random.default_rng(1).normal(size=(5, env.observation_space.shape[0])).astype(np.float32)
@@ -129,3 +136,4 @@ def test_the_policy_acts_exactly_as_sb3s_predict(algo):
         np.testing.assert_array_equal(batch, model.predict(obs, deterministic=True)[0])
         np.testing.assert_array_equal(one, model.predict(obs[0], deterministic=True)[0])
     env.close()
+    assert list(tmp_path.glob("SB3-*")) == []
