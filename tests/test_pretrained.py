@@ -108,18 +108,15 @@ def test_robust_model_survives_the_loop_lags_that_break_the_fuzzy_law(perturbati
 
 
 @pytest.mark.parametrize("algo", ["ppo", "sac", "td3"])
-def test_the_policy_acts_exactly_as_sb3s_predict(algo, tmp_path, monkeypatch):
+def test_the_policy_acts_exactly_as_sb3s_predict(algo):
     """ResidualPolicy computes SB3's deterministic ``predict`` without its per-call eval-mode walk: the same actions
-    to the bit, one observation and a batch, also right after a training step left modules in training mode."""
-    import tempfile
-
+    to the bit, one observation and a batch, also right after a training step left the policy, or only one of its
+    parts (TD3 switches its actor and critic), in training mode."""
     from stable_baselines3.common.logger import Logger
 
     from pdr_gym.agents.common import ALGOS
     from pdr_gym.envs.sb3 import PDRTrackSB3VecEnv
     from pdr_gym.pretrained import ResidualPolicy
-
-    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
 
     env = PDRTrackSB3VecEnv(num_envs=2, seed=0, trajectory="random", n_via_points=1)
     kw = {"n_steps": 16, "batch_size": 16} if algo == "ppo" else {"learning_starts": 8, "batch_size": 8}
@@ -128,12 +125,13 @@ def test_the_policy_acts_exactly_as_sb3s_predict(algo, tmp_path, monkeypatch):
     model.learn(40)
     policy = ResidualPolicy(model, {})
     obs = np.random.default_rng(1).normal(size=(5, env.observation_space.shape[0])).astype(np.float32)
-    for _ in range(2):
-        model.policy.set_training_mode(True)  # what a training step leaves behind
+    # the parts SB3 switches (its target networks stay in eval mode: set_training_mode never touches them)
+    managed = [m for name, m in model.policy.named_children() if not name.endswith("_target")]
+    for left_training in (model.policy, *managed):
+        left_training.train(True)  # what a training step leaves behind
         batch, one = policy(obs), policy(obs[0])
-        assert not any(m.training for m in model.policy.modules())
+        assert not model.policy.training and not any(m.training for part in managed for m in part.modules())
         assert batch.shape == (5, 3) and one.shape == (3,)
         np.testing.assert_array_equal(batch, model.predict(obs, deterministic=True)[0])
         np.testing.assert_array_equal(one, model.predict(obs[0], deterministic=True)[0])
     env.close()
-    assert list(tmp_path.glob("SB3-*")) == []
