@@ -222,8 +222,10 @@ C_TASK = C_LAYOUT.span(TASK.names[0], TASK.names[-1])
 C_FZGAIN, C_FZLO, C_FZHI, C_FZSAMPLED, C_FZM = (C_GAINS + o for o in FUZZY_GAINS.start(*FUZZY_GAINS.names))
 C_KP, C_KD, C_COMP, C_RDELAY = (C_GAINS + o for o in PD_GAINS.start(*PD_GAINS.names))
 C_FZS = NC
-#: Robots per block (lanes of the vectorised loops).
-BLOCK = 64
+#: Robots per block (lanes of the vectorised loops). 32: a block's scratch array ``W`` (NW rows) is 32 KiB, one
+#: L1 data cache of the project's machine. Against 64 lanes (``benchmarks/bench_ab.py``, alternating rounds, N = 256-4096):
+#: 1.02-1.23x on one thread, 0.96-1.11x on two; 16 lanes 0.85-0.92x. Results do not depend on it (lanes are independent).
+BLOCK = 32
 #: Batches up to this size run in the serial build.
 SERIAL_MAX = 64
 
