@@ -118,6 +118,40 @@ def test_make_vec_equals_n_single_envs():
     assert n_resets >= n
 
 
+def test_make_vec_info_equals_n_single_envs_info():
+    """Each robot's entries of the vector env's info are the single env's info, the termination reasons included
+    (no baseline and random actions: robots hit their joint limits), each key with Gymnasium's all-True mask."""
+    n, seed = 4, 3
+    kw = dict(trajectory="random", baseline=None)
+    venv = gym.make_vec("PDR-Track-v0", num_envs=n, vectorization_mode="vector_entry_point", **kw)
+    envs = [gym.make("PDR-Track-v0", **kw) for _ in range(n)]
+    _, iv = venv.reset(seed=seed)
+    infos = [e.reset(seed=seed + i)[1] for i, e in enumerate(envs)]
+    rng = np.random.default_rng(0)
+    done = np.zeros(n, bool)
+    reasons: set[str] = set()
+    for step in range(201):
+        if step:
+            a = rng.uniform(-1, 1, (n, 3)).astype(np.float32)
+            _, _, tv, trv, iv = venv.step(a)
+            infos = []
+            for i, e in enumerate(envs):
+                if done[i]:
+                    infos.append(e.reset()[1])
+                    done[i] = False
+                else:
+                    _, _, te, tr, info = e.step(a[i])
+                    done[i] = te or tr
+                    infos.append(info)
+        assert list(iv) == [*infos[0], *("_" + k for k in infos[0])]
+        for k in infos[0]:
+            assert iv["_" + k].dtype == bool and iv["_" + k].all()
+            for i in range(n):
+                np.testing.assert_array_equal(iv[k][i], infos[i][k], err_msg=f"step {step}, robot {i}, {k}")
+        reasons |= set(iv["termination_reason"])
+    assert {"joint_limit", ""} <= reasons
+
+
 def test_seeding_is_deterministic():
     e = gym.make("PDR-Track-v0", trajectory="random", randomize={"m_c": 0.3})
     a, _, _, _ = run_episode(e, seed=5)

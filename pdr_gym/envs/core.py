@@ -758,7 +758,7 @@ class TrackingCore(servo.LayoutFields):
         s = self.state
         term = s.term.astype(bool)
         trunc = s.trunc.astype(bool)
-        if stepping.all():
+        if np.count_nonzero(stepping) == self.n:  # all stepping (count_nonzero: a fraction of all()'s cost at small N)
             return s.reward.copy(), term, trunc
         return np.where(stepping, s.reward, 0.0), term & stepping, trunc & stepping
 

@@ -67,6 +67,8 @@ class PDRTrackVectorEnv(VectorEnv):
         self._prev_done = np.zeros(self.num_envs, dtype=bool)
         self._all = np.arange(self.num_envs)
         self._mask = np.ones(self.num_envs, dtype=bool)
+        self._no_reasons = np.full(self.num_envs, "", dtype=object)  # copied for each step's termination_reason
+        self._mask_keys: tuple[str, ...] | None = None  # "_" + each info key (Gymnasium's masks), made on first use
         self._renderer: Any = None  # a RobotRenderer, made on the first render()
         self._trail: list[NDArray[np.float64]] = []  # robot 0's recent platform positions (drawn)
         self._reset_called = False
@@ -95,26 +97,31 @@ class PDRTrackVectorEnv(VectorEnv):
         if not self._reset_called:
             raise RuntimeError("PDRTrackVectorEnv: call reset() before step()")
         a = self.core.coerce_actions(actions)  # the kernel checks they are finite, and clips
-        stepping = ~self._prev_done
-        reward, term, trunc = self.core.step(a, stepping, self._rngs)
+        prev = self._prev_done
+        # numpy's small-array calls, picked for their cost at small N (count_nonzero, nonzero: a fraction of any(),
+        # flatnonzero); the same values
+        resetting = np.count_nonzero(prev) > 0
+        reward, term, trunc = self.core.step(a, ~prev, self._rngs)
         done_now = term | trunc
-        idx_reset = np.flatnonzero(self._prev_done)
-        if len(idx_reset):
+        if resetting:
+            idx_reset = prev.nonzero()[0]
             self.core.reset_envs(idx_reset, self._rngs, None)
             reward[idx_reset] = 0.0
         self._prev_done = done_now
         info = self._info(term)
-        return self.core.obs.copy(), reward.astype(np.float64), term, trunc, info
+        return self.core.obs.copy(), reward.astype(np.float64, copy=False), term, trunc, info
 
     def _info(self, terminated: NDArray[np.bool_]) -> dict[str, Any]:
         info = self.core.info_arrays()
-        reasons = np.full(self.num_envs, "", dtype=object)
-        if np.any(terminated):
-            for i in np.flatnonzero(terminated):
-                reasons[i] = self.core.termination_reason(i)
+        reasons = self._no_reasons.copy()
+        if np.count_nonzero(terminated):
+            for i in terminated.nonzero()[0]:
+                reasons[i] = self.core.termination_reason(int(i))
         info["termination_reason"] = reasons
-        for k in list(info):
-            info["_" + k] = self._mask
+        if self._mask_keys is None:
+            self._mask_keys = tuple("_" + k for k in info)
+        for key in self._mask_keys:
+            info[key] = self._mask
         return info
 
     def render(self) -> NDArray[np.uint8] | None:  # type: ignore[override]  # one frame (robot 0), not a tuple per env
