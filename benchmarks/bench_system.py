@@ -130,7 +130,7 @@ def thread_settings() -> dict[str, Any]:
             "numba_get_num_threads": int(numba.get_num_threads()),
             "NUMBA_THREADING_LAYER": str(numba.config.THREADING_LAYER),
             "serial_max": int(servo.SERIAL_MAX), "block": int(servo.BLOCK),
-            "kernels": next((f"shipped {t.name}" for t, _ in kernel_cache.shipped_targets()), "compiled for this machine")}
+            "kernels": kernel_cache.shipped_state()}  # "shipped <target>", or why not (stale sources, none, off)
 
 
 _RATE_SNIPPET = """

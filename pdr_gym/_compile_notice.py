@@ -35,6 +35,11 @@ class _ColdCacheNotice(event.Listener):
         if str(getattr(func, "__module__", "")).startswith("pdr_gym"):
             self.said = True
             print(MESSAGE, file=sys.stderr, flush=True)
+            from pdr_gym import kernel_cache  # the shipped kernels, had they served, would have spared this
+
+            state = kernel_cache.shipped_state()
+            if state.startswith("stale"):
+                print(f"pdr_gym: the shipped kernels are {state}", file=sys.stderr, flush=True)
 
     def on_end(self, ev: Any) -> None:
         pass

@@ -24,7 +24,9 @@ On a miss, the shipped index of the same function is read with the shipped targe
 in place of the host's; the rest of the key (signature, the bytecode's hash, the servo sources' digest of
 :mod:`pdr_gym.servo_plant`) is the same, so an entry never outlives the code it was compiled from. The index
 carries its own stamp (the SHA-256 of the function's source file), so it survives an installation (numba < 0.62
-stamps its cache with the file's modification time). ``PDR_GYM_SHIPPED_KERNELS``: ``0`` ignores the shipped cache,
+stamps its cache with the file's modification time). The manifest carries the servo sources' digest
+(:func:`sources_digest`): in a checkout edited since its ``precompile`` the shipped cache serves nothing at all, and
+:func:`shipped_state` (benchmark headers, the compile notice) says it is stale. ``PDR_GYM_SHIPPED_KERNELS``: ``0`` ignores the shipped cache,
 a target's name uses only that target (where the host can run it), unset or ``1`` the best one.
 
 Writing (:func:`save`) happens only in the build (``PDR_GYM_KERNEL_CACHE_BUILD`` names the folder).
@@ -45,7 +47,8 @@ from typing import Any
 import numba
 from numba.core.caching import IndexDataCacheFile
 
-__all__ = ["SHIPPED_DIR", "TARGETS", "Target", "host_targets", "load", "save", "shipped_targets", "write_manifest",
+__all__ = ["SHIPPED_DIR", "SOURCES", "TARGETS", "Target", "host_targets", "load", "save", "shipped_state", "shipped_targets",
+           "sources_digest", "write_manifest",
            "register", "DISPATCHERS", "BUILD_ENV", "DISABLE_ENV"]
 
 #: The folder of the shipped cache inside the installed package.
@@ -55,6 +58,10 @@ BUILD_ENV = "PDR_GYM_KERNEL_CACHE_BUILD"
 #: Environment variable: ``0`` ignores the shipped cache (every kernel compiles here, or comes from numba's cache).
 DISABLE_ENV = "PDR_GYM_SHIPPED_KERNELS"
 MANIFEST = "manifest.json"
+#: The package's files the kernels' compiled code depends on: the servo modules (their constants are frozen into the
+#: machine code, their functions inlined or linked into each other) and the units. Their digest keys numba's cache
+#: (:class:`pdr_gym.servo_plant._ServoCache`) and stamps the shipped cache's manifest.
+SOURCES = ("servo.py", "servo_layout.py", "servo_plant.py", "servo_kernels.py", "units.py")
 
 # x86-64 micro-architecture levels (x86-64 psABI), in llvmlite's host-feature names
 _X86_V2 = ("cx16", "popcnt", "sahf", "sse3", "sse4.1", "sse4.2", "ssse3")
@@ -100,6 +107,20 @@ def _source_stamp(path: str) -> str:
         return ""
 
 
+def sources_digest(folder: Path | None = None) -> str:
+    """SHA-256 of :data:`SOURCES` in ``folder`` (default: this package's folder); a file that cannot be read counts
+    by its name."""
+    h = hashlib.sha256()
+    here = Path(__file__).resolve().parent if folder is None else folder
+    for name in SOURCES:
+        h.update(name.encode())
+        try:
+            h.update((here / name).read_bytes())
+        except OSError:
+            pass
+    return h.hexdigest()
+
+
 def _manifest(folder: Path) -> dict[str, Any] | None:
     try:
         return json.loads((folder / MANIFEST).read_text())
@@ -126,18 +147,47 @@ def host_targets(features: dict[str, bool] | None = None, triple: str | None = N
 def shipped_targets() -> tuple[tuple[Target, tuple[str, str, str]], ...]:
     """The shipped targets usable in this process, best first, each with its codegen magic tuple (possibly empty).
 
-    Usable: the folder's manifest was written by this numba version for this Python, and the host supports the
-    target (:func:`host_targets`).
+    Usable: the folder's manifest was written by this numba version for this Python from these servo sources
+    (:func:`sources_digest`: a checkout edited since its ``precompile`` has none), and the host supports the target
+    (:func:`host_targets`). :func:`shipped_state` says which of these holds.
     """
-    switch = os.environ.get(DISABLE_ENV, "").strip()  # "" or "1": the best target; "0": off; a name: that target
-    if switch.lower() in ("0", "false", "no", "off"):
+    if _unusable() is not None:
         return ()
-    man = _manifest(SHIPPED_DIR)
-    if man is None or man.get("numba") != numba.__version__ or man.get("python") != _python_tag():
-        return ()
+    switch = os.environ.get(DISABLE_ENV, "").strip()
+    man = _manifest(SHIPPED_DIR) or {}
     built = {t["name"]: tuple(t["magic"]) for t in man.get("targets", [])}
     return tuple((t, built[t.name]) for t in host_targets()  # type: ignore[misc]
                  if t.name in built and switch in ("", "1", t.name))
+
+
+def _unusable() -> str | None:
+    """Why the shipped cache serves nothing in this process (before looking at the host's targets), or None."""
+    switch = os.environ.get(DISABLE_ENV, "").strip()  # "" or "1": the best target; "0": off; a name: that target
+    if switch.lower() in ("0", "false", "no", "off"):
+        return f"off ({DISABLE_ENV}={switch})"
+    man = _manifest(SHIPPED_DIR)
+    if man is None:
+        return "none (no manifest: a checkout without python -m pdr_gym.envs.precompile, or a wheel built without them)"
+    if man.get("numba") != numba.__version__ or man.get("python") != _python_tag():
+        return (f"unusable (built for numba {man.get('numba')} {man.get('python')}, this is numba {numba.__version__} "
+                f"{_python_tag()})")
+    if man.get("sources") != sources_digest():
+        return ("stale (the servo sources changed since they were built; python -m pdr_gym.envs.precompile rebuilds "
+                "them in a checkout)")
+    return None
+
+
+def shipped_state() -> str:
+    """What the shipped cache gives this process, in words: ``"shipped <target>"`` or why nothing (off, none, unusable,
+    stale, or no target this CPU runs): for benchmark headers and reports."""
+    why = _unusable()
+    if why is not None:
+        return why
+    targets = shipped_targets()
+    if targets:
+        return f"shipped {targets[0][0].name}"
+    switch = os.environ.get(DISABLE_ENV, "").strip()
+    return f"none for this CPU (targets {[t.name for t in TARGETS]}{'' if switch in ('', '1') else ', asked ' + switch})"
 
 
 def _index(cache: Any, folder: Path) -> IndexDataCacheFile:
@@ -170,7 +220,8 @@ def save(cache: Any, sig: Any, cres: Any) -> None:
 
 
 def write_manifest(folder: Path, built: list[tuple[Target, tuple[str, str, str]]]) -> None:
-    """The shipped cache's manifest: numba version, Python tag, and each target's codegen magic tuple."""
-    man = {"numba": numba.__version__, "python": _python_tag(),
+    """The shipped cache's manifest: numba version, Python tag, the servo sources' digest (:func:`sources_digest`) and
+    each target's codegen magic tuple."""
+    man = {"numba": numba.__version__, "python": _python_tag(), "sources": sources_digest(),
            "targets": [{"name": t.name, "cpu": t.cpu, "features": t.features, "magic": list(m)} for t, m in built]}
     (folder / MANIFEST).write_text(json.dumps(man, indent=1) + "\n")

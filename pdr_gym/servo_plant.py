@@ -15,10 +15,8 @@ so that an edit of any of them recompiles every kernel (see :class:`_ServoCache`
 
 from __future__ import annotations
 
-import hashlib
 import math
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 import numba as nb
@@ -34,35 +32,20 @@ from pdr_gym.servo_layout import (
 )
 
 # --------------------------------------------------------------------- compiled code
-#: The files whose contents the kernels' compiled code depends on: the servo modules (their constants are
-#: frozen into the machine code, their functions inlined or linked into each other) and the units.
-_SOURCES = ("servo.py", "servo_layout.py", "servo_plant.py", "servo_kernels.py", "units.py")
-
-
-def _sources_digest() -> str:
-    """SHA-256 of :data:`_SOURCES` (a file that cannot be read counts by its name)."""
-    h = hashlib.sha256()
-    here = Path(__file__).resolve().parent
-    for name in _SOURCES:
-        h.update(name.encode())
-        try:
-            h.update((here / name).read_bytes())
-        except OSError:
-            pass
-    return h.hexdigest()
-
-
-_SOURCES_DIGEST = _sources_digest()
+#: The digest of the files whose contents the kernels' compiled code depends on (:data:`pdr_gym.kernel_cache.SOURCES`:
+#: the servo modules and the units), part of every cache entry's key.
+_SOURCES_DIGEST = kernel_cache.sources_digest()
 
 
 class _ServoCache(FunctionCache):
-    """numba's on-disk cache of one function (what ``cache=True`` installs), keyed also on :data:`_SOURCES`.
+    """numba's on-disk cache of one function (what ``cache=True`` installs), keyed also on the servo sources.
 
     numba makes a function's cache stale when the function's own file changes, not when a global or a
     function it takes from another file does (a documented limitation of ``cache=True``). The kernels read
     the layout constants of :mod:`pdr_gym.servo_layout` and call each other across the servo modules, so
     each entry's key also holds the digest of all of them: an edit of any servo module recompiles every
-    kernel, as when they were one file, and a cache entry never outlives the constants it was compiled with.
+    kernel, as when they were one file, and a cache entry never outlives the constants it was compiled with
+    (:data:`pdr_gym.kernel_cache.SOURCES`).
 
     The compiled code shipped in the package (:mod:`pdr_gym.kernel_cache`, built with the wheel for portable CPU
     targets) comes first where this host can run it, then numba's cache of what was compiled here: a fresh installation

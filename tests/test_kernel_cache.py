@@ -48,11 +48,12 @@ def shipped(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
             return [t.name for t, _ in kernel_cache.shipped_targets()]
         finally:
             kernel_cache.shipped_targets.cache_clear()
-    return read
+    yield read
+    kernel_cache.shipped_targets.cache_clear()  # shipped_state() below fills it from the stand-in folder
 
 
 def _manifest(**over) -> dict:
-    man = {"numba": numba.__version__, "python": kernel_cache._python_tag(),
+    man = {"numba": numba.__version__, "python": kernel_cache._python_tag(), "sources": kernel_cache.sources_digest(),
            "targets": [{"name": t.name, "magic": [X86, t.cpu, t.features]} for t in kernel_cache.TARGETS]}
     return {**man, **over}
 
@@ -69,3 +70,50 @@ def test_the_environment_variable_switches_the_shipped_cache_off_or_to_one_targe
     assert shipped(_manifest(), "0") == []
     assert shipped(_manifest(), "x86-64-v3") == ["x86-64-v3"]
     assert shipped(_manifest(), "1") == ["x86-64-v4-512", "x86-64-v3"]
+
+
+def test_a_shipped_cache_built_from_other_servo_sources_serves_nothing_and_says_so(shipped) -> None:
+    """A checkout edited since its precompile: numba's keys would miss anyway (they hold the sources' digest), but the
+    manifest says so at once, and benchmark headers report it instead of "shipped"."""
+    assert shipped(_manifest(sources="0" * 64)) == []
+    assert kernel_cache.shipped_state().startswith("stale")
+    assert shipped({k: v for k, v in _manifest().items() if k != "sources"}) == []  # a manifest without the digest
+    assert shipped(_manifest()) == ["x86-64-v4-512", "x86-64-v3"]
+    kernel_cache.shipped_targets.cache_clear()
+    assert kernel_cache.shipped_state() == "shipped x86-64-v4-512"
+    assert shipped(_manifest(), "0") == []
+    assert kernel_cache.shipped_state().startswith("off")
+
+
+def test_the_sources_digest_follows_every_servo_source_and_the_manifest_carries_it(tmp_path: Path) -> None:
+    here = Path(kernel_cache.__file__).parent
+    for name in kernel_cache.SOURCES:
+        (tmp_path / name).write_bytes((here / name).read_bytes())
+    assert kernel_cache.sources_digest(tmp_path) == kernel_cache.sources_digest()
+    for name in kernel_cache.SOURCES:
+        copy = tmp_path / name
+        text = copy.read_bytes()
+        copy.write_bytes(text + b"\n")
+        assert kernel_cache.sources_digest(tmp_path) != kernel_cache.sources_digest(), name
+        copy.write_bytes(text)
+    kernel_cache.write_manifest(tmp_path, [])
+    assert json.loads((tmp_path / kernel_cache.MANIFEST).read_text())["sources"] == kernel_cache.sources_digest()
+
+
+@pytest.mark.parametrize("state, said", [("stale (the servo sources changed)", True), ("shipped x86-64-v3", False),
+                                         ("none (no manifest)", False)])
+def test_a_compilation_beside_stale_shipped_kernels_says_why(monkeypatch, capsys, state, said) -> None:
+    """The compile notice adds a line when the shipped kernels would have served but are stale (a checkout edited
+    since its precompile), and only then."""
+    from types import SimpleNamespace
+
+    from pdr_gym import _compile_notice
+
+    monkeypatch.setattr(kernel_cache, "shipped_state", lambda: state)
+    notice = _compile_notice._ColdCacheNotice()
+    event = SimpleNamespace(data={"dispatcher": SimpleNamespace(py_func=kernel_cache.sources_digest)})  # a pdr_gym function
+    notice.on_start(event)
+    notice.on_start(event)  # once per process
+    err = capsys.readouterr().err
+    assert err.count(_compile_notice.MESSAGE) == 1
+    assert (f"the shipped kernels are {state}" in err) is said
