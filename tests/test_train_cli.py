@@ -339,6 +339,11 @@ def test_stop_signals_save_the_run_and_print_the_resume_command(tmp_path, algo, 
             assert proc.poll() is None, proc.communicate()
             assert time.monotonic() < deadline, f"no checkpoint within {wait} s"
             time.sleep(0.1)
+        # SB3 counts a step (num_timesteps) before its callbacks run and stores the step's transitions after them,
+        # and the checkpoint is written in between: a signal sent the instant the file appears can land before the
+        # store (the buffer then holds one step fewer than the count, as SB3's own checkpoints do). It goes a moment
+        # later, once training has moved on.
+        time.sleep(0.5)
         proc.send_signal(sig)
         _, err = proc.communicate(timeout=60)
     finally:
