@@ -21,8 +21,8 @@ Measured on the project's 2-core AVX-512 machine, PDR-Track-v0, 1024 robots, one
 
 How a lookup works (:func:`load`): numba's cache is tried first (the host target: entries compiled on this machine).
 On a miss, the shipped index of the same function is read with the shipped target's machine description in the key
-in place of the host's; the rest of the key (signature, the bytecode's hash, the servo sources' digest of
-:mod:`pdr_gym.servo_plant`) is the same, so an entry never outlives the code it was compiled from. The index
+in place of the host's; the rest of the key (signature, the bytecode's hash, the servo sources' digest,
+:func:`sources_digest`) is the same, so an entry never outlives the code it was compiled from. The index
 carries its own stamp (the SHA-256 of the function's source file), so it survives an installation (numba < 0.62
 stamps its cache with the file's modification time). The manifest carries the servo sources' digest
 (:func:`sources_digest`): in a checkout edited since its ``precompile`` the shipped cache serves nothing at all, and
