@@ -34,6 +34,7 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from pdr_gym.agents.evaluation import run_episodes
+from pdr_gym.agents.stop_signals import held_signals
 from pdr_gym.pretrained import ResidualPolicy, companion_paths
 
 __all__ = ["ValidationCallback", "EVAL_FILE", "load_evaluations"]
@@ -140,21 +141,22 @@ class ValidationCallback(BaseCallback):
         self.logger.record("eval/mean_reward", float(batch.returns.mean()))
         self.logger.record("eval/rmse_mm", 1e3 * mean_rmse)
         self.logger.record("eval/terminated", n_term)
-        if (n_term, mean_rmse) < (self.best_terminated, self.best_rmse):
-            self.best_terminated, self.best_rmse = n_term, mean_rmse
-            self._save_best()
-            if self.verbose >= 1:
+        with held_signals():  # the files of an evaluation are written whole, and all of them, before a stop
+            if (n_term, mean_rmse) < (self.best_terminated, self.best_rmse):
+                self.best_terminated, self.best_rmse = n_term, mean_rmse
+                self._save_best()
+                if self.verbose >= 1:
+                    print(f"Eval num_timesteps={self.num_timesteps}: validation RMSE {1e3 * mean_rmse:.4f} mm"
+                          f"{f', {n_term} terminated' if n_term else ''}, new best")
+            elif self.verbose >= 1:
                 print(f"Eval num_timesteps={self.num_timesteps}: validation RMSE {1e3 * mean_rmse:.4f} mm"
-                      f"{f', {n_term} terminated' if n_term else ''}, new best")
-        elif self.verbose >= 1:
-            print(f"Eval num_timesteps={self.num_timesteps}: validation RMSE {1e3 * mean_rmse:.4f} mm"
-                  f"{f', {n_term} terminated' if n_term else ''} (best {1e3 * self.best_rmse:.4f} mm)")
-        self.logger.record("eval/best_rmse_mm", 1e3 * self.best_rmse)
-        self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
-        self.logger.dump(self.num_timesteps)  # as SB3's EvalCallback: every evaluation is a row of progress.csv
-        if not (self.run_dir / "best_model.zip").is_file():  # e.g. every evaluation so far terminated
-            self._save_best()
-        np.savez(self.run_dir / EVAL_FILE, **{k: np.asarray(v) for k, v in h.items()})
+                      f"{f', {n_term} terminated' if n_term else ''} (best {1e3 * self.best_rmse:.4f} mm)")
+            self.logger.record("eval/best_rmse_mm", 1e3 * self.best_rmse)
+            self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
+            self.logger.dump(self.num_timesteps)  # as SB3's EvalCallback: every evaluation is a row of progress.csv
+            if not (self.run_dir / "best_model.zip").is_file():  # e.g. every evaluation so far terminated
+                self._save_best()
+            np.savez(self.run_dir / EVAL_FILE, **{k: np.asarray(v) for k, v in h.items()})
         self._t_mark = time.perf_counter()
         return mean_rmse
 

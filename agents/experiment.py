@@ -18,26 +18,25 @@ in the order a run takes them:
    loaded), the logger (stdout, ``progress.csv``, TensorBoard);
 5. :meth:`~Experiment.callbacks`: checkpoints, evaluation on the validation trajectories
    (:class:`pdr_gym.agents.callbacks.ValidationCallback`);
-6. :meth:`~Experiment.learn`: Ctrl-C, SIGTERM and SIGHUP stop training cleanly;
+6. :meth:`~Experiment.learn`: Ctrl-C, SIGTERM and SIGHUP stop training cleanly (for SAC
+   and TD3 never between a step's count and the store of its transitions:
+   :mod:`pdr_gym.agents.stop_signals`);
 7. :meth:`~Experiment.save`: the model, its VecNormalize statistics and replay buffer,
    written with the stop signals ignored; :meth:`~Experiment.close`.
 """
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import shutil
-import signal
 import sys
-import threading
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import torch as th
-from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback, ConvertCallback, EvalCallback
 from stable_baselines3.common.logger import CSVOutputFormat, HumanOutputFormat, Logger, make_output_format
 from stable_baselines3.common.monitor import ResultsWriter
 from stable_baselines3.common.utils import set_random_seed
@@ -55,6 +54,7 @@ from pdr_gym.agents.common import (
     resolve_hyperparams,
 )
 from pdr_gym.agents.residual import zero_init_residual
+from pdr_gym.agents.stop_signals import STOP_SIGNALS, StepWindow, held_signals, no_interrupt, stop_signals_interrupt
 from pdr_gym.config import config_file
 from pdr_gym.envs import ENV_ID, ENV_VERSIONS, resolve_env_kwargs
 from pdr_gym.envs.core import validation_seeds
@@ -66,51 +66,16 @@ __all__ = ["Experiment", "EVAL_SEED", "STOP_SIGNALS", "latest_model", "save_run"
 #: Seed of the evaluation robots' own randomness (fixed: the same validation conditions for every training seed).
 EVAL_SEED = 0
 
-#: Signals that stop training cleanly (model saved, resume command printed), besides SIGINT (Ctrl-C).
-STOP_SIGNALS = tuple(s for s in (getattr(signal, "SIGTERM", None), getattr(signal, "SIGHUP", None)) if s is not None)
-
 #: What SB3 raises when the hyperparameters do not fit the algorithm or the saved model (a configuration error).
 _REJECTED = (TypeError, ValueError, KeyError, AssertionError, RuntimeError, AttributeError)
 
 
-# --------------------------------------------------------------------------- signals and saving
-def _raise_interrupt(signum: int, frame: Any) -> None:
-    raise KeyboardInterrupt(f"signal {signal.Signals(signum).name}")
-
-
-@contextlib.contextmanager
-def _stop_signals_interrupt() -> Iterator[None]:
-    """While training, SIGTERM and SIGHUP stop it as Ctrl-C does (the model is saved, not lost)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = {s: signal.signal(s, _raise_interrupt) for s in STOP_SIGNALS}
-    try:
-        yield
-    finally:
-        for s, h in previous.items():
-            signal.signal(s, h)
-
-
-@contextlib.contextmanager
-def _no_interrupt() -> Iterator[None]:
-    """Ignore Ctrl-C, SIGTERM and SIGHUP while files are written (a second signal would truncate them)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = {s: signal.signal(s, signal.SIG_IGN) for s in (signal.SIGINT, *STOP_SIGNALS)}
-    try:
-        yield
-    finally:
-        for s, h in previous.items():
-            signal.signal(s, h)
-
-
+# --------------------------------------------------------------------------- saving
 def save_run(model: Any, run_dir: Path, env_id: str, off_policy: bool) -> list[Path]:
     """Write ``<env>.zip``, ``vecnormalize.pkl`` (if normalising) and ``replay_buffer.pkl`` (off-policy)."""
     model_path = run_dir / f"{env_id}.zip"
     vecnorm_path, buffer_path = companion_paths(model_path)
-    with _no_interrupt():
+    with no_interrupt():
         model.save(str(model_path))
         written = [model_path]
         if model.get_vec_normalize_env() is not None:
@@ -130,7 +95,36 @@ def latest_model(run_dir: Path, env_id: str) -> Path:
     return max(candidates, key=lambda p: p.stat().st_mtime)
 
 
+def _callback_list(callback: Any) -> list[BaseCallback]:
+    """``learn``'s ``callback`` argument (None, a callback, a list of them) as a list."""
+    if callback is None:
+        return []
+    if isinstance(callback, list):
+        return list(callback)
+    return [callback if isinstance(callback, BaseCallback) else ConvertCallback(callback)]
+
+
 # --------------------------------------------------------------------------- wrappers and logging
+class _WholeCheckpoints(CheckpointCallback):
+    """SB3's checkpoints, written with the stop signals held: a signal mid-write truncated the zip and crashed the run."""
+
+    def _on_step(self) -> bool:
+        if self.n_calls % self.save_freq:
+            return True
+        with held_signals():
+            return super()._on_step()
+
+
+class _WholeEvaluations(EvalCallback):
+    """SB3's EvalCallback (envs other than PDR-Track): an evaluation and its files, with the stop signals held."""
+
+    def _on_step(self) -> bool:
+        if not (self.eval_freq > 0 and self.n_calls % self.eval_freq == 0):
+            return super()._on_step()
+        with held_signals():
+            return super()._on_step()
+
+
 class _SaveBestVecNormalize(BaseCallback):
     """Called by EvalCallback on a new best model (envs other than PDR-Track-v0): keep its normalisation."""
 
@@ -233,6 +227,7 @@ class Experiment:
         self.replay_buffer: Path | None = None
         # 3.-7.
         self.env: VecEnv | None = None
+        self.window: StepWindow | None = None
         self.eval_env: VecEnv | None = None
         self.run_dir: Path | None = None
         self.append = False
@@ -338,6 +333,8 @@ class Experiment:
         self.run_dir, self.append = run_dir, append
         self.env = _normalize(_monitor(self.env, run_dir, self.env_id, append), self.norm_kwargs, self.vecnorm_stats,
                               eval_env=False)
+        if self.off_policy:  # a stop signal waits for the step's transitions to be stored (stop_signals)
+            self.env = self.window = StepWindow(self.env)
         if self.eval_env is not None:
             self.eval_env = _normalize(VecMonitor(self.eval_env), self.norm_kwargs, None, eval_env=True)
         self.model = self._create_model(residual_init, new_run)
@@ -383,7 +380,7 @@ class Experiment:
         assert self.run_dir is not None, "callbacks write into the run folder: setup(run_dir) first"
         out: list[BaseCallback] = []
         if save_freq > 0:
-            out.append(CheckpointCallback(
+            out.append(_WholeCheckpoints(
                 save_freq=max(save_freq // self.n_envs, 1), save_path=str(self.run_dir), name_prefix="rl_model",
                 save_replay_buffer=True, save_vecnormalize=True, verbose=self.verbose,
             ))
@@ -391,7 +388,7 @@ class Experiment:
             out.append(ValidationCallback(self.env_kwargs, validation_seeds(eval_episodes), eval_freq, self.run_dir,
                                           eval_seed=EVAL_SEED, resume=self.append, verbose=self.verbose))
         elif self.eval_env is not None:
-            out.append(EvalCallback(
+            out.append(_WholeEvaluations(
                 self.eval_env, n_eval_episodes=eval_episodes, eval_freq=max(eval_freq // self.n_envs, 1),
                 log_path=str(self.run_dir), best_model_save_path=str(self.run_dir), deterministic=True,
                 verbose=self.verbose,
@@ -417,9 +414,14 @@ class Experiment:
         interrupted = False
         t0 = time.perf_counter()
         if interruptible:
+            window = self.window
+            if window is not None:
+                kwargs["callback"] = CallbackList([*_callback_list(callback), window.callback()])
             try:
-                with _stop_signals_interrupt():
+                with stop_signals_interrupt(window):
                     model.learn(steps, **kwargs)
+                    if window is not None:
+                        window.close_window()  # a signal held after the last step's store: still a stop
             except KeyboardInterrupt:
                 interrupted = True
         else:

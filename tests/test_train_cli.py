@@ -339,12 +339,7 @@ def test_stop_signals_save_the_run_and_print_the_resume_command(tmp_path, algo, 
             assert proc.poll() is None, proc.communicate()
             assert time.monotonic() < deadline, f"no checkpoint within {wait} s"
             time.sleep(0.1)
-        # SB3 counts a step (num_timesteps) before its callbacks run and stores the step's transitions after them,
-        # and the checkpoint is written in between: a signal sent the instant the file appears can land before the
-        # store (the buffer then holds one step fewer than the count, as SB3's own checkpoints do). It goes a moment
-        # later, once training has moved on.
-        time.sleep(0.5)
-        proc.send_signal(sig)
+        proc.send_signal(sig)  # at once: often while the checkpoint callback runs, between a step's count and store
         _, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
@@ -360,6 +355,92 @@ def test_stop_signals_save_the_run_and_print_the_resume_command(tmp_path, algo, 
         assert str(run / "replay_buffer.pkl") in err
         model.load_replay_buffer(run / "replay_buffer.pkl")
         assert model.replay_buffer.size() == min(model.num_timesteps // 2, 1000)  # 2 envs, buffer_size 2000
+
+
+def _signal_once(monkeypatch, cls, name: str, sig: int, at: int, then=None) -> list[int]:
+    """Patch ``cls.name`` to send ``sig`` to this process once the model counts ``at`` timesteps; returns the count
+    at the signal, then ``then`` (appended right after the signal returned, i.e. if it did not stop training)."""
+    real = getattr(cls, name)
+    seen: list[int] = []
+
+    def patched(self, *args, **kwargs):
+        steps = (self.model if hasattr(self, "model") else self).num_timesteps
+        if not seen and steps >= at:
+            seen.append(steps)
+            os.kill(os.getpid(), sig)  # Python runs the handler here, before the next line
+            seen.append(then)
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(cls, name, patched)
+    return seen
+
+
+@pytest.mark.parametrize("algo, sig", [("sac", signal.SIGINT), ("td3", signal.SIGTERM)], ids=["sac-SIGINT", "td3-SIGTERM"])
+def test_a_signal_between_a_steps_count_and_its_store_waits_for_the_store(tmp_path, monkeypatch, capsys, algo, sig):
+    """SB3 counts an off-policy step, runs the callbacks (here they get a real signal), then stores the step's
+    transitions: the signal is held until they are stored, so the saved count and buffer agree."""
+    from stable_baselines3.common.callbacks import CallbackList
+
+    seen = _signal_once(monkeypatch, CallbackList, "_on_step", sig, at=120, then="callback went on")
+    log = tmp_path / "logs"
+    rc = main(["--algo", algo, "-conf", str(write_conf(tmp_path, algo, n_timesteps=10_000)), "-f", str(log),
+               "--verbose", "0", "--eval-freq", "-1", "--save-freq", "1000", *SHORT_EPISODES])
+    assert rc == 130 and seen == [120, "callback went on"]  # held: the callback finished its step
+    (run,) = run_dirs(log, algo)
+    model = ALGOS[algo].load(run / f"{ENV}.zip", device="cpu")
+    model.load_replay_buffer(run / "replay_buffer.pkl")
+    assert model.num_timesteps == 120  # stopped in the step it was sent in, once that step was stored
+    assert model.replay_buffer.size() == 60  # 2 envs: every counted step's transitions
+    assert "Interrupted at 120 timesteps" in capsys.readouterr().err
+
+
+def test_a_signal_outside_a_step_stops_training_at_once(tmp_path, monkeypatch, capsys):
+    """A signal during SAC's gradient update (outside the window) stops it there, not at the next step."""
+    seen = _signal_once(monkeypatch, ALGOS["sac"], "train", signal.SIGTERM, at=100, then="update ran on")
+    log = tmp_path / "logs"
+    rc = main(["--algo", "sac", "-conf", str(write_conf(tmp_path, "sac", n_timesteps=10_000)), "-f", str(log),
+               "--verbose", "0", "--eval-freq", "-1", *SHORT_EPISODES])
+    assert rc == 130 and seen == [100]  # raised inside the update
+    (run,) = run_dirs(log, "sac")
+    model = ALGOS["sac"].load(run / f"{ENV}.zip", device="cpu")
+    model.load_replay_buffer(run / "replay_buffer.pkl")
+    assert model.num_timesteps == 100 and model.replay_buffer.size() == 50
+
+
+@pytest.mark.parametrize("algo, file", [("ppo", "rl_model_128_steps.zip"), ("sac", "rl_model_100_steps.zip"),
+                                        ("ppo", "best_model.zip")])
+def test_a_signal_while_a_file_is_written_waits_for_the_whole_file(tmp_path, monkeypatch, capsys, algo, file):
+    """A stop signal arriving while a checkpoint or the best model is written during training (SB3's own checkpoint
+    callback raised inside torch's zip writer: a truncated file and a RuntimeError, the run lost): the files are
+    written whole, then the run stops and saves as usual."""
+    cls = ALGOS[algo]
+    real_save = cls.save
+    sent: list[str] = []
+
+    def save_with_a_signal(self, path, *args, **kwargs):
+        if not sent and Path(path).name == file:
+            sent.append(file)
+            os.kill(os.getpid(), signal.SIGTERM)
+        return real_save(self, path, *args, **kwargs)
+
+    monkeypatch.setattr(cls, "save", save_with_a_signal)
+    log = tmp_path / "logs"
+    rc = main(["--algo", algo, "-conf", str(write_conf(tmp_path, algo, n_timesteps=10_000)), "-f", str(log),
+               "--verbose", "0", "--save-freq", "100" if algo == "sac" else "128",
+               "--eval-freq", "200" if file.startswith("best") else "-1", "--eval-episodes", "1", *SHORT_EPISODES])
+    assert rc == 130 and sent == [file]
+    (run,) = run_dirs(log, algo)
+    cls.load(run / file, device="cpu")  # whole
+    if file.startswith("rl_model"):
+        steps = file.split("_")[2]
+        assert (run / f"rl_model_vecnormalize_{steps}_steps.pkl").is_file() or algo == "sac"
+        if algo == "sac":
+            model = cls.load(run / file, device="cpu")
+            model.load_replay_buffer(run / f"rl_model_replay_buffer_{steps}_steps.pkl")
+            assert model.replay_buffer.size() == int(steps) // 2 - 1  # SB3's checkpoints: one step before the store
+    else:
+        assert (run / "evaluations.npz").is_file()
+    assert "Interrupted at" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("n", ["0", "-5"])
