@@ -2,13 +2,15 @@
 
     python benchmarks/bench_ab.py --base HEAD~1                 # N = 4096, one thread and the default threads
     python benchmarks/bench_ab.py --base 7141e6a --n 1 64 4096 --rounds 3 --json ab.json
+    python benchmarks/bench_ab.py --base HEAD --trajectory random  # autoresets draw trajectories (run.py's env)
 
 On a shared machine the speed of the same code varies by 2-5x from hour to hour, so a change's effect is
 measured here against its base in the same run: ``git worktree add`` puts the base commit in a temporary
 folder, then each round measures both checkouts (in turn, each a fresh process with ``PYTHONPATH`` set to its
 checkout, so that it imports its own ``pdr_gym``) at every N and thread setting, the order swapped each round.
-A measurement is ``gym.make_vec("PDR-Track-v0", num_envs=N)`` stepped with fixed random actions: the best of 5
-loops of 0.6 s, agent steps per second (autoresets included). Both compile their kernels for the same CPU target
+A measurement is ``gym.make_vec("PDR-Track-v0", num_envs=N, trajectory=...)`` (``--trajectory``: the paper's, the
+default, or random ones as in ``benchmarks/run.py``, where every autoreset draws a new trajectory) stepped with
+fixed random actions: the best of 5 loops of 0.6 s, agent steps per second (autoresets included). Both compile their kernels for the same CPU target
 (``NUMBA_CPU_NAME=x86-64-v4``, 512-bit vectors, as the shipped kernels; ``--host-cpu`` for this machine's own),
 with the shipped kernels switched off (the base's may be stale). Reported: each side's best over the rounds and
 the ratio this / base; the exit status is 1 when this checkout is slower than ``--fail-below`` times the base.
@@ -30,7 +32,7 @@ _RATE = """
 import sys, time, numpy as np, gymnasium as gym, pdr_gym
 n = int(sys.argv[1])
 assert pdr_gym.__file__.startswith(sys.argv[2]), (pdr_gym.__file__, sys.argv[2])  # this checkout's package
-env = gym.make_vec("PDR-Track-v0", num_envs=n, vectorization_mode="vector_entry_point")
+env = gym.make_vec("PDR-Track-v0", num_envs=n, vectorization_mode="vector_entry_point", trajectory=sys.argv[3])
 env.reset(seed=0)
 a = np.random.default_rng(0).uniform(-1, 1, (n, 3)).astype(np.float32)
 for _ in range(20):
@@ -46,7 +48,7 @@ print(best)
 """
 
 
-def rate(tree: Path, n: int, threads: int | None, host_cpu: bool) -> float:
+def rate(tree: Path, n: int, threads: int | None, host_cpu: bool, trajectory: str = "paper") -> float:
     """Agent steps per second of the vector env of ``tree`` at N = n (a fresh process)."""
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "NUMBA_NUM_THREADS", "OMP_NUM_THREADS")}
     env.update(PYTHONPATH=str(tree), PDR_GYM_SHIPPED_KERNELS="0", PYTHONWARNINGS="ignore")
@@ -54,7 +56,7 @@ def rate(tree: Path, n: int, threads: int | None, host_cpu: bool) -> float:
         env.update(NUMBA_CPU_NAME="x86-64-v4", NUMBA_CPU_FEATURES="-prefer-256-bit")
     if threads is not None:
         env.update(NUMBA_NUM_THREADS=str(threads), OMP_NUM_THREADS=str(threads))
-    out = subprocess.run([sys.executable, "-c", _RATE, str(n), str(tree / "pdr_gym")], cwd=tree, env=env,
+    out = subprocess.run([sys.executable, "-c", _RATE, str(n), str(tree / "pdr_gym"), trajectory], cwd=tree, env=env,
                          capture_output=True, text=True, check=True)
     return float(out.stdout.strip().splitlines()[-1])
 
@@ -67,6 +69,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="numba thread settings: a count or 'default' (default: 1 and default)")
     ap.add_argument("--rounds", type=int, default=2, help="rounds of alternating measurements (default 2)")
     ap.add_argument("--host-cpu", action="store_true", help="compile for this machine's CPU, not x86-64-v4")
+    ap.add_argument("--trajectory", choices=("paper", "random"), default="paper",
+                    help="the env's trajectories (default paper; random: every autoreset draws one, as in run.py)")
     ap.add_argument("--fail-below", type=float, default=0.0, help="exit 1 when a ratio this / base is below it")
     ap.add_argument("--json", type=Path, help="write the rows here")
     args = ap.parse_args(argv)
@@ -90,12 +94,12 @@ def main(argv: list[str] | None = None) -> int:
                     for t in threads:
                         for side in order:
                             key = (side, n, "default" if t is None else str(t))
-                            best[key] = max(best.get(key, 0.0), rate(trees[side], n, t, args.host_cpu))
+                            best[key] = max(best.get(key, 0.0), rate(trees[side], n, t, args.host_cpu, args.trajectory))
         finally:
             subprocess.run(["git", "worktree", "remove", "--force", str(base)], cwd=HERE, check=False)
     rows = []
     print(f"this checkout against {args.base} ({rev.stdout.strip()}), best of {args.rounds} alternating rounds, "
-          f"agent steps/s of PDR-Track-v0")
+          f"agent steps/s of PDR-Track-v0 (trajectory={args.trajectory})")
     print("| N | threads | this | base | this / base |\n|---|---|---|---|---|")
     for n in args.n:
         for t in threads:

@@ -109,10 +109,21 @@ def quintic_reference(t: Array, knots: Array, via_points: Array, n_segments: NDA
     if rows is None:
         rows = np.arange(len(t))
     kn = knots[rows]
-    seg = np.clip(np.sum(kn[:, 1:] <= t[:, None], axis=1), 0, n_segments - 1)
+    seg = np.minimum(np.maximum(np.count_nonzero(kn[:, 1:] <= t[:, None], axis=1), 0), n_segments - 1)
     b = np.arange(len(t))
     t0 = kn[b, seg]
     return quintic_segment(t, t0, kn[b, seg + 1] - t0, via_points[rows, seg], via_points[rows, seg + 1])
+
+
+@functools.lru_cache(maxsize=256)
+def _uniform_timing(n_segments: int, segment_time: float) -> tuple[Array, Array]:
+    """Segment times and knot times (read-only, shared) of ``n_segments`` segments of ``segment_time`` s each; the
+    knots are np.cumsum's sums, in its order (as :class:`ViaPointTrajectory` computes them)."""
+    st = np.full(n_segments, segment_time)
+    knots = np.concatenate([[0.0], np.cumsum(st)])
+    st.flags.writeable = False
+    knots.flags.writeable = False
+    return st, knots
 
 
 @dataclass(frozen=True)
@@ -156,14 +167,15 @@ class ViaPointTrajectory:
         object.__setattr__(self, "_t_knots", knots)
 
     @classmethod
-    def _trusted(cls, via_points: Array, segment_time: float) -> ViaPointTrajectory:
-        """A trajectory from via points (K, 3) and one segment time built here, so already valid (no checks)."""
+    def _trusted(cls, via_points: Array, segment_time: float, owned: bool = False) -> ViaPointTrajectory:
+        """A trajectory from via points (K, 3) and one segment time built here, so already valid (no checks).
+
+        ``owned``: ``via_points`` is a float64 array made for this trajectory (kept, not copied).
+        """
         self = object.__new__(cls)
-        vp = np.array(via_points, dtype=np.float64)
-        st = np.full(vp.shape[0] - 1, float(segment_time))
-        knots = np.concatenate([[0.0], np.cumsum(st)])  # as __post_init__
-        for a in (vp, st, knots):
-            a.flags.writeable = False
+        vp = via_points if owned else np.array(via_points, dtype=np.float64)
+        vp.flags.writeable = False
+        st, knots = _uniform_timing(vp.shape[0] - 1, segment_time)
         object.__setattr__(self, "via_points", vp)
         object.__setattr__(self, "segment_times", st)
         object.__setattr__(self, "_t_knots", knots)
@@ -308,36 +320,88 @@ def random_via_points(
     return _draw_via_points(rng, n_points, params, ws, prev_d)[0]
 
 
+_MAX_ATTEMPTS = 10_000  # candidates per via point before the workspace is declared empty
+
+
+@cached_njit(nogil=True, error_model="numpy")
+def _accept_compiled(u, cos_th, sin_th, radius, z_min, z_span, k, attempts, prev_d, c, L, loff, d_lo, d_hi, min_elev,
+                     seg_elev, out, joints, d):
+    """Walk the candidates in order from via point ``k`` on (``attempts`` rejected for it so far): candidate ``j`` is
+    ``(r cos th, r sin th, z_min + z_span u[j, 2])`` with ``r = radius sqrt(u[j, 0])`` and ``cos_th[j]``,
+    ``sin_th[j]`` of ``th = 2 pi u[j, 1]`` (numpy's cos and sin, as :func:`_draw_via_points` has always used).
+    Each accepted one (:func:`_admissible_compiled`) goes into ``out[k]`` with its joint coordinates ``joints[k]``.
+
+    Returns ``(k, attempts, used)``: via points done, rejections of the current one, candidates read. Stops when
+    every via point is drawn, the candidates run out, or ``attempts`` reaches the limit.
+    """
+    n_points = out.shape[0]
+    used = 0
+    while used < u.shape[0] and k < n_points:
+        prev = prev_d if k == 0 else joints[k - 1]
+        rr = radius * math.sqrt(u[used, 0])
+        px, py, pz = rr * cos_th[used], rr * sin_th[used], z_min + z_span * u[used, 2]
+        if _admissible_compiled(px, py, pz, prev, c, L, loff, d_lo, d_hi, min_elev, seg_elev, d):
+            out[k, 0] = px
+            out[k, 1] = py
+            out[k, 2] = pz
+            joints[k, :] = d
+            k += 1
+            attempts = 0
+        else:
+            attempts += 1
+        used += 1
+        if attempts >= _MAX_ATTEMPTS:
+            break
+    return k, attempts, used
+
+
 def _draw_via_points(rng: np.random.Generator, n_points: int, params: RobotParams, ws: RandomWorkspace,
-                     prev_d: Array) -> tuple[Array, Array]:
-    """The via points (n_points, 3) of :func:`random_via_points` and their joint coordinates (m)."""
+                     prev_d: Array, joints: Array | None = None) -> tuple[Array, Array]:
+    """The via points (n_points, 3) of :func:`random_via_points` and their joint coordinates (m).
+
+    Candidate ``j`` is the generator's draws ``3j, 3j + 1, 3j + 2``: ``uniform()``, ``uniform(0, 2 pi)``,
+    ``uniform(z_min, z_max)`` (a radius ``radius sqrt(u)``: uniform on the disc). The candidates are drawn a batch
+    at a time and tested in order, the first batch one per via point (nearly every candidate of the default
+    workspace is accepted), each further one twice the one before; the generator is left where drawing exactly
+    the candidates used leaves it (restored and drawn again only after a batch that was not all used).
+    ``joints``: an (n_points, 3) array to write the joint coordinates into (else a new one).
+    """
     if n_points < 1:
         raise ConfigError(f"n_points must be >= 1, got {n_points}")
     c = column_xy(params)
     d_lo, d_hi = params.d_min + ws.joint_margin, params.d_max - ws.joint_margin
     out = np.empty((n_points, 3))
-    joints = np.empty((n_points, 3))
+    joints = np.empty((n_points, 3)) if joints is None else joints
     d = np.empty(3)
     two_pi = 2.0 * np.pi
     z_span = ws.z_max - ws.z_min
-    for k in range(n_points):
-        for _attempt in range(10_000):
-            # the draws of uniform(), uniform(0, 2 pi), uniform(z_min, z_max), in this order
-            u = rng.random(3)
-            rr = ws.radius * math.sqrt(u[0])
-            th = two_pi * u[1]
-            px, py, pz = rr * np.cos(th), rr * np.sin(th), ws.z_min + z_span * u[2]
-            if _admissible_compiled(px, py, pz, prev_d, c, params.L, params.l, d_lo, d_hi, ws.min_elevation,
-                                    0.8 * ws.min_elevation, d):
-                break
-        else:
-            raise ConfigError(
-                f"random_via_points: no admissible via point found in 10000 draws for workspace {ws}; "
-                "the region does not intersect the robot's reachable, non-singular workspace"
-            )
-        out[k] = px, py, pz
-        joints[k] = d
-        prev_d = joints[k]
+    bits = rng.bit_generator
+    k, attempts, used, drawn = 0, 0, 0, 0
+    snapshot = None  # the generator's state, and candidates drawn, before the first batch that may not all be used
+    batch = n_points  # all of them used: n_points acceptances take n_points candidates at least
+    while True:
+        if snapshot is None and (batch > n_points - k or attempts + batch > _MAX_ATTEMPTS):
+            snapshot = bits.state, drawn
+        u = rng.random((batch, 3))
+        drawn += batch
+        th = two_pi * u[:, 1]
+        k, attempts, n_used = _accept_compiled(u, np.cos(th), np.sin(th), ws.radius, ws.z_min, z_span, k, attempts,
+                                               prev_d, c, params.L, params.l, d_lo, d_hi, ws.min_elevation,
+                                               0.8 * ws.min_elevation, out, joints, d)
+        used += n_used
+        if k == n_points or attempts >= _MAX_ATTEMPTS:
+            break
+        batch = min(2 * batch, _MAX_ATTEMPTS)
+    if used < drawn:  # as if the candidates had been drawn one by one
+        assert snapshot is not None
+        state, before = snapshot
+        bits.state = state
+        rng.random((used - before, 3))
+    if k < n_points:
+        raise ConfigError(
+            f"random_via_points: no admissible via point found in {_MAX_ATTEMPTS} draws for workspace {ws}; "
+            "the region does not intersect the robot's reachable, non-singular workspace"
+        )
     return out, joints
 
 
@@ -350,9 +414,8 @@ def random_trajectory(
 ) -> ViaPointTrajectory:
     """A random quintic chain from the home pose through ``n_points`` random via points."""
     params = params or RobotParams()
-    _, d = _draw_via_points(rng, n_points, params, workspace or RandomWorkspace(), _home(params)[1])
-    via = np.concatenate([np.zeros((1, 3)), d], axis=0)
-    st = np.asarray(segment_time)
-    if st.ndim == 0 and np.isfinite(st) and st > 0:
-        return ViaPointTrajectory._trusted(via, float(st))
+    via = np.zeros((n_points + 1, 3))  # from d = 0
+    _draw_via_points(rng, n_points, params, workspace or RandomWorkspace(), _home(params)[1], joints=via[1:])
+    if isinstance(segment_time, (float, int)) and not isinstance(segment_time, bool) and 0 < segment_time < math.inf:
+        return ViaPointTrajectory._trusted(via, float(segment_time), owned=True)
     return ViaPointTrajectory(via, segment_time)

@@ -83,11 +83,11 @@ def test_bad_segment_time_and_via_points():
         ViaPointTrajectory(np.zeros((1, 3)), 1.0)
 
 
-def _reference_via_points(rng, n_points, params, ws):
-    """random_via_points written with the numpy acceptance test (the readable reference)."""
+def _reference_via_points(rng, n_points, params, ws, start=None):
+    """random_via_points written with the numpy acceptance test (the readable reference): one candidate at a time."""
     from pdr_gym.trajectory import _admissible_reference, _home
 
-    _, prev_d = _home(params)
+    prev_d = _home(params)[1] if start is None else inverse_kinematics(np.asarray(start, float), params)
     out = []
     for _ in range(n_points):
         while True:
@@ -135,18 +135,49 @@ def test_random_via_points_reproduce_the_reference_draws():
     p = RobotParams()
     ws = RandomWorkspace()
     for seed in [*range(100), *heldout_seeds(50)]:
-        fast = random_via_points(np.random.default_rng(seed), 5, p)
-        ref = _reference_via_points(np.random.default_rng(seed), 5, p, ws)
+        fast_rng, ref_rng = np.random.default_rng(seed), np.random.default_rng(seed)
+        fast = random_via_points(fast_rng, 5, p)
+        ref = _reference_via_points(ref_rng, 5, p, ws)
         np.testing.assert_array_equal(fast, ref)
+        assert fast_rng.random() == ref_rng.random()  # the generator left where the reference's draws leave it
 
 
-def test_trusted_constructor_equals_the_validated_one():
+@pytest.mark.parametrize("bits", [np.random.PCG64, np.random.MT19937, np.random.Philox])
+def test_via_points_drawn_in_batches_are_the_draws_one_at_a_time(bits):
+    """Candidates are drawn a batch at a time: where most are rejected (a tight elevation limit: several batches a
+    point), from a given start, and with other bit generators, the same points as drawing them one by one, and the
+    generator left where those draws leave it."""
+    from pdr_gym.trajectory import RandomWorkspace
+
+    p = RobotParams()
+    tight = RandomWorkspace(radius=0.2, z_min=-0.7, z_max=-0.3, min_elevation=0.45, joint_margin=0.05)
+    for seed in range(40):
+        start = [0.01, -0.02, -0.5] if seed % 3 == 0 else None
+        fast_rng, ref_rng = np.random.Generator(bits(seed)), np.random.Generator(bits(seed))
+        fast = random_via_points(fast_rng, 4, p, tight, start=start)
+        ref = _reference_via_points(ref_rng, 4, p, tight, start=start)
+        np.testing.assert_array_equal(fast, ref)
+        assert fast_rng.random() == ref_rng.random()
+
+
+def test_an_empty_workspace_is_named_after_the_draws_it_took():
+    from pdr_gym.trajectory import RandomWorkspace
+
+    rng, ref = np.random.default_rng(3), np.random.default_rng(3)
+    with pytest.raises(ConfigError, match="no admissible via point found in 10000 draws"):
+        random_via_points(rng, 2, RobotParams(), RandomWorkspace(radius=0.01, z_min=-0.1, z_max=-0.09))
+    ref.random((10_000, 3))
+    assert rng.random() == ref.random()  # 10000 candidates drawn, no more
+
+
+@pytest.mark.parametrize("k, segment_time", [(6, 0.7), (12, 0.37), (12, 1 / 3), (31, 0.1), (2, 1.0)])
+def test_trusted_constructor_equals_the_validated_one(k, segment_time):
     rng = np.random.default_rng(3)
-    d = np.cumsum(rng.uniform(-0.01, 0.01, (6, 3)), axis=0)
-    a = ViaPointTrajectory(d, 0.7)
-    b = ViaPointTrajectory._trusted(d, 0.7)
+    d = np.cumsum(rng.uniform(-0.01, 0.01, (k, 3)), axis=0)
+    a = ViaPointTrajectory(d, segment_time)
+    b = ViaPointTrajectory._trusted(d, segment_time)
     for name in ("via_points", "segment_times", "knot_times"):
-        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))  # knots: np.cumsum's sums, bit for bit
         assert not getattr(b, name).flags.writeable
     t = np.linspace(-0.5, 4.0, 77)
     for x, y in zip(a.evaluate(t), b.evaluate(t)):

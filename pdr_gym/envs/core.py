@@ -39,6 +39,7 @@ from pdr_gym.envs.splits import (  # noqa: F401  (the trajectory sets, re-export
 from pdr_gym.errors import ConfigError, UnreachablePoseError
 from pdr_gym.kinematics import _fk_core, inverse_kinematics, min_leg_elevation
 from pdr_gym.params import RobotParams
+from pdr_gym.seeding import seeded_generator
 from pdr_gym import servo
 from pdr_gym.servo import STATUS_NAMES, STATUS_OK
 from pdr_gym.trajectory import paper_trajectory, quintic_reference, random_trajectory, ViaPointTrajectory
@@ -137,8 +138,9 @@ _RESET_OPTIONS = ("trajectory_seed", "via_points")
 
 @functools.lru_cache(maxsize=4096)
 def _seeded_trajectory(seed: int, n_via_points: int, params: RobotParams, segment_time: float) -> ViaPointTrajectory:
-    """The random trajectory of ``seed`` (cached: evaluation sets reuse their seeds)."""
-    return random_trajectory(np.random.default_rng(seed), n_via_points, params, segment_time)
+    """The random trajectory of ``seed``: drawn from ``np.random.default_rng(seed)`` (its state, made faster:
+    :func:`pdr_gym.seeding.seeded_generator`); cached: evaluation sets reuse their seeds."""
+    return random_trajectory(seeded_generator(seed), n_via_points, params, segment_time)
 
 
 def clear_trajectory_cache() -> None:
@@ -541,10 +543,11 @@ class TrackingCore(servo.LayoutFields):
             traj = given if given is not None else self._trajectory(rng, cast(RobotParams, cfg.params), options)
             vp, kt = traj.via_points, traj.knot_times
             k = vp.shape[0]
-            s.via[i, k:] = vp[-1]
             s.via[i, :k] = vp
-            s.knots[i, k:] = kt[-1]
             s.knots[i, :k] = kt
+            if k < s.via.shape[1]:  # a shorter chain: it holds its last via point
+                s.via[i, k:] = vp[-1]
+                s.knots[i, k:] = kt[-1]
             s.nseg[i] = k - 1
             s.duration[i] = kt[-1]
             s.max_steps[i] = int(round(float(kt[-1]) * cfg.control_freq))
@@ -599,15 +602,16 @@ class TrackingCore(servo.LayoutFields):
         s.segment[idx] = 0
         if self.delay_buf.shape[0]:
             self.delay_buf[:, idx] = 0.0
-        s.base_force[idx] = self._baseline_now(idx)
-        self._write_obs(idx, rngs)
+        ref = self.reference(idx)  # at the start of each trajectory: for the baseline and the observation
+        s.base_force[idx] = self._baseline_now(idx, ref)
+        self._write_obs(idx, rngs, ref=ref)
 
     # ------------------------------------------------------------------ step
-    def _baseline_now(self, idx: NDArray[np.integer]) -> Array:
-        """The baseline's force on the true state of robots ``idx`` now (N)."""
+    def _baseline_now(self, idx: NDArray[np.integer], ref: tuple[Array, Array, Array] | None = None) -> Array:
+        """The baseline's force on the true state of robots ``idx`` now (N); ``ref``: their reference now, if known."""
         if self.baseline is None:
             return np.zeros((len(idx), 3))
-        r, rv, ra = self.reference(idx)
+        r, rv, ra = self.reference(idx) if ref is None else ref
         s = self.state
         return self._baseline_force(idx, s.d[idx], s.v[idx], r, rv, ra)
 
@@ -922,16 +926,17 @@ class TrackingCore(servo.LayoutFields):
 
     # ------------------------------------------------------------------ observation
     def _write_obs(self, idx: NDArray[np.integer], rngs: Sequence[np.random.Generator] | None = None,
-                   noise_rng: np.random.Generator | None = None, nz: Array | None = None, stepped: bool = False) -> None:
+                   noise_rng: np.random.Generator | None = None, nz: Array | None = None, stepped: bool = False,
+                   ref: tuple[Array, Array, Array] | None = None) -> None:
         """Observations of robots ``idx`` (the numpy form of the kernel's, and the blocks only Python writes).
 
         ``nz`` (len(idx), 6) are the observation noise's normal draws, or drawn here; ``stepped``: after an agent
-        step (the error integral advances).
+        step (the error integral advances); ``ref``: the robots' reference now, if known.
         """
         cfg = self.cfg
         s = self.state
         idx = np.asarray(idx, dtype=np.int64)
-        r, rv, ra = self.reference(idx)
+        r, rv, ra = self.reference(idx) if ref is None else ref
         d = s.d[idx]
         v = s.v[idx]
         if self._obs_noise and nz is None:
