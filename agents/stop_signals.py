@@ -10,9 +10,10 @@ save a model that counts a step its buffer does not hold (and a resumed run woul
 see those transitions). :class:`StepWindow` marks that stretch: it opens when the training
 VecEnv's step returns and closes at the next step or at the end of the rollout (SB3 ends a
 rollout after storing its last step and before it trains, :meth:`StepWindow.callback`), or at
-the end of training; a signal arriving inside it is held and raised as soon as it closes: a
-few microseconds of bookkeeping after the store, never an update. Outside the window, and for on-policy algorithms (whose
-rollout buffer is not saved), a signal stops training at once.
+the end of training; a signal arriving inside it is held and raised as soon as it closes. The
+window spans the step's callbacks, so a signal during an evaluation on the validation
+trajectories waits for the evaluation to end; never for an update. Outside the window, and for
+on-policy algorithms (whose rollout buffer is not saved), a signal stops training at once.
 
 The files written while training (checkpoints, the best model, the evaluation history) are
 written with the signals held (:func:`held_signals`), the final ones with them ignored
