@@ -42,7 +42,7 @@ def _seed_words(entropy):
         hash_a = (hash_a * _MULT_A) & _M32
         v = (v * hash_a) & _M32
         pool[i] = v ^ (v >> _SHIFT)
-    for src in range(_POOL + entropy.shape[0] - min(entropy.shape[0], _POOL)):
+    for src in range(max(_POOL, entropy.shape[0])):  # the pool's words into each other, then the rest of the entropy
         for dst in range(_POOL):
             if src < _POOL and src == dst:
                 continue

@@ -109,7 +109,7 @@ def quintic_reference(t: Array, knots: Array, via_points: Array, n_segments: NDA
     if rows is None:
         rows = np.arange(len(t))
     kn = knots[rows]
-    seg = np.minimum(np.maximum(np.count_nonzero(kn[:, 1:] <= t[:, None], axis=1), 0), n_segments - 1)
+    seg = np.minimum(np.count_nonzero(kn[:, 1:] <= t[:, None], axis=1), n_segments - 1)
     b = np.arange(len(t))
     t0 = kn[b, seg]
     return quintic_segment(t, t0, kn[b, seg + 1] - t0, via_points[rows, seg], via_points[rows, seg + 1])
