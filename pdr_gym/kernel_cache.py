@@ -49,7 +49,7 @@ from numba.core.caching import IndexDataCacheFile
 
 __all__ = ["SHIPPED_DIR", "SOURCES", "TARGETS", "Target", "host_targets", "load", "save", "shipped_state", "shipped_targets",
            "sources_digest", "write_manifest",
-           "register", "DISPATCHERS", "BUILD_ENV", "DISABLE_ENV"]
+           "register", "DISPATCHERS", "PREFERRED_TARGETS", "BUILD_ENV", "DISABLE_ENV"]
 
 #: The folder of the shipped cache inside the installed package.
 SHIPPED_DIR = Path(__file__).resolve().parent / "_kernel_cache"
@@ -86,6 +86,11 @@ TARGETS: tuple[Target, ...] = (
     Target("x86-64-v3", "x86-64-v3", "", _X86_V3),
 )
 
+
+#: Functions whose shipped code comes from other targets first, by ``(module, qualname)``: the kernel of batches of
+#: a few robots (:func:`pdr_gym.servo._servo_small`, a single env), whose blocks of one to a few lanes the AVX2 build
+#: runs faster than the AVX-512 one (the AVX-512 build stays the larger batches').
+PREFERRED_TARGETS: dict[tuple[str, str], tuple[str, ...]] = {("pdr_gym.servo", "_servo_small"): ("x86-64-v3",)}
 
 #: Every dispatcher made by :func:`pdr_gym.servo_plant.cached_njit` (what the build compiles), by
 #: ``(module, qualname)``.
@@ -203,6 +208,10 @@ def load(cache: Any, sig: Any, target_context: Any) -> Any:
         return None
     host_key = cache._index_key(sig, target_context.codegen())
     index = _index(cache, SHIPPED_DIR)
+    f = cache._py_func
+    first = PREFERRED_TARGETS.get((f.__module__, f.__qualname__), ())
+    if first:  # a stable sort: the preferred targets (the host runs them all) first, the others in their order
+        targets = tuple(sorted(targets, key=lambda tm: tm[0].name not in first))
     for _, magic in targets:
         data = index.load((host_key[0], magic, *host_key[2:]))
         if data is not None:

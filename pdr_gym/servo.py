@@ -80,6 +80,7 @@ import os
 import time
 
 import numba as nb
+from numba.core.dispatcher import Dispatcher
 import numpy as np
 from numpy.typing import NDArray
 
@@ -124,6 +125,7 @@ __all__ = [
     "r_layout",
     "servo_steps",
     "kernel_for",
+    "compiled_entry",
     "ChosenKernel",
     "KERNEL_POLICIES",
     "CTRL_NONE",
@@ -187,6 +189,28 @@ def _index_stepping(Z, stepping):
 
 @_jit
 def _servo_serial(X, Z, R, C, obs, act, stepping, noise, work):
+    bad = _take_actions(X, C, act, stepping)
+    if bad >= 0:
+        return bad
+    m = _index_stepping(Z, stepping)
+    vo, ko = _layout(R)
+    for b in range((m + BLOCK - 1) // BLOCK):
+        _servo_block(b, m, work, X, Z, R, C, obs, noise, vo, ko)
+    return -1
+
+
+#: Batches of at most this many robots run :func:`_servo_small` (a single env, a few robots).
+SMALL_MAX = 8
+
+
+@_jit
+def _servo_small(X, Z, R, C, obs, act, stepping, noise, work):
+    """:func:`_servo_serial` for batches of at most :data:`SMALL_MAX` robots, compiled as a function of its own.
+
+    The same code and results; apart so that its shipped machine code can come from another CPU target than the
+    larger batches' (:data:`pdr_gym.kernel_cache.PREFERRED_TARGETS`): the AVX-512 build that runs blocks of many
+    lanes fastest runs a block of one to a few lanes slower than the AVX2 one.
+    """
     bad = _take_actions(X, C, act, stepping)
     if bad >= 0:
         return bad
@@ -336,7 +360,25 @@ KERNEL_POLICIES = ("auto", "serial", "parallel")
 def kernel_for(n: int):
     """The compiled :func:`servo_steps` for a batch of n robots: serial up to :data:`SERIAL_MAX`, else a
     :class:`ChosenKernel` (parallel or serial, whichever runs faster here and now)."""
+    if n <= SMALL_MAX:
+        return _servo_small
     return _servo_serial if n <= SERIAL_MAX else ChosenKernel()
+
+
+def compiled_entry(kernel, *args):
+    """The compiled code ``kernel`` runs for arguments of these types, callable without numba's dispatch.
+
+    A numba dispatcher chooses its compiled version by the types of the arguments (``typeof`` of each array,
+    then the overload's match) at every call: about 1 us of a 9-array call, a few percent of a single env's step.
+    For a caller whose arrays never change type (:meth:`pdr_gym.envs.core.TrackingCore.advance_all`), this
+    returns that version's entry point (loaded or compiled now, as a first call would): the same code, for the
+    unboxing of the arrays alone. It checks no type: the caller passes arrays of the types of ``args`` (dtype,
+    dimensions, C order, writeable), or the call reads memory wrongly. Anything that is not a dispatcher (a
+    :class:`ChosenKernel`, or the Python function under ``NUMBA_DISABLE_JIT``) comes back as it is.
+    """
+    if not isinstance(kernel, Dispatcher):
+        return kernel
+    return kernel.compile(tuple(nb.typeof(a) for a in args))
 
 
 def servo_steps(X, Z, R, C, obs, act, stepping, noise, work=None) -> int:

@@ -482,3 +482,55 @@ def test_observation_noise_on_the_generic_path_is_the_compiled_paths():
     for _ in range(50):
         act = rng.uniform(-1, 1, 3).astype(np.float32)
         np.testing.assert_allclose(a.step(act)[0], b.step(act)[0], atol=1e-6)
+
+
+# ---------------------------------------------------------------------------------------------- the single env's step
+def _bits(x):
+    """What a step returned, to the bit: arrays by dtype, shape and bytes (signed zeros, NaN payloads), other values
+    by type and repr; dicts and tuples entry by entry."""
+    if isinstance(x, dict):
+        return {k: _bits(v) for k, v in x.items()}
+    if isinstance(x, tuple):
+        return tuple(_bits(v) for v in x)
+    if isinstance(x, np.ndarray):
+        return ("array", x.dtype.str, x.shape, x.tobytes())
+    return (type(x).__name__, repr(x))
+
+
+@pytest.mark.parametrize("env_id", ["PDR-Track-v0", "PDR-Track-v1"])
+def test_the_single_envs_own_step_returns_what_the_cores_general_step_returns(env_id):
+    """The common task's step puts the action in the env's float64 buffer and calls the kernel's compiled entry
+    directly (TrackingCore.advance_all); it returns, to the bit, what the general path (core.advance with the action
+    as given) returns, for every kind of action the env takes, through terminations and resets."""
+    fast = gym.make(env_id, trajectory="random", n_via_points=1, residual_scale=60.0).unwrapped
+    slow = gym.make(env_id, trajectory="random", n_via_points=1, residual_scale=60.0).unwrapped
+    assert fast._kernel_only and fast.core.kernel_only
+    slow._kernel_only = False  # the general path
+    rng = np.random.default_rng(5)
+    kinds = [
+        lambda: rng.uniform(-1, 1, 3).astype(np.float32),
+        lambda: rng.uniform(-1.5, 1.5, 3),                        # float64, clipped
+        lambda: rng.uniform(-1, 1, 6).astype(np.float32)[::2],    # not contiguous
+        lambda: rng.uniform(-1, 1, 3).astype(np.float16),
+        lambda: [float(v) for v in rng.uniform(-1, 1, 3)],        # a list
+        lambda: rng.integers(-1, 2, 3),                           # integers
+        lambda: np.array([-0.0, 0.0, -0.0], np.float32),          # signed zeros
+    ]
+    assert _bits(fast.reset(seed=4)) == _bits(slow.reset(seed=4))
+    ends = 0
+    for k in range(1200):  # v0: 100 steps an episode, v1: 500
+        a = kinds[k % len(kinds)]()
+        out = fast.step(a)
+        assert _bits(out) == _bits(slow.step(a)), k
+        if out[2] or out[3]:
+            ends += 1
+            assert _bits(fast.reset()) == _bits(slow.reset())
+    assert ends >= 2  # terminations (60 N of residual on random actions) or the episodes' ends, and their resets
+    X = fast.core.X.copy()
+    for bad in (np.array([0.0, np.nan, 0.0], np.float32), np.array([np.inf, 0.0, 0.0])):
+        with pytest.raises(ValueError, match=r"action must be finite") as fast_error:
+            fast.step(bad)
+        with pytest.raises(ValueError, match=r"action must be finite") as slow_error:
+            slow.step(bad)
+        assert str(fast_error.value) == str(slow_error.value)
+        np.testing.assert_array_equal(fast.core.X, X)  # a refused action changes nothing

@@ -117,3 +117,40 @@ def test_a_compilation_beside_stale_shipped_kernels_says_why(monkeypatch, capsys
     err = capsys.readouterr().err
     assert err.count(_compile_notice.MESSAGE) == 1
     assert (f"the shipped kernels are {state}" in err) is said
+
+
+def test_the_small_batches_kernel_loads_the_avx2_code_first_and_the_others_the_best(monkeypatch) -> None:
+    """PREFERRED_TARGETS: a single env's kernel (servo._servo_small) is looked up in the x86-64-v3 build before the
+    AVX-512 one (which runs a block of a few lanes slower); every other kernel in TARGETS' order."""
+    from pdr_gym import servo
+
+    tried: list[tuple[str, ...]] = []
+
+    class Index:
+        def load(self, key):
+            tried.append(key[1])
+            return None
+
+    class Cache:
+        def __init__(self, func):
+            self._py_func = func
+
+        def _index_key(self, sig, codegen):
+            return (sig, ("host",), "bytecode", "sources")
+
+    class Context:
+        def codegen(self):
+            return None
+
+    magic = {t.name: (X86, t.cpu, t.features) for t in kernel_cache.TARGETS}
+    monkeypatch.setattr(kernel_cache, "shipped_targets", lambda: tuple((t, magic[t.name]) for t in kernel_cache.TARGETS))
+    monkeypatch.setattr(kernel_cache, "_index", lambda cache, folder: Index())
+    assert kernel_cache.load(Cache(servo._servo_small.py_func), "sig", Context()) is None
+    assert tried == [magic["x86-64-v3"], magic["x86-64-v4-512"]]
+    tried.clear()
+    kernel_cache.load(Cache(servo._servo_serial.py_func), "sig", Context())
+    assert tried == [magic["x86-64-v4-512"], magic["x86-64-v3"]]
+    monkeypatch.setattr(kernel_cache, "shipped_targets", lambda: ((kernel_cache.TARGETS[0], magic["x86-64-v4-512"]),))
+    tried.clear()
+    kernel_cache.load(Cache(servo._servo_small.py_func), "sig", Context())  # a host (or a switch) without the AVX2 build
+    assert tried == [magic["x86-64-v4-512"]]

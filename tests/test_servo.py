@@ -124,7 +124,7 @@ def test_blocks_and_parallel_build_equal_one_robot_at_a_time(policy):
     n = 150
     kw = dict(randomize={"m_MP": 0.4, "viscous_friction": 0.4, "m_c": 0.3})
     big = _core(n, **kw)
-    assert isinstance(S.kernel_for(n), S.ChosenKernel) and S.kernel_for(1) is S._servo_serial
+    assert isinstance(S.kernel_for(n), S.ChosenKernel) and S.kernel_for(1) is S._servo_small
     big._kernel = S.ChosenKernel(policy, first=2, probe=1)  # auto: switches back and forth on this machine's noise
     singles = []
     for i in range(n):
@@ -142,6 +142,70 @@ def test_blocks_and_parallel_build_equal_one_robot_at_a_time(policy):
         np.testing.assert_array_equal(big.X[i, :S.NX], singles[i].X[0, :S.NX])
         np.testing.assert_array_equal(big.obs[i], singles[i].obs[0])
         assert big.steps[i] == singles[i].steps[0]
+
+
+def test_each_batch_size_gets_its_kernel():
+    assert S.kernel_for(1) is S.kernel_for(S.SMALL_MAX) is S._servo_small
+    assert S.kernel_for(S.SMALL_MAX + 1) is S.kernel_for(S.SERIAL_MAX) is S._servo_serial
+    assert isinstance(S.kernel_for(S.SERIAL_MAX + 1), S.ChosenKernel)
+
+
+@pytest.mark.parametrize("n", [1, 5, S.SMALL_MAX])
+def test_the_small_batches_kernel_is_the_serial_one(n):
+    """_servo_small (compiled apart, its shipped code from the AVX2 target) = _servo_serial, to the bit, with idle robots."""
+    kw = dict(randomize={"m_MP": 0.4, "viscous_friction": 0.4})
+    small, serial = _core(n, **kw), _core(n, **kw)
+    assert small.kernel is S._servo_small
+    serial._kernel = S._servo_serial
+    rng = np.random.default_rng(n)
+    for k in range(60):
+        a = rng.uniform(-1.5, 1.5, (n, 3)).astype(np.float32 if k % 2 else np.float64)
+        stepping = rng.uniform(size=n) > 0.2
+        small.step(a, stepping)
+        serial.step(a, stepping)
+    np.testing.assert_array_equal(small.X, serial.X)
+    np.testing.assert_array_equal(small.Z, serial.Z)
+    np.testing.assert_array_equal(small.obs, serial.obs)
+
+
+def test_a_kernels_compiled_entry_computes_what_the_kernel_computes():
+    """servo.compiled_entry: the dispatcher's own compiled code for these argument types (numba's dispatch skipped);
+    what is no dispatcher (a ChosenKernel, a Python function) comes back as it is."""
+    a, b = _core(3), _core(3)
+    act = np.random.default_rng(0).uniform(-1, 1, (3, 3))
+    args = lambda c: (c.X, c.Z, c.R, c.C, c.obs, act, np.ones(3, bool), c._no_noise, c._work)  # noqa: E731
+    entry = S.compiled_entry(S._servo_small, *args(a))
+    assert entry is not S._servo_small and callable(entry)
+    assert S.compiled_entry(S._servo_small, *args(b)) is entry  # one compiled version for these types
+    for _ in range(5):
+        assert entry(*args(a)) == S._servo_small(*args(b)) == -1
+    np.testing.assert_array_equal(a.X, b.X)
+    np.testing.assert_array_equal(a.obs, b.obs)
+    chosen = S.ChosenKernel("serial")
+    assert S.compiled_entry(chosen, *args(a)) is chosen
+    assert S.compiled_entry(S._servo_small.py_func, *args(a)) is S._servo_small.py_func
+
+
+def test_advance_all_is_advance_of_every_robot():
+    """TrackingCore.advance_all (the single env's step) = advance with every robot stepping, to the bit; a non-finite
+    action raises advance's error and changes nothing."""
+    a, b = _core(4), _core(4)
+    rng = np.random.default_rng(1)
+    for _ in range(40):
+        act = rng.uniform(-1.5, 1.5, (4, 3))
+        a.advance_all(act)
+        b.advance(act, np.ones(4, bool))
+    np.testing.assert_array_equal(a.X, b.X)
+    np.testing.assert_array_equal(a.obs, b.obs)
+    bad = np.zeros((4, 3))
+    bad[2, 1] = np.nan
+    X = a.X.copy()
+    with pytest.raises(ValueError, match=r"finite.*env 2") as fast:
+        a.advance_all(bad)
+    with pytest.raises(ValueError, match=r"finite.*env 2") as slow:
+        b.advance(bad, np.ones(4, bool))
+    assert str(fast.value) == str(slow.value)
+    np.testing.assert_array_equal(a.X, X)
 
 
 class _FakeClock:

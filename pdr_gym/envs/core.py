@@ -288,8 +288,10 @@ class TrackingCore(servo.LayoutFields):
         self.push_sched = np.zeros((n, max(self.n_pushes, 1), 5))  # start (s), end (s), Fx, Fy, Fz (N)
         self.obs = np.zeros((n, len(obs_names(config))), dtype=np.float32)
         self._all = np.arange(n)
+        self._stepping_all = np.ones(n, dtype=bool)
         # per-step decisions made once (the single env's step costs a few microseconds)
         self._kernel = servo.kernel_for(n)
+        self._entry: Any = None  # advance_all's compiled kernel entry (servo.compiled_entry), made at its first call
         self._work = np.empty(servo.NW * servo.BLOCK)  # the serial kernel's scratch
         self._loop_noise = config.loop_noise
         self._obs_noise = config.obs_noise_position > 0 or config.obs_noise_velocity > 0
@@ -344,7 +346,7 @@ class TrackingCore(servo.LayoutFields):
         # the packed arrays travel, their views and the kernel handle are rebuilt (see __setstate__): a pickled
         # view would come back as an independent copy that the kernel no longer writes
         state = self.__dict__.copy()
-        for name in ("state", "_kernel", "_work"):
+        for name in ("state", "_kernel", "_entry", "_work"):
             state.pop(name, None)
         return state
 
@@ -352,6 +354,7 @@ class TrackingCore(servo.LayoutFields):
         self.__dict__.update(state)
         self._bind_views()
         self._kernel = servo.kernel_for(self.n)
+        self._entry = None
         self._work = np.empty(servo.NW * servo.BLOCK)
 
     def ensure_via_capacity(self, k: int) -> None:
@@ -732,6 +735,30 @@ class TrackingCore(servo.LayoutFields):
             self._slow_mean_cost(np.flatnonzero(stepping))
         if self._python_obs:
             self._write_obs(np.flatnonzero(stepping), nz=obs_nz, stepped=True)
+
+    @property
+    def kernel_only(self) -> bool:
+        """Whether an agent step is the kernel call alone (the common task: no action delay, pushes, noise,
+        custom controller, observation written in Python, slow-mean cost or residual damping); then
+        :meth:`advance_all` may step the batch."""
+        return self._kernel_only
+
+    def advance_all(self, action: NDArray[np.float64]) -> None:
+        """:meth:`advance` of every robot, for a :attr:`kernel_only` core and a C-contiguous, writeable float64
+        action array of shape (n, 3) (the single env's own buffer; nothing checks its type).
+
+        The kernel's compiled entry is called directly (:func:`pdr_gym.servo.compiled_entry`: numba's dispatch by
+        argument types skipped, about 1 us of a single env's step); the same code and the same results as
+        :meth:`advance` with every robot stepping. A non-finite action raises the same ``ValueError``, before
+        anything changes.
+        """
+        if self._entry is None:
+            self._entry = servo.compiled_entry(self._kernel, self.X, self.Z, self.R, self.C, self.obs, action,
+                                               self._stepping_all, self._no_noise, self._work)
+        bad = self._entry(self.X, self.Z, self.R, self.C, self.obs, action, self._stepping_all, self._no_noise,
+                          self._work)
+        if bad >= 0:
+            self._raise_non_finite(action, bad)
 
     def _damping_force(self) -> Array:
         """``residual_damping``: ``K (v_ref - v)`` in newtons, shape (n, 3), from the velocity blocks (m/s) of the

@@ -16,6 +16,8 @@ from pdr_gym.params import RobotParams
 
 __all__ = ["PDRTrackEnv", "check_action"]
 
+_INFO_KEYS = tuple(enumerate(INFO_KEYS))
+
 
 def check_action(action: Any, shape: tuple[int, ...]) -> NDArray[np.float64]:
     """Validate an action: the right shape and finite. Returns it as float64, clipped to [-1, 1]."""
@@ -246,6 +248,9 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self.action_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
         self.observation_space = spaces.Box(-OBS_CLIP, OBS_CLIP, (self.core.obs.shape[1],), np.float32)
         self._stepping = np.ones(1, dtype=bool)
+        # the common task steps through the core's advance_all with this action buffer (float64, (1, 3))
+        self._kernel_only = self.core.kernel_only
+        self._action = np.zeros((1, 3))
         self._renderer: Any = None
         self._window: Any = None
         self._trail: list[NDArray[np.float64]] = []
@@ -291,10 +296,15 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     def step(self, action: Any):  # type: ignore[override]
         if self._needs_reset:
             raise RuntimeError("PDRTrackEnv: call reset() before step() (and after an episode ends)")
-        # an array of shape (3,) goes on as a view (the core makes it float and contiguous, the kernel checks it
-        # is finite and clips it); anything else gets check_action's messages
-        a = action[None] if type(action) is np.ndarray and action.shape == (3,) else check_action(action, (3,))[None]
-        self.core.advance(a, self._stepping, self._rngs)
+        # a float array of shape (3,) goes to the kernel as it is (the kernel checks it is finite and clips it);
+        # anything else gets check_action's messages
+        fine = type(action) is np.ndarray and action.shape == (3,)
+        if self._kernel_only:  # the action in the env's float64 buffer (a float32 action converts exactly)
+            a = self._action
+            a[0] = action if fine and action.dtype.kind == "f" else check_action(action, (3,))
+            self.core.advance_all(a)
+        else:  # the Python paths around the kernel compute in the action's own dtype (float32 or float64)
+            self.core.advance(action[None] if fine else check_action(action, (3,))[None], self._stepping, self._rngs)
         terminated, truncated = self._term.item(0) == 1, self._trunc.item(0) == 1
         reason = self.core.termination_reason(0) if terminated else ""
         if terminated or truncated:
@@ -304,8 +314,10 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         return self._obs0.copy(), self._reward.item(0), terminated, truncated, self._info(reason)
 
     def _info(self, reason: str) -> dict[str, Any]:
-        # one copy of the robot's info entries (contiguous in the core's state, core.info_rows); the entries are views into it
-        info = dict(zip(INFO_KEYS, self._info_rows.copy()))
+        # one copy of the robot's info entries (contiguous in the core's state, core.info_rows); the entries are views
+        # into it (indexed: iterating an array ends with an IndexError, a microsecond of the step)
+        rows = self._info_rows.copy()
+        info = {key: rows[k] for k, key in _INFO_KEYS}
         info["status"] = self._status.item(0)
         info["time"] = self._time.item(0)
         info["termination_reason"] = reason

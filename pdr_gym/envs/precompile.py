@@ -40,8 +40,9 @@ def warm_up() -> None:
     """Compile every kernel specialisation the environments use: single and vector envs of each version.
 
     Both action dtypes (float32 from Gymnasium's spaces and SB3, float64 from numpy users), random and paper
-    trajectories, every built-in baseline, the servo-loop perturbations, and the vector env's serial and
-    parallel kernels (both policies of :class:`pdr_gym.servo.ChosenKernel`), plus the single-robot entry points.
+    trajectories, every built-in baseline, the servo-loop perturbations, and the vector env's kernels (the small
+    batches', the serial one, both policies of :class:`pdr_gym.servo.ChosenKernel`), plus the single-robot entry
+    points.
     """
     import gymnasium as gym
     import numpy as np
@@ -71,11 +72,12 @@ def warm_up() -> None:
                 venv.step(np.zeros((n, 3), dtype))
             venv.close()
         os.environ.pop("PDR_GYM_KERNEL", None)
-        small = gym.make_vec(env_id, num_envs=4, vectorization_mode="vector_entry_point")
-        small.reset(seed=0)
-        for dtype in (np.float32, np.float64):
-            small.step(np.zeros((4, 3), dtype))
-        small.close()
+        for n in (4, servo.SMALL_MAX + 1):  # the small batches' kernel and the serial one
+            small = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point")
+            small.reset(seed=0)
+            for dtype in (np.float32, np.float64):
+                small.step(np.zeros((n, 3), dtype))
+            small.close()
     p = servo.pack_params(RobotParams())
     z = np.zeros(3)
     servo.accel_row(p, z + 0.1, z, z, z)
