@@ -52,8 +52,9 @@ the lanes, which LLVM vectorises (AVX2/AVX-512: 4-8 robots per instruction).
 A robot that stops keeps its lane but no longer updates. The servo-loop
 perturbations (noise, filter, delays, lag) are per-lane loops that run only
 when configured. Batches of up to :data:`SERIAL_MAX` robots run in a serial
-build (a parallel launch costs ~1.5 us); larger ones run their blocks in
-parallel (``prange``).
+build (a parallel launch costs ~1.5 us): :func:`_servo_small` for a few robots
+(:func:`small_batch`; its shipped code is the AVX2 build's), else :func:`_servo_serial`;
+larger ones run their blocks in parallel (``prange``).
 
 Packed arrays
 -------------
@@ -126,6 +127,7 @@ __all__ = [
     "servo_steps",
     "kernel_for",
     "compiled_entry",
+    "small_batch",
     "ChosenKernel",
     "KERNEL_POLICIES",
     "CTRL_NONE",
@@ -199,17 +201,29 @@ def _servo_serial(X, Z, R, C, obs, act, stepping, noise, work):
     return -1
 
 
-#: Batches of at most this many robots run :func:`_servo_small` (a single env, a few robots).
-SMALL_MAX = 8
+#: Lanes of a 512-bit vector of doubles: the AVX-512 build's lane loops run in steps of this many lanes.
+WIDE = 8
+
+
+def small_batch(n: int) -> bool:
+    """Whether a batch of ``n`` robots runs :func:`_servo_small`: fewer than :data:`WIDE` robots (a single env), or at
+    most :data:`SERIAL_MAX` whose last block leaves :data:`WIDE` / 2 or more lanes past a multiple of :data:`WIDE`.
+
+    Measured on the project's AVX-512 machine, one process, both kernels alternating (``_servo_small`` from the
+    x86-64-v3 build against ``_servo_serial`` from the x86-64-v4-512 one): the AVX-512 build took 1.14-1.34x the
+    time a robot at N = 1-3, 1.69-2.22x at 5-7, 1.65x at 12 and 13, 1.38x at 20, 1.18x at 28, but 0.90x at 8,
+    0.94-1.04x at 9-11, 0.75-0.83x at 16, 24, 33, 48 and 64: its lanes past a multiple of 8 run scalar code, slower
+    than the AVX2 build's 4-lane vectors."""
+    return n < WIDE or (n <= SERIAL_MAX and n % WIDE >= WIDE // 2)
 
 
 @_jit
 def _servo_small(X, Z, R, C, obs, act, stepping, noise, work):
-    """:func:`_servo_serial` for batches of at most :data:`SMALL_MAX` robots, compiled as a function of its own.
+    """:func:`_servo_serial` for the batches of :func:`small_batch` (a single env), compiled as a function of its own.
 
     The same code and results; apart so that its shipped machine code can come from another CPU target than the
-    larger batches' (:data:`pdr_gym.kernel_cache.PREFERRED_TARGETS`): the AVX-512 build that runs blocks of many
-    lanes fastest runs a block of one to a few lanes slower than the AVX2 one.
+    other batches' (:data:`pdr_gym.kernel_cache.PREFERRED_TARGETS`): the AVX-512 build, which runs full blocks
+    fastest, runs a block of a few lanes, or the lanes past its last multiple of 8, slower than the AVX2 one.
     """
     bad = _take_actions(X, C, act, stepping)
     if bad >= 0:
@@ -360,7 +374,7 @@ KERNEL_POLICIES = ("auto", "serial", "parallel")
 def kernel_for(n: int):
     """The compiled :func:`servo_steps` for a batch of n robots: serial up to :data:`SERIAL_MAX`, else a
     :class:`ChosenKernel` (parallel or serial, whichever runs faster here and now)."""
-    if n <= SMALL_MAX:
+    if small_batch(n):
         return _servo_small
     return _servo_serial if n <= SERIAL_MAX else ChosenKernel()
 

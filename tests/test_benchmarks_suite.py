@@ -108,6 +108,29 @@ def test_vector_row_with_env_options(run_py: Any) -> None:
     assert "| vector N=8, integrator=const_accel |" in table and "EnvPool Pendulum-v1 1,000/s" in table
 
 
+def test_single_env_benchmark_parts_and_small_kernels(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """benchmarks/bench_single.py: every part of the step timed, the ratio to Pendulum-v1, both small-batch kernels
+    at each N with which one kernel_for picks, the JSON; in its smallest form."""
+    spec = importlib.util.spec_from_file_location("pdr_bench_single", BENCH / "bench_single.py")
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    out = tmp_path / "single.json"
+    assert mod.main(["--env-ids", "PDR-Track-v1", "--steps", "30", "--repeats", "1", "--n", "1", "12", "16",
+                     "--json", str(out)]) == 0
+    data = json.loads(out.read_text())
+    (parts,) = data["step_parts"]
+    assert parts["env_id"] == "PDR-Track-v1" and parts["kernel"] == "_servo_small" and _positive(parts["ratio"])
+    assert set(parts["us"]) == {"gym.make step", "unwrapped step", "core.advance_all", "kernel, compiled entry",
+                                "kernel, numba dispatch", "info dict", "Pendulum-v1 gym.make step"}
+    assert all(_positive(v) for v in parts["us"].values())
+    assert [(r["n"], r["kernel_for"]) for r in data["small_kernels"]] == [(1, "_servo_small"), (12, "_servo_small"),
+                                                                          (16, "_servo_serial")]
+    assert all(_positive(r["serial_over_small"]) for r in data["small_kernels"])
+    table = capsys.readouterr().out
+    assert "| info dict |" in table and "| 12 |" in table and kernel_cache.shipped_state() in table
+
+
 def test_ab_benchmark_measures_this_checkout_against_a_base_commit(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """benchmarks/bench_ab.py: both checkouts measured (a worktree of the base), rows with their ratio, the
     worktree removed after; a bad revision is a clear error. No JIT in its subprocesses (nothing compiles)."""

@@ -145,12 +145,14 @@ def test_blocks_and_parallel_build_equal_one_robot_at_a_time(policy):
 
 
 def test_each_batch_size_gets_its_kernel():
-    assert S.kernel_for(1) is S.kernel_for(S.SMALL_MAX) is S._servo_small
-    assert S.kernel_for(S.SMALL_MAX + 1) is S.kernel_for(S.SERIAL_MAX) is S._servo_serial
-    assert isinstance(S.kernel_for(S.SERIAL_MAX + 1), S.ChosenKernel)
+    small = [n for n in range(1, S.SERIAL_MAX + 1) if S.kernel_for(n) is S._servo_small]
+    assert small == [1, 2, 3, 4, 5, 6, 7, 12, 13, 14, 15, 20, 21, 22, 23, 28, 29, 30, 31, 36, 37, 38, 39, 44, 45, 46, 47,
+                     52, 53, 54, 55, 60, 61, 62, 63]
+    assert all(S.kernel_for(n) is S._servo_serial for n in range(1, S.SERIAL_MAX + 1) if n not in small)
+    assert isinstance(S.kernel_for(S.SERIAL_MAX + 1), S.ChosenKernel) and not S.small_batch(S.SERIAL_MAX + 4)
 
 
-@pytest.mark.parametrize("n", [1, 5, S.SMALL_MAX])
+@pytest.mark.parametrize("n", [1, 5, 12])
 def test_the_small_batches_kernel_is_the_serial_one(n):
     """_servo_small (compiled apart, its shipped code from the AVX2 target) = _servo_serial, to the bit, with idle robots."""
     kw = dict(randomize={"m_MP": 0.4, "viscous_friction": 0.4})

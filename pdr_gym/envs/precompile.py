@@ -72,7 +72,7 @@ def warm_up() -> None:
                 venv.step(np.zeros((n, 3), dtype))
             venv.close()
         os.environ.pop("PDR_GYM_KERNEL", None)
-        for n in (4, servo.SMALL_MAX + 1):  # the small batches' kernel and the serial one
+        for n in (4, servo.WIDE + 1):  # the small batches' kernel and the serial one
             small = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point")
             small.reset(seed=0)
             for dtype in (np.float32, np.float64):
