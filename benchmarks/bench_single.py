@@ -9,7 +9,7 @@ within a round, so that a noisy machine slows all alike), ``--steps`` steps with
 * ``gym.make`` step: the env as users get it (Gymnasium's wrappers), and ``Pendulum-v1``'s the same way (the ratio
   of the speed goal of issue #17);
 * the unwrapped env's step;
-* ``core.advance_all``: the compiled call with the env's float64 action buffer (what the step runs);
+* ``core.advance_all``: the compiled call with the core's float64 action buffer (what the step runs);
 * the kernel's compiled entry alone (``servo.compiled_entry``) and the same kernel called through numba's dispatcher
   (the difference: numba's dispatch by argument types, which the step skips);
 * the step's info dict (``PDRTrackEnv._info``).
@@ -100,8 +100,8 @@ def step_parts(env_id: str, steps: int, repeats: int) -> dict[str, Any]:
         raw.reset(seed=0)
         t0 = time.perf_counter()
         for a in acts:
-            buf[0] = a
-            core.advance_all(buf)
+            core.action_buffer[0] = a
+            core.advance_all()
             if core.Z[0, servo.Z_TERM] or core.Z[0, servo.Z_TRUNC]:
                 raw.reset(seed=0)
         return (time.perf_counter() - t0) / steps * 1e6

@@ -183,14 +183,21 @@ def _unusable() -> str | None:
 
 
 def shipped_state() -> str:
-    """What the shipped cache gives this process, in words: ``"shipped <target>"`` or why nothing (off, none, unusable,
+    """What the shipped cache gives this process, in words: ``"shipped <target>"`` (with the functions that take another
+    target first, :data:`PREFERRED_TARGETS`: ``"shipped x86-64-v4-512 (servo._servo_small: x86-64-v3)"``) or why nothing (off, none, unusable,
     stale, or no target this CPU runs): for benchmark headers and reports."""
     why = _unusable()
     if why is not None:
         return why
     targets = shipped_targets()
     if targets:
-        return f"shipped {targets[0][0].name}"
+        names = [t.name for t, _ in targets]
+        other = []
+        for (module, func), preferred in PREFERRED_TARGETS.items():
+            first = next((n for n in names if n in preferred), names[0])
+            if first != names[0]:
+                other.append(f"{module.rsplit('.', 1)[-1]}.{func}: {first}")
+        return f"shipped {names[0]}" + (f" ({', '.join(other)})" if other else "")
     switch = os.environ.get(DISABLE_ENV, "").strip()
     return f"none for this CPU (targets {[t.name for t in TARGETS]}{'' if switch in ('', '1') else ', asked ' + switch})"
 

@@ -80,7 +80,11 @@ def test_a_shipped_cache_built_from_other_servo_sources_serves_nothing_and_says_
     assert shipped({k: v for k, v in _manifest().items() if k != "sources"}) == []  # a manifest without the digest
     assert shipped(_manifest()) == ["x86-64-v4-512", "x86-64-v3"]
     kernel_cache.shipped_targets.cache_clear()
+    assert kernel_cache.shipped_state() == "shipped x86-64-v4-512 (servo._servo_small: x86-64-v3)"
+    assert shipped(_manifest(), "x86-64-v4-512") == ["x86-64-v4-512"]  # one target: no other for the small kernel
     assert kernel_cache.shipped_state() == "shipped x86-64-v4-512"
+    assert shipped(_manifest(), "x86-64-v3") == ["x86-64-v3"]
+    assert kernel_cache.shipped_state() == "shipped x86-64-v3"
     assert shipped(_manifest(), "0") == []
     assert kernel_cache.shipped_state().startswith("off")
 

@@ -195,15 +195,17 @@ def test_advance_all_is_advance_of_every_robot():
     rng = np.random.default_rng(1)
     for _ in range(40):
         act = rng.uniform(-1.5, 1.5, (4, 3))
-        a.advance_all(act)
+        a.action_buffer[:] = act
+        a.advance_all()
         b.advance(act, np.ones(4, bool))
     np.testing.assert_array_equal(a.X, b.X)
     np.testing.assert_array_equal(a.obs, b.obs)
     bad = np.zeros((4, 3))
     bad[2, 1] = np.nan
     X = a.X.copy()
+    a.action_buffer[:] = bad
     with pytest.raises(ValueError, match=r"finite.*env 2") as fast:
-        a.advance_all(bad)
+        a.advance_all()
     with pytest.raises(ValueError, match=r"finite.*env 2") as slow:
         b.advance(bad, np.ones(4, bool))
     assert str(fast.value) == str(slow.value)

@@ -292,6 +292,7 @@ class TrackingCore(servo.LayoutFields):
         # per-step decisions made once (the single env's step costs a few microseconds)
         self._kernel = servo.kernel_for(n)
         self._entry: Any = None  # advance_all's compiled kernel entry (servo.compiled_entry), made at its first call
+        self._actions = np.zeros((n, 3))  # advance_all's actions (action_buffer)
         self._work = np.empty(servo.NW * servo.BLOCK)  # the serial kernel's scratch
         self._loop_noise = config.loop_noise
         self._obs_noise = config.obs_noise_position > 0 or config.obs_noise_velocity > 0
@@ -743,22 +744,26 @@ class TrackingCore(servo.LayoutFields):
         :meth:`advance_all` may step the batch."""
         return self._kernel_only
 
-    def advance_all(self, action: NDArray[np.float64]) -> None:
-        """:meth:`advance` of every robot, for a :attr:`kernel_only` core and a C-contiguous, writeable float64
-        action array of shape (n, 3) (the single env's own buffer; nothing checks its type).
+    @property
+    def action_buffer(self) -> NDArray[np.float64]:
+        """The agents' normalised actions (n, 3) float64 that :meth:`advance_all` takes: write them in place."""
+        return self._actions
+
+    def advance_all(self) -> None:
+        """:meth:`advance` of every robot with the actions in :attr:`action_buffer`, for a :attr:`kernel_only` core.
 
         The kernel's compiled entry is called directly (:func:`pdr_gym.servo.compiled_entry`: numba's dispatch by
-        argument types skipped, about 1 us of a single env's step); the same code and the same results as
-        :meth:`advance` with every robot stepping. A non-finite action raises the same ``ValueError``, before
-        anything changes.
+        argument types skipped, about 1 us of a single env's step; the arrays are the core's own, so their types
+        are known); the same code and the same results as :meth:`advance` with every robot stepping. A non-finite
+        action raises the same ``ValueError``, before anything changes.
         """
+        a = self._actions
         if self._entry is None:
-            self._entry = servo.compiled_entry(self._kernel, self.X, self.Z, self.R, self.C, self.obs, action,
+            self._entry = servo.compiled_entry(self._kernel, self.X, self.Z, self.R, self.C, self.obs, a,
                                                self._stepping_all, self._no_noise, self._work)
-        bad = self._entry(self.X, self.Z, self.R, self.C, self.obs, action, self._stepping_all, self._no_noise,
-                          self._work)
+        bad = self._entry(self.X, self.Z, self.R, self.C, self.obs, a, self._stepping_all, self._no_noise, self._work)
         if bad >= 0:
-            self._raise_non_finite(action, bad)
+            self._raise_non_finite(a, bad)
 
     def _damping_force(self) -> Array:
         """``residual_damping``: ``K (v_ref - v)`` in newtons, shape (n, 3), from the velocity blocks (m/s) of the

@@ -248,9 +248,8 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self.action_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
         self.observation_space = spaces.Box(-OBS_CLIP, OBS_CLIP, (self.core.obs.shape[1],), np.float32)
         self._stepping = np.ones(1, dtype=bool)
-        # the common task steps through the core's advance_all with this action buffer (float64, (1, 3))
+        # the common task steps through the core's advance_all (the action in the core's float64 buffer)
         self._kernel_only = self.core.kernel_only
-        self._action = np.zeros((1, 3))
         self._renderer: Any = None
         self._window: Any = None
         self._trail: list[NDArray[np.float64]] = []
@@ -264,8 +263,9 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self._term, self._trunc, self._status, self._reward, self._time = st.term, st.trunc, st.status, st.reward, st.t
         self._obs0 = self.core.obs[0]
         self._info_rows = self.core.info_rows(0)
+        self._action0 = self.core.action_buffer[0]
 
-    _VIEWS = ("_term", "_trunc", "_status", "_reward", "_time", "_obs0", "_info_rows")
+    _VIEWS = ("_term", "_trunc", "_status", "_reward", "_time", "_obs0", "_info_rows", "_action0")
 
     def __getstate__(self) -> dict[str, Any]:
         # views into the core's arrays are rebuilt after a copy (a copied view would no longer see the core);
@@ -299,10 +299,9 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         # a float array of shape (3,) goes to the kernel as it is (the kernel checks it is finite and clips it);
         # anything else gets check_action's messages
         fine = type(action) is np.ndarray and action.shape == (3,)
-        if self._kernel_only:  # the action in the env's float64 buffer (a float32 action converts exactly)
-            a = self._action
-            a[0] = action if fine and action.dtype.kind == "f" else check_action(action, (3,))
-            self.core.advance_all(a)
+        if self._kernel_only:  # the action in the core's float64 buffer (a float32 action converts exactly)
+            self._action0[:] = action if fine and action.dtype.kind == "f" else check_action(action, (3,))
+            self.core.advance_all()
         else:  # the Python paths around the kernel compute in the action's own dtype (float32 or float64)
             self.core.advance(action[None] if fine else check_action(action, (3,))[None], self._stepping, self._rngs)
         terminated, truncated = self._term.item(0) == 1, self._trunc.item(0) == 1
@@ -315,7 +314,7 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
 
     def _info(self, reason: str) -> dict[str, Any]:
         # one copy of the robot's info entries (contiguous in the core's state, core.info_rows); the entries are views
-        # into it (indexed: iterating an array ends with an IndexError, a microsecond of the step)
+        # into it (indexed: iterating an array ends with an IndexError, which costs more than the views)
         rows = self._info_rows.copy()
         info = {key: rows[k] for k, key in _INFO_KEYS}
         info["status"] = self._status.item(0)
