@@ -210,7 +210,8 @@ def small_batch(n: int) -> bool:
     most :data:`SERIAL_MAX` whose last block leaves :data:`WIDE` / 2 or more lanes past a multiple of :data:`WIDE`.
 
     Measured on the project's AVX-512 machine, one process, both kernels alternating (``_servo_small`` from the
-    x86-64-v3 build against ``_servo_serial`` from the x86-64-v4-512 one): the AVX-512 build took 1.14-1.34x the
+    x86-64-v3 build against ``_servo_serial`` from the x86-64-v4-512 one; ``python benchmarks/bench_single.py --n 1 2
+    3 5 6 7 8 9 10 11 12 13 16 20 24 28 33 48 64`` measures it again): the AVX-512 build took 1.14-1.34x the
     time a robot at N = 1-3, 1.69-2.22x at 5-7, 1.65x at 12 and 13, 1.38x at 20, 1.18x at 28, but 0.90x at 8,
     0.94-1.04x at 9-11, 0.75-0.83x at 16, 24, 33, 48 and 64: its lanes past a multiple of 8 run scalar code, slower
     than the AVX2 build's 4-lane vectors."""

@@ -210,6 +210,11 @@ def test_advance_all_is_advance_of_every_robot():
         b.advance(bad, np.ones(4, bool))
     assert str(fast.value) == str(slow.value)
     np.testing.assert_array_equal(a.X, X)
+    calls = []
+    a._kernel = lambda *args: calls.append(len(args)) or -1  # a replaced kernel is the one advance_all calls
+    a.action_buffer[:] = 0.0
+    a.advance_all()
+    assert calls == [9]
 
 
 class _FakeClock:

@@ -291,7 +291,7 @@ class TrackingCore(servo.LayoutFields):
         self._stepping_all = np.ones(n, dtype=bool)
         # per-step decisions made once (the single env's step costs a few microseconds)
         self._kernel = servo.kernel_for(n)
-        self._entry: Any = None  # advance_all's compiled kernel entry (servo.compiled_entry), made at its first call
+        self._entry: Any = None  # advance_all's (kernel, its compiled entry: servo.compiled_entry), made at its first call
         self._actions = np.zeros((n, 3))  # advance_all's actions (action_buffer)
         self._work = np.empty(servo.NW * servo.BLOCK)  # the serial kernel's scratch
         self._loop_noise = config.loop_noise
@@ -758,10 +758,11 @@ class TrackingCore(servo.LayoutFields):
         action raises the same ``ValueError``, before anything changes.
         """
         a = self._actions
-        if self._entry is None:
-            self._entry = servo.compiled_entry(self._kernel, self.X, self.Z, self.R, self.C, self.obs, a,
-                                               self._stepping_all, self._no_noise, self._work)
-        bad = self._entry(self.X, self.Z, self.R, self.C, self.obs, a, self._stepping_all, self._no_noise, self._work)
+        if self._entry is None or self._entry[0] is not self._kernel:  # first call, or the kernel was replaced
+            self._entry = (self._kernel, servo.compiled_entry(self._kernel, self.X, self.Z, self.R, self.C, self.obs,
+                                                              a, self._stepping_all, self._no_noise, self._work))
+        bad = self._entry[1](self.X, self.Z, self.R, self.C, self.obs, a, self._stepping_all, self._no_noise,
+                             self._work)
         if bad >= 0:
             self._raise_non_finite(a, bad)
 
