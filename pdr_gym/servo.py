@@ -224,16 +224,10 @@ def _servo_small(X, Z, R, C, obs, act, stepping, noise, work):
 
     The same code and results; apart so that its shipped machine code can come from another CPU target than the
     other batches' (:data:`pdr_gym.kernel_cache.PREFERRED_TARGETS`): the AVX-512 build, which runs full blocks
-    fastest, runs a block of a few lanes, or the lanes past its last multiple of 8, slower than the AVX2 one.
+    fastest, runs a block of a few lanes, or the lanes past its last multiple of 8, slower than the AVX2 one. Its
+    compiled library carries its own build of what it calls, as every caller's does.
     """
-    bad = _take_actions(X, C, act, stepping)
-    if bad >= 0:
-        return bad
-    m = _index_stepping(Z, stepping)
-    vo, ko = _layout(R)
-    for b in range((m + BLOCK - 1) // BLOCK):
-        _servo_block(b, m, work, X, Z, R, C, obs, noise, vo, ko)
-    return -1
+    return _servo_serial(X, Z, R, C, obs, act, stepping, noise, work)
 
 
 @cached_njit(nogil=True, parallel=True, error_model="numpy")
@@ -373,8 +367,9 @@ KERNEL_POLICIES = ("auto", "serial", "parallel")
 
 
 def kernel_for(n: int):
-    """The compiled :func:`servo_steps` for a batch of n robots: serial up to :data:`SERIAL_MAX`, else a
-    :class:`ChosenKernel` (parallel or serial, whichever runs faster here and now)."""
+    """The compiled :func:`servo_steps` for a batch of n robots: serial up to :data:`SERIAL_MAX` (:func:`_servo_small`
+    for a :func:`small_batch`, else :func:`_servo_serial`), else a :class:`ChosenKernel` (parallel or serial, whichever
+    runs faster here and now)."""
     if small_batch(n):
         return _servo_small
     return _servo_serial if n <= SERIAL_MAX else ChosenKernel()
