@@ -54,7 +54,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from pdr_gym.kinematics import _fk_core, inv3, jacobians_from_pose
+from pdr_gym.kinematics import forward_kinematics_unchecked, inv3, jacobians_from_pose
 from pdr_gym.errors import UnreachablePoseError
 from pdr_gym.params import RobotParams
 
@@ -100,7 +100,7 @@ def pose(d: ArrayLike, d_dot: ArrayLike, params: RobotParams) -> Pose:
         UnreachablePoseError: if ``d`` has no assembly.
     """
     d, d_dot = _arr(d), _arr(d_dot)
-    P, disc = _fk_core(d, params)
+    P, disc = forward_kinematics_unchecked(d, params)
     if not np.all(disc > 0.0):
         raise UnreachablePoseError(
             f"dynamics: carriage positions d have no assembly (links cannot close); "

@@ -26,6 +26,7 @@ __all__ = [
     "column_xy",
     "inverse_kinematics",
     "forward_kinematics",
+    "forward_kinematics_unchecked",
     "jacobian",
     "leg_vectors",
     "inv3",
@@ -142,7 +143,7 @@ def forward_kinematics(d: ArrayLike, params: RobotParams | None = None) -> Array
     """
     params = params or RobotParams()
     d = _as_points(d, "d")
-    P, disc = _fk_core(d, params)
+    P, disc = forward_kinematics_unchecked(d, params)
     bad = ~(disc > 0.0)
     if np.any(bad):
         raise UnreachablePoseError(
@@ -178,8 +179,18 @@ def _vectors(x: ArrayLike, y: ArrayLike, z: Array) -> Array:
     return out
 
 
-def _fk_core(d: Array, params: RobotParams) -> tuple[Array, Array]:
-    """FK without checks; returns ``(P, discriminant)``. ``P`` is NaN where ``discriminant <= 0``."""
+def forward_kinematics_unchecked(d: Array, params: RobotParams) -> tuple[Array, Array]:
+    """:func:`forward_kinematics` without its checks, for callers that test the result themselves.
+
+    Args:
+        d: carriage coordinates, shape ``(..., 3)``, m (not checked: finite values are the caller's to ensure).
+        params: robot parameters.
+
+    Returns:
+        ``(P, discriminant)``: the platform position ``P``, shape ``(..., 3)``, m, NaN where the links cannot
+        close; and the discriminant of the closing quadratic, shape ``(...)``, m^6 (positive where they close,
+        the same test :func:`forward_kinematics` raises on).
+    """
     c = column_xy(params)
     z = d + params.l  # (..., 3)
     # S_j - S_1 for j = 2, 3

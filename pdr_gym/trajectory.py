@@ -26,7 +26,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from pdr_gym import _compile_notice  # noqa: F401  (says so on stderr when the kernels compile: a cold cache)
 from pdr_gym.errors import ConfigError
-from pdr_gym.kinematics import (_fk_core, column_xy, forward_kinematics, inverse_kinematics, is_reachable,
+from pdr_gym.kinematics import (forward_kinematics_unchecked, column_xy, forward_kinematics, inverse_kinematics, is_reachable,
                                 min_leg_elevation)
 from pdr_gym.paper_data import table1_task_points
 from pdr_gym.params import RobotParams
@@ -238,7 +238,7 @@ def _segment_ok(d0: Array, d1: Array, params: RobotParams, ws: RandomWorkspace) 
     """Reference (numpy) check that the joint-space line d0 -> d1 stays assembled and non-singular."""
     s = np.linspace(0.0, 1.0, _SEGMENT_SAMPLES)[:, None]
     d = d0 + s * (d1 - d0)
-    P, disc = _fk_core(d, params)
+    P, disc = forward_kinematics_unchecked(d, params)
     if not np.all(disc > 0.0):
         return False
     return bool(np.all(min_leg_elevation(P, d, params) >= 0.8 * ws.min_elevation))

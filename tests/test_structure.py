@@ -315,3 +315,19 @@ def test_agents_use_only_public_names_of_the_library():
             elif isinstance(node, ast.Attribute) and node.attr in private and ast.unparse(node.value) not in ("self", "cls"):
                 problems.append(f"{where} {ast.unparse(node)}")
     assert not problems, problems
+
+
+def test_library_modules_import_no_private_name_of_another():
+    """Nothing in pdr_gym imports an underscore name from another of its modules (the servo modules excepted: servo
+    re-exports the modules it is split into), so each layer uses the public API of the layers below it."""
+    problems = []
+    for path in sorted((ROOT / "pdr_gym").rglob("*.py")):
+        module = ".".join(path.relative_to(ROOT).with_suffix("").parts)
+        for node in ast.walk(ast.parse(path.read_text())):
+            if not (isinstance(node, ast.ImportFrom) and (node.module or "").startswith("pdr_gym")):
+                continue
+            if module.startswith("pdr_gym.servo") and node.module.startswith("pdr_gym.servo"):
+                continue
+            problems += [f"{module}:{node.lineno} from {node.module} import {a.name}" for a in node.names
+                         if a.name.startswith("_") and a.name != "_compile_notice"]
+    assert not problems, problems

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from pdr_gym import ConfigError, RobotParams, forward_kinematics, inverse_kinematics
-from pdr_gym.kinematics import _fk_core, min_leg_elevation
+from pdr_gym.kinematics import forward_kinematics_unchecked, min_leg_elevation
 from pdr_gym.paper_data import table1_task_points
 from pdr_gym.trajectory import (
     ViaPointTrajectory,
@@ -68,7 +68,7 @@ def test_random_trajectories_are_seeded_and_admissible():
     for s in range(30):
         tr = random_trajectory(np.random.default_rng(s), 5)
         q, _, _ = tr.evaluate(np.linspace(0, tr.duration, 400))
-        P, disc = _fk_core(q, p)
+        P, disc = forward_kinematics_unchecked(q, p)
         assert np.all(disc > 0)
         assert np.all(min_leg_elevation(P, q, p) > 0.2)
         assert np.all((q >= p.d_min) & (q <= p.d_max))

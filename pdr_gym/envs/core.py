@@ -37,7 +37,7 @@ from pdr_gym.envs.splits import (  # noqa: F401  (the trajectory sets, re-export
     test_seeds, training_seed, trajectory_set, validation_seeds,
 )
 from pdr_gym.errors import ConfigError, UnreachablePoseError
-from pdr_gym.kinematics import _fk_core, inverse_kinematics, min_leg_elevation
+from pdr_gym.kinematics import forward_kinematics_unchecked, inverse_kinematics, min_leg_elevation
 from pdr_gym.params import RobotParams
 from pdr_gym.seeding import seeded_generator
 from pdr_gym import servo
@@ -875,7 +875,7 @@ class TrackingCore(servo.LayoutFields):
                         nd[sel], nv[sel] = x, yy
                     except UnreachablePoseError:
                         nd[sel], nv[sel] = np.nan, np.nan
-                    P, disc = _fk_core(nd[sel], g_params)
+                    P, disc = forward_kinematics_unchecked(nd[sel], g_params)
                     ok_num[sel] = np.all(np.isfinite(nd[sel]) & np.isfinite(nv[sel]), axis=1) & (disc > 0)
                     elev_ok[sel] = min_leg_elevation(P, nd[sel], g_params) >= cfg.min_elevation
             lo = s.plant[alive, servo.IDX_DMIN][:, None]
