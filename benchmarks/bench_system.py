@@ -159,6 +159,7 @@ except ValueError:  # no parallel kernel ran (N <= servo.SERIAL_MAX)
     layer = "none (serial kernel)"
 kernel = v.core.kernel  # a ChosenKernel at this N: how often it probed the other kernel, switched, what it runs
 chooser = {"probes": getattr(kernel, "probes", None), "switches": getattr(kernel, "switches", None),
+           "reverts": getattr(kernel, "reverts", None),
            "running": ("serial", "parallel")[kernel.current] if hasattr(kernel, "current") else "serial build"}
 print(json.dumps({"steps_per_s": best, "numba_threads": numba.get_num_threads(), "threading_layer": layer,
                   "calls": calls, "seconds": seconds, **chooser}))
@@ -192,6 +193,90 @@ def _rate_in_subprocess(n: int, k: int, repeats: int, threads: int | None, max_s
     return dict(json.loads(out.stdout.strip().splitlines()[-1]))
 
 
+_PAIRED_SNIPPET = """
+import json, os, sys, time
+import numpy as np, gymnasium as gym, numba, pdr_gym
+n, rounds = int(sys.argv[1]), int(sys.argv[2])
+slot = float(sys.argv[3])
+envs = []
+for policy in ("auto", "serial"):  # the default chooser, and the same env on one thread (PDR_GYM_KERNEL=serial)
+    os.environ["PDR_GYM_KERNEL"] = policy
+    v = gym.make_vec("PDR-Track-v0", num_envs=n, trajectory="random")
+    v.reset(seed=0)
+    envs.append(v)
+del os.environ["PDR_GYM_KERNEL"]
+a = np.random.default_rng(0).uniform(-1, 1, (n, 3))
+for v in envs:
+    v.step(a)
+print("ready", flush=True)
+sys.stdin.readline()  # the parent has started the busy processes
+steps, seconds = [0, 0], [0.0, 0.0]
+ratios = []
+for r in range(rounds):  # ABBA: slots of `slot` s, each env in turn, the order alternating (drift cancels)
+    rate = [0.0, 0.0]
+    for k in ((0, 1) if r % 2 == 0 else (1, 0)):
+        t0 = time.perf_counter()
+        i = 0
+        while True:
+            envs[k].step(a)
+            i += 1
+            if time.perf_counter() - t0 > slot:
+                break
+        dt = time.perf_counter() - t0
+        steps[k] += n * i
+        seconds[k] += dt
+        rate[k] = n * i / dt
+    ratios.append(rate[0] / rate[1])
+kernel = envs[0].core.kernel
+print(json.dumps({"rates": [steps[k] / seconds[k] for k in (0, 1)], "ratios": ratios,
+                  "numba_threads": numba.get_num_threads(), "threading_layer": numba.threading_layer(),
+                  "running": ("serial", "parallel")[kernel.current], "probes": kernel.probes,
+                  "switches": kernel.switches, "reverts": kernel.reverts, "seconds": seconds[0]}))
+"""
+
+
+def bench_contention_paired(n: int, busy: int = 1, rounds: int = 10, slot: float = 0.5) -> dict[str, Any]:
+    """The default env against the same env on one thread, side by side in one process, with ``busy`` busy cores.
+
+    One fresh process (default threads) makes both (``PDR_GYM_KERNEL`` = ``auto`` and ``serial``: the one-thread
+    build the chooser runs, which is also what ``NUMBA_NUM_THREADS=1`` runs) and steps them in turn, ``rounds``
+    rounds of a ``slot``-second loop each, the order alternating. Each side's rate is its steps over its seconds;
+    the ratio is theirs. Side by side, a drift of the machine's speed (a factor of 2 within minutes here) hits both
+    alike, which the separate processes of :func:`bench_contention` cannot promise.
+    """
+    from pdr_gym import servo
+
+    if n <= servo.SERIAL_MAX:
+        raise ValueError(f"bench_contention_paired: n must exceed servo.SERIAL_MAX = {servo.SERIAL_MAX} (a batch whose "
+                         f"kernel chooses its threads), got {n}")
+    env = dict(os.environ)
+    env.pop("NUMBA_NUM_THREADS", None)
+    env.pop("PDR_GYM_KERNEL", None)
+    proc = subprocess.Popen([sys.executable, "-W", "ignore", "-c", _PAIRED_SNIPPET, str(n), str(rounds), str(slot)],
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
+    assert proc.stdin is not None and proc.stdout is not None
+    try:
+        line = proc.stdout.readline()
+        if line.strip() != "ready":
+            raise RuntimeError(f"bench_contention_paired: the measuring process did not start: {line!r}")
+        with busy_cores(busy):
+            proc.stdin.write("go\n")
+            proc.stdin.flush()
+            out = proc.stdout.read()
+    finally:
+        proc.stdin.close()
+        if proc.wait() != 0:
+            raise RuntimeError(f"bench_contention_paired: the measuring process failed (exit {proc.returncode})")
+    r = json.loads(out.strip().splitlines()[-1])
+    auto, one = r["rates"]
+    return {"name": f"contention N={n}, side by side: {busy} busy core(s), default threads", "n": n,
+            "busy_processes": busy, "numba_threads": r["numba_threads"], "threading_layer": r["threading_layer"],
+            "steps_per_s": auto, "ns_per_env_step": 1e9 / auto, "reference": "1 thread in the same process",
+            "reference_steps_per_s": one, "ratio": auto / one, "goal": ">= 1.0", "rounds": rounds, "slot_s": slot,
+            "round_ratios": r["ratios"],
+            "chooser": {key: r[key] for key in ("running", "probes", "switches", "reverts", "seconds")}}
+
+
 def bench_contention(n: int, min_env_steps: int, repeats: int = 2, busy: int = 1, idle: bool = True,
                      max_s: float = 2.0) -> list[dict[str, Any]]:
     """The vector env at N robots, default threads vs one thread, with ``busy`` cores kept busy.
@@ -219,7 +304,8 @@ def bench_contention(n: int, min_env_steps: int, repeats: int = 2, busy: int = 1
         rows.append({"name": f"contention N={n}: {label}", "n": n, "busy_processes": nbusy,
                      "numba_num_threads_env": threads, "numba_threads": r["numba_threads"],
                      "threading_layer": r["threading_layer"], "steps_per_s": r["steps_per_s"],
-                     "chooser": {key: r.get(key) for key in ("running", "probes", "switches", "calls", "seconds")},
+                     "chooser": {key: r.get(key) for key in ("running", "probes", "switches", "reverts", "calls",
+                                                             "seconds")},
                      "ns_per_env_step": 1e9 / r["steps_per_s"]})
     ref = rows[1]["steps_per_s"]
     rows[0].update({"reference": f"1 thread, {busy} busy core(s)", "reference_steps_per_s": ref,

@@ -27,7 +27,10 @@ Rows:
   default settings, while ``--busy`` processes (default 1) spin ``while True: pass``,
   against the same under the same load with ``NUMBA_NUM_THREADS=1``, each a fresh
   process; the ratio "busy default / busy 1 thread" (the goal of #17: never below 1.0),
-  and the same pair without the extra load (unless ``--no-contention-idle``).
+  and the same pair without the extra load (unless ``--no-contention-idle``). Then the same
+  pair side by side in one process under the same load (``--contention-rounds`` rounds of
+  ``--loop-time`` s each, the order alternating): the fresh processes run minutes apart on a
+  machine whose speed drifts, the side-by-side pair shares the drift.
 * ``cold start`` (``--cold-start``): a fresh process's ``import pdr_gym``, ``gym.make``
   (and ``gym.make_vec(num_envs=1024, vectorization_mode="vector_entry_point")``,
   ``--cold-start-n``), ``reset`` and first step, with an empty numba cache
@@ -328,6 +331,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="the vector env with busy cores: default threads vs NUMBA_NUM_THREADS=1 (subprocesses)")
     ap.add_argument("--contention-n", type=int, default=4096, help="N of the contention rows (default 4096)")
     ap.add_argument("--busy", type=int, default=1, help="busy-loop processes of the contention rows (default 1)")
+    ap.add_argument("--contention-rounds", type=int, default=16,
+                    help="rounds of the side-by-side contention row, a quarter of --loop-time each (default 16)")
     ap.add_argument("--no-contention-idle", action="store_true",
                     help="leave out the contention rows' pair without the extra load")
     ap.add_argument("--loop-time", type=float, default=None, metavar="S",
@@ -371,6 +376,8 @@ def main(argv: list[str] | None = None) -> int:
         busy = bench_system.bench_contention(args.contention_n, steps, repeats=1 if args.quick else 3, busy=args.busy,
                                              idle=not args.no_contention_idle,
                                              max_s=loop_s)
+        busy.append(bench_system.bench_contention_paired(args.contention_n, busy=args.busy, slot=loop_s / 4,
+                                                         rounds=args.contention_rounds))
     cold: list[dict[str, Any]] = []
     if args.cold_start or args.all:
         cold = bench_system.bench_cold_start(args.cold_start_n, warm_repeats=1 if args.quick else 3)

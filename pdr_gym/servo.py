@@ -77,8 +77,7 @@ gains, tables and model parameters; this module imports no controller class.
 from __future__ import annotations
 
 import math
-import os
-import time
+from typing import Any
 
 import numba as nb
 from numba.core.dispatcher import Dispatcher
@@ -86,6 +85,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pdr_gym import _compile_notice  # noqa: F401  (says so on stderr when the kernels compile: a cold cache)
+from pdr_gym.kernel_choice import KERNEL_POLICIES, KernelChooser
 
 # every name of the modules servo is split into (see the module docstring), public and private alike
 from pdr_gym.servo_layout import (  # noqa: F401  (the layout tables, column constants, codes and packing)
@@ -257,113 +257,16 @@ def _servo_one_thread(X, Z, R, C, obs, act, stepping, noise, work):
         nb.set_num_threads(prev)
 
 
-class ChosenKernel:
+class ChosenKernel(KernelChooser):
     """The servo loop of a batch larger than :data:`SERIAL_MAX`: on every thread or on one, chosen at run time.
 
-    The one-thread choice ("serial") is the parallel build on the calling thread (:func:`_servo_one_thread`,
-    faster than the serial build). Both give identical results (the blocks of robots are independent). A parallel step ends at a
-    barrier that waits for every thread: when another process keeps a core busy, one descheduled thread
-    makes the step many times slower than the serial kernel on the calling thread alone. So the kernel
-    times its own calls (``time.perf_counter``) and runs the faster of the two, measuring the other again
-    now and then:
-
-    * the first decision after ``first`` timed calls of the parallel kernel and a probe of the serial one;
-    * a probe is ``probe`` calls of the other kernel, cut short after one call when that call already
-      took more than ``abort`` times the current kernel's mean (a stalled parallel call: the probe's cost is
-      what the choice is meant to avoid);
-    * the next probe ``shortest`` seconds later, the interval doubling up to ``longest`` seconds while the
-      other stays slower, back to ``shortest`` after a switch. The interval is in seconds, not calls, so
-      that the probes' share of the time does not depend on the batch size (a call takes 0.1-10 ms);
-    * a probe at once when the current kernel slows down: its calls' moving average (over about 10 calls)
-      above ``slowdown`` times its mean at the last decision (another process has just taken a core).
-
-    Each kernel's estimate is the mean of its latest ``window`` timings (the probe's own, for the other: a
-    parallel kernel's cost under contention is its occasional stalls, which a median would hide), and it
-    switches when the other's is at least ``margin`` faster. A kernel's first call (its compilation, or
-    loading it) is not timed. ``policy`` = ``"serial"`` or ``"parallel"`` fixes the choice
-    (``PDR_GYM_KERNEL`` sets the default policy, ``"auto"``).
+    A :class:`pdr_gym.kernel_choice.KernelChooser` (how it chooses, and its options) of the one-thread build
+    (:func:`_servo_one_thread`, the parallel build on the calling thread, faster than the serial build) and the
+    parallel one (:func:`_servo_parallel`); both give identical results (the blocks of robots are independent).
     """
 
-    def __init__(self, policy: str | None = None, first: int = 8, shortest: float = 1.0, longest: float = 60.0,
-                 probe: int = 4, window: int = 32, margin: float = 0.05, abort: float = 2.0,
-                 slowdown: float = 1.5) -> None:
-        policy = policy or os.environ.get("PDR_GYM_KERNEL", "auto")
-        if policy not in KERNEL_POLICIES:
-            raise ValueError(f"kernel policy (PDR_GYM_KERNEL) must be one of {KERNEL_POLICIES}, got {policy!r}")
-        if isinstance(first, bool) or not isinstance(first, int) or first < 1:
-            raise ValueError(f"ChosenKernel first must be an integer >= 1 (timed calls before the first decision), "
-                             f"got {first!r}")
-        self.policy = policy
-        self.kernels = (_servo_one_thread, _servo_parallel)
-        self.current = 0 if policy == "serial" else 1
-        self.first, self.probe, self.window, self.margin, self.abort = first, probe, window, margin, abort
-        self.shortest, self.longest, self.slowdown = shortest, longest, slowdown
-        self.ref = math.inf  # the current kernel's mean call time at the last decision (s)
-        self.ema = 0.0  # its moving average since
-        self.interval = shortest  # s from a decision to the next probe
-        self.countdown = first  # timed calls before the first probe
-        self.next_probe = math.inf  # perf_counter time of the next probe, once the first decision is made
-        self.probing = 0
-        self.times: tuple[list[float], list[float]] = ([], [])  # the latest timings (s per call) of each kernel
-        self.called = [False, False]
-        self.switches = 0
-        self.probes = 0
-
-    def __call__(self, X, Z, R, C, obs, act, stepping, noise, work) -> int:
-        if self.policy != "auto":
-            return self.kernels[self.current](X, Z, R, C, obs, act, stepping, noise, work)
-        k = 1 - self.current if self.probing else self.current
-        t0 = time.perf_counter()
-        bad = self.kernels[k](X, Z, R, C, obs, act, stepping, noise, work)
-        t1 = time.perf_counter()
-        dt = t1 - t0
-        if not self.called[k]:  # compiled (or loaded from the cache) just now
-            self.called[k] = True
-            return int(bad)
-        times = self.times[k]
-        times.append(dt)
-        del times[:-self.window]
-        if self.probing:
-            self.probing -= 1
-            cur = self.times[self.current]
-            if self.probing and cur and dt > self.abort * sum(cur) / len(cur):
-                self.probing = 0  # one call says enough: the other is far slower now
-            if not self.probing:
-                self._decide(t1)
-        elif self.countdown > 0:
-            self.countdown -= 1
-            if self.countdown == 0:
-                self._start_probe()
-        else:
-            self.ema += 0.1 * (dt - self.ema)
-            if t1 >= self.next_probe or self.ema > self.slowdown * self.ref:
-                self._start_probe()
-        return int(bad)
-
-    def _start_probe(self) -> None:
-        self.probing = self.probe
-        self.probes += 1
-        self.times[1 - self.current].clear()  # the other's estimate: this probe's timings only
-
-    def _decide(self, now: float) -> None:
-        cur, other = self.times[self.current], self.times[1 - self.current]
-        if cur and other and sum(other) / len(other) < (1.0 - self.margin) * sum(cur) / len(cur):
-            self.current = 1 - self.current
-            self.interval = self.shortest
-            self.switches += 1
-        elif self.next_probe != math.inf:
-            self.interval = min(2 * self.interval, self.longest)
-        self.next_probe = now + self.interval
-        mine = self.times[self.current]
-        self.ref = self.ema = sum(mine) / len(mine) if mine else math.inf
-
-    def __repr__(self) -> str:
-        names = ("serial", "parallel")
-        return f"ChosenKernel(policy={self.policy!r}, running {names[self.current]}, switches={self.switches})"
-
-
-#: Choices of :class:`ChosenKernel`'s policy (and of the ``PDR_GYM_KERNEL`` environment variable).
-KERNEL_POLICIES = ("auto", "serial", "parallel")
+    def __init__(self, policy: str | None = None, **options: Any) -> None:
+        super().__init__((_servo_one_thread, _servo_parallel), policy, **options)
 
 
 def kernel_for(n: int):

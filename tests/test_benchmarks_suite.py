@@ -39,7 +39,8 @@ def test_envpool_and_contention_rows(run_py: Any, tmp_path: Path, capsys: pytest
     readme = tmp_path / "README.md"
     readme.write_text("# x\n<!-- speed:begin -->\nSTALE-SPEED-BLOCK\n<!-- speed:end -->\ntail\n")
     assert run_py.main(["--quick", "--no-core", "--envpool-n", "128", "--contention", "--contention-n", "128",
-                        "--loop-time", "0.05", "--no-contention-idle", "--json", str(out), "--readme", str(readme)]) == 0
+                        "--loop-time", "0.05", "--no-contention-idle", "--contention-rounds", "2", "--json", str(out),
+                        "--readme", str(readme)]) == 0
     text = readme.read_text()  # --readme: the tables between the markers, the command that made them, the rest kept
     assert "STALE-SPEED-BLOCK" not in text and text.startswith("# x\n") and text.endswith("<!-- speed:end -->\ntail\n")
     assert "`python benchmarks/run.py --quick --no-core" in text and "contention N=128" in text
@@ -52,7 +53,7 @@ def test_envpool_and_contention_rows(run_py: Any, tmp_path: Path, capsys: pytest
     else:
         assert all(_positive(pool[k]) for k in ("steps_per_s", "reference_steps_per_s", "ratio"))
         assert "EnvPool" in pool["reference"] and "Pendulum-v1" in pool["reference"]
-    busy_default, busy_one = data["contention"]
+    busy_default, busy_one, paired = data["contention"]
     assert busy_default["busy_processes"] == busy_one["busy_processes"] == 1
     assert busy_one["numba_threads"] == 1 and busy_one["numba_num_threads_env"] == 1
     assert busy_default["numba_num_threads_env"] is None
@@ -63,9 +64,24 @@ def test_envpool_and_contention_rows(run_py: Any, tmp_path: Path, capsys: pytest
     assert chooser["running"] in ("serial", "parallel") and chooser["calls"] >= 2 and chooser["seconds"] > 0
     assert 0 <= chooser["switches"] <= chooser["probes"]
     assert busy_default["ratio"] == pytest.approx(busy_default["steps_per_s"] / busy_one["steps_per_s"])
+    # side by side in one process: the chooser's env against the one-thread env, 2 rounds of loop-time / 4 each
+    assert paired["busy_processes"] == 1 and paired["rounds"] == 2 and paired["slot_s"] == pytest.approx(0.0125)
+    assert paired["reference"] == "1 thread in the same process" and len(paired["round_ratios"]) == 2
+    assert all(_positive(paired[k]) for k in ("steps_per_s", "reference_steps_per_s", "ratio"))
+    assert paired["ratio"] == pytest.approx(paired["steps_per_s"] / paired["reference_steps_per_s"])
+    assert 0 <= paired["chooser"]["reverts"] <= paired["chooser"]["switches"] <= paired["chooser"]["probes"]
+    assert busy_default["chooser"]["reverts"] <= busy_default["chooser"]["switches"]
     assert data["threads"]["numba_get_num_threads"] >= 1
     table = capsys.readouterr().out
-    assert "EnvPool anchor N=128" in table and "contention N=128" in table
+    assert "EnvPool anchor N=128" in table and "contention N=128" in table and "contention N=128, side by side" in table
+
+
+def test_side_by_side_contention_needs_a_chosen_kernel(run_py: Any, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.syspath_prepend(str(BENCH))
+    import bench_system
+
+    with pytest.raises(ValueError, match=r"n must exceed servo.SERIAL_MAX = 64 .*got 64"):
+        bench_system.bench_contention_paired(64)
 
 
 def test_envpool_skip_reason(run_py: Any, monkeypatch: pytest.MonkeyPatch) -> None:

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from pdr_gym import RobotParams, inverse_dynamics
+from pdr_gym import kernel_choice
 from pdr_gym import servo as S
 from pdr_gym.controllers import ComputedTorqueController, FuzzyController, PDController
 from pdr_gym.dynamics import plant_acceleration
@@ -240,7 +241,7 @@ def _stand_in_kernels(clock, cost, calls):
 def test_chosen_kernel_runs_the_faster_and_measures_the_other_now_and_then(monkeypatch):
     """With stand-in kernels of known cost: it moves to the faster, and probes the slower ever more rarely."""
     clock = _FakeClock()
-    monkeypatch.setattr(S, "time", clock)
+    monkeypatch.setattr(kernel_choice, "time", clock)
     cost = {"serial": 0.0002, "parallel": 0.002}  # the parallel kernel stalls, as with a busy core
     calls: list[tuple[str, float]] = []
     k = S.ChosenKernel("auto", first=4, shortest=0.01, longest=0.08, probe=3, window=4)
@@ -273,7 +274,7 @@ def test_chosen_kernel_runs_the_faster_and_measures_the_other_now_and_then(monke
 def test_chosen_kernel_follows_a_core_that_becomes_busy_and_free_again(monkeypatch):
     """Parallel while it is faster; serial within a probe interval once a busy core stalls it; back after."""
     clock = _FakeClock()
-    monkeypatch.setattr(S, "time", clock)
+    monkeypatch.setattr(kernel_choice, "time", clock)
     cost = {"serial": 0.002, "parallel": 0.0011}
     calls: list[tuple[str, float]] = []
     k = S.ChosenKernel("auto", first=4, shortest=0.05, longest=0.4, probe=3, window=8)
@@ -293,6 +294,66 @@ def test_chosen_kernel_follows_a_core_that_becomes_busy_and_free_again(monkeypat
     cost["parallel"] = 0.0011  # free again
     run_until(4.0)
     assert k.current == 1 and k.switches == 2
+
+
+@pytest.mark.parametrize("slow, trial_calls", [(0.003, 6), (0.005, 1)])
+def test_chosen_kernel_switches_back_after_a_trial_that_a_lucky_probe_won(monkeypatch, slow, trial_calls):
+    """A parallel kernel that is fast for the few calls of a probe and slow when it runs (a busy core's stalls
+    are sporadic): each switch to it is undone after its trial of ``trial`` calls (after one call that took over
+    ``abort`` = 2 times the serial kernel's mean), the next probe waits a doubled interval, and the time spent
+    on it stays a small share."""
+    clock = _FakeClock()
+    monkeypatch.setattr(kernel_choice, "time", clock)
+    k = S.ChosenKernel("auto", first=4, shortest=0.05, longest=0.4, probe=3, window=8, trial=6)
+    calls: list[tuple[str, float]] = []
+
+    def serial(*args):
+        calls.append(("serial", clock.now))
+        clock.now += 0.002
+        return -1
+
+    def parallel(*args):
+        calls.append(("parallel", clock.now))
+        clock.now += 0.001 if k.probing else slow  # lucky while probed, slower than serial while it runs
+        return -1
+
+    k.kernels = (serial, parallel)
+    k.current = 0  # running serial, as after a first decision under contention
+    k.called = [True, True]
+    k.countdown = 1
+    while clock.now < 3.0:
+        k(*[None] * 9)
+    assert k.current == 0 and k.switches >= 3 and k.reverts == k.switches  # every switch undone
+    names = [c for c, _ in calls]
+    runs = [len(r) for r in "".join("p" if c == "parallel" else "s" for c in names).split("s") if r]
+    assert max(runs) == min(runs) == 3 + trial_calls  # a probe of 3 calls, then the trial, never more in a row
+    starts = [t for (c, t), (c0, _) in zip(calls[1:], calls) if c == "parallel" and c0 == "serial"]
+    gaps = np.diff(starts)
+    # from one probe's start to the next: the probe and the trial, then the interval, doubling from shortest after
+    # each revert up to longest
+    expected = 3 * 0.001 + trial_calls * slow + np.minimum(0.05 * 2.0 ** np.arange(len(gaps)), 0.4)
+    np.testing.assert_allclose(gaps, expected, atol=0.004)
+    par = sum(1 for c in names if c == "parallel")
+    assert par * slow < 0.1 * clock.now  # the trials' share of the time: under 10 %
+
+
+def test_chosen_kernel_keeps_a_switch_whose_trial_confirms_it(monkeypatch):
+    """The busy core becomes free: the switch back to parallel passes its trial and stays."""
+    clock = _FakeClock()
+    monkeypatch.setattr(kernel_choice, "time", clock)
+    cost = {"serial": 0.002, "parallel": 0.006}
+    calls: list[tuple[str, float]] = []
+    k = S.ChosenKernel("auto", first=4, shortest=0.05, longest=0.4, probe=3, window=8, trial=6)
+    k.kernels = _stand_in_kernels(clock, cost, calls)
+    while clock.now < 0.5:
+        k(*[None] * 9)
+    assert k.current == 0 and k.switches == 1 and k.reverts == 0  # the first decision's switch, confirmed
+    cost["parallel"] = 0.001
+    while clock.now < 1.5:
+        k(*[None] * 9)
+    assert k.current == 1 and k.switches == 2 and k.reverts == 0
+    with pytest.raises(ValueError, match=r"ChosenKernel trial must be an integer >= 1 .*got 0"):
+        S.ChosenKernel("auto", trial=0)
 
 
 def _paper_rmse(baseline: str, integrator: str, substeps: int) -> float:
