@@ -77,21 +77,23 @@ class KernelChooser:
     Each kernel's estimate is the mean of its latest ``window`` timings (the probe's own, for the other: a
     parallel kernel's cost under contention is its occasional stalls, which a median would hide), and it
     switches when the other's is at least ``margin`` faster, the parallel kernel's estimate raised by ``bias``
-    first: its threads keep spinning after the call, slowing the caller's own work between the calls beside
-    a busy process, which the call's timing does not see (with one busy core, parallel calls timed a few percent
-    faster than one-thread calls while the env stepped 6-24 % slower; idle, the parallel kernel is 1.5-1.8x
-    faster, far beyond the bias). A switch is a trial: the new kernel's next
-    ``trial`` calls must average less than the old one's estimate (a call over ``abort`` times it ends the
-    trial at once), or it switches back (``reverts`` counts these) and waits a doubled interval before the
-    next probe. A few calls of a parallel kernel under contention can all be lucky: without the trial, such
+    first. Its threads keep spinning after the call: beside a busy process, that slows the caller's own work
+    between the calls (0.72 against 1.04 ms a step at N = 4096 with libgomp's default spin count) and the
+    one-thread probe calls that follow a parallel call, which no parallel call's timing carries. Without the
+    bias, the chooser stayed on the parallel build in 2 of 4 side-by-side runs with one busy core (0.76 and
+    0.82 of the one-thread env's rate); idle, the parallel build is 1.5-1.8x faster, far beyond the bias.
+    A switch is a trial: the new kernel's next ``trial`` calls must average less than the old one's estimate
+    (a call over ``abort`` times it ends the trial at once), or it switches back (``reverts`` counts these)
+    and waits a doubled interval before the next probe. A few calls of a parallel kernel under contention can all be lucky: without the trial, such
     a probe ran the parallel kernel, stalls and all, until the next probe (1 s or more). A kernel's first
     call (its compilation, or loading it) is not timed. ``policy`` = ``"serial"`` or ``"parallel"`` fixes
     the choice (``PDR_GYM_KERNEL`` sets the default policy, ``"auto"``).
     """
 
     def __init__(self, kernels: tuple[Kernel, Kernel], policy: str | None = None, first: int = 8,
-                 shortest: float = 1.0, longest: float = 60.0, probe: int = 4, window: int = 32, margin: float = 0.05, abort: float = 2.0,
-                 slowdown: float = 1.5, trial: int = 16, bias: float = 0.15) -> None:
+                 shortest: float = 1.0, longest: float = 60.0, probe: int = 4, window: int = 32,
+                 margin: float = 0.05, abort: float = 2.0, slowdown: float = 1.5, trial: int = 16,
+                 bias: float = 0.15) -> None:
         policy = policy or os.environ.get("PDR_GYM_KERNEL", "auto")
         if policy not in KERNEL_POLICIES:
             raise ValueError(f"kernel policy (PDR_GYM_KERNEL) must be one of {KERNEL_POLICIES}, got {policy!r}")
