@@ -27,6 +27,8 @@ Kernel = Callable[..., Any]
 #: parallel and one-thread envs in one process; step time parallel / one thread): 1.13-1.28 with the
 #: default, 1.08-1.09 with 10,000, 1.00-1.04 with ``OMP_WAIT_POLICY=PASSIVE``; idle at N = 128 (the
 #: smallest parallel batch) 0.64-0.81, 0.66-0.72, and 0.77-0.94 (a sleeping thread is slow to wake).
+#: And idle between steps (N = 128, 40 steps with 5 ms pauses), numba's other thread took 219 ms of CPU with the
+#: default, 22 ms with 10,000, 7.5 ms passive (tests/test_kernel_choice.py).
 SPIN_COUNT = 10_000
 
 _launched = False
