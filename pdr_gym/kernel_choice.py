@@ -42,6 +42,12 @@ def launch_threads() -> None:
     later, such as PyTorch's own libgomp, sees what the user set) and does nothing when the user has set
     ``GOMP_SPINCOUNT`` or ``OMP_WAIT_POLICY``, when numba's threads already run, or with a threading layer other
     than OpenMP (which ignores the variable).
+
+    It has no effect either where a libgomp was loaded before: with PyTorch imported first (as in every SB3
+    training), numba's OpenMP calls run in PyTorch's libgomp, whose settings were read at ``import torch``
+    (measured: numba's other thread took 217 ms of CPU in the idle test of ``tests/test_kernel_choice.py``
+    with this function against 218 ms with libgomp's default). There, ``GOMP_SPINCOUNT=10000`` in the
+    environment before Python starts gives both libraries the short spin.
     """
     global _launched
     if _launched:
