@@ -331,7 +331,7 @@ class TrackingCore(servo.LayoutFields):
     @property
     def kernel(self) -> Any:
         """The compiled servo loop this batch runs: the serial build, or a :class:`pdr_gym.servo.ChosenKernel`
-        (whose ``probes``, ``switches`` and ``current`` say what it chose)."""
+        (whose ``probes``, ``switches``, ``reverts`` and ``current`` say what it chose)."""
         return self._kernel
 
     # ------------------------------------------------------------------ packed arrays, copies
