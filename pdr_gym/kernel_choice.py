@@ -89,7 +89,9 @@ class KernelChooser:
     between the calls (0.72 against 1.04 ms a step at N = 4096 with libgomp's default spin count) and the
     one-thread probe calls that follow a parallel call, which no parallel call's timing carries. Without the
     bias, the chooser stayed on the parallel build in 2 of 4 side-by-side runs with one busy core (0.76 and
-    0.82 of the one-thread env's rate); idle, the parallel build is 1.5-1.8x faster, far beyond the bias.
+    0.82 of the one-thread env's rate); idle, the parallel build is 1.5-1.8x faster, far beyond the bias. With
+    the defaults it moves from parallel to serial when serial calls take under 1.09x the parallel ones
+    (0.95 x 1.15), back when they take over 1.21x (1.15 / 0.95), and keeps what it runs in between.
     A switch is a trial: the new kernel's next ``trial`` calls must average less than the old one's estimate
     (a call over ``abort`` times it ends the trial at once), or it switches back (``reverts`` counts these)
     and waits a doubled interval before the next probe. A few calls of a parallel kernel under contention can all be lucky: without the trial, such

@@ -337,6 +337,22 @@ def test_chosen_kernel_switches_back_after_a_trial_that_a_lucky_probe_won(monkey
     assert par * slow < 0.1 * clock.now  # the trials' share of the time: under 10 %
 
 
+@pytest.mark.parametrize("bias, parallel_runs", [(0.15, False), (0.0, True)])
+def test_chosen_kernel_wants_the_parallel_build_faster_by_its_bias(monkeypatch, bias, parallel_runs):
+    """Parallel calls timed 5 % faster than serial ones (as with a busy core): with the default bias (0.15: what the
+    spinning threads cost outside the timed call) it moves to serial; without a bias it keeps the parallel build."""
+    clock = _FakeClock()
+    monkeypatch.setattr(kernel_choice, "time", clock)
+    cost = {"serial": 0.002, "parallel": 0.0019}
+    calls: list[tuple[str, float]] = []
+    k = S.ChosenKernel("auto", first=4, shortest=0.05, longest=0.4, probe=3, window=8, trial=6, bias=bias)
+    k.kernels = _stand_in_kernels(clock, cost, calls)
+    while clock.now < 1.0:
+        k(*[None] * 9)
+    assert k.current == (1 if parallel_runs else 0) and k.reverts == 0
+    assert S.ChosenKernel().bias == 0.15
+
+
 def test_chosen_kernel_keeps_a_switch_whose_trial_confirms_it(monkeypatch):
     """The busy core becomes free: the switch back to parallel passes its trial and stays."""
     clock = _FakeClock()
