@@ -94,9 +94,9 @@ class KernelChooser:
     (0.95 x 1.15), back when they take over 1.21x (1.15 / 0.95), and keeps what it runs in between.
     A switch is a trial: the new kernel's next ``trial`` calls must average less than the old one's estimate
     (a call over ``abort`` times it ends the trial at once), or it switches back (``reverts`` counts these)
-    and waits a doubled interval before the next probe. A few calls of a parallel kernel under contention can all be lucky: without the trial, such
-    a probe ran the parallel kernel, stalls and all, until the next probe (1 s or more). A kernel's first
-    call (its compilation, or loading it) is not timed. ``policy`` = ``"serial"`` or ``"parallel"`` fixes
+    and waits a doubled interval before the next probe. A few calls of a parallel kernel under contention can
+    all be lucky: without the trial, such a probe ran the parallel kernel, stalls and all, until the next
+    probe (1 s or more). A kernel's first call (its compilation, or loading it) is not timed. ``policy`` = ``"serial"`` or ``"parallel"`` fixes
     the choice (``PDR_GYM_KERNEL`` sets the default policy, ``"auto"``).
     """
 
@@ -149,8 +149,7 @@ class KernelChooser:
         del times[:-self.window]
         if self.probing:
             self.probing -= 1
-            cur = self.times[self.current]
-            if self.probing and cur and dt > self.abort * sum(cur) / len(cur):
+            if self.probing and dt > self.abort * _mean(self.times[self.current]):
                 self.probing = 0  # one call says enough: the other is far slower now
             if not self.probing:
                 self._decide(t1)
@@ -176,10 +175,7 @@ class KernelChooser:
 
     def _cost(self, k: int) -> float:
         """Kernel k's estimate (s per call), the parallel one's raised by ``bias``; inf with no timings."""
-        times = self.times[k]
-        if not times:
-            return math.inf
-        return sum(times) / len(times) * (1.0 + self.bias if k == 1 else 1.0)
+        return _mean(self.times[k]) * (1.0 + self.bias if k == 1 else 1.0)
 
     def _decide(self, now: float) -> None:
         cur, other = self._cost(self.current), self._cost(1 - self.current)
@@ -188,7 +184,7 @@ class KernelChooser:
             self.current = 1 - self.current
             self.switches += 1
             self.trying = self.trial
-            self.times[self.current].clear()  # the trial's timings alone judge it (the probe's were picked for being fast)
+            self.times[self.current].clear()  # the trial's timings alone judge it (the probe's were picked as fast)
             return
         if self.next_probe != math.inf:
             self.interval = min(2 * self.interval, self.longest)
@@ -206,13 +202,17 @@ class KernelChooser:
 
     def _settle(self, now: float) -> None:
         self.next_probe = now + self.interval
-        mine = self.times[self.current]
-        self.ref = self.ema = sum(mine) / len(mine) if mine else math.inf
+        self.ref = self.ema = _mean(self.times[self.current])
 
     def __repr__(self) -> str:
         names = ("serial", "parallel")
-        return (f"{type(self).__name__}(policy={self.policy!r}, running {names[self.current]}, switches={self.switches}, "
-                f"reverts={self.reverts})")
+        return (f"{type(self).__name__}(policy={self.policy!r}, running {names[self.current]}, "
+                f"switches={self.switches}, reverts={self.reverts})")
+
+
+def _mean(times: list[float]) -> float:
+    """The mean of a kernel's timings (s per call); inf with none (so nothing compares below it)."""
+    return sum(times) / len(times) if times else math.inf
 
 
 #: Choices of :class:`KernelChooser`'s policy (and of the ``PDR_GYM_KERNEL`` environment variable).

@@ -26,8 +26,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from pdr_gym import _compile_notice  # noqa: F401  (says so on stderr when the kernels compile: a cold cache)
 from pdr_gym.errors import ConfigError
-from pdr_gym.kinematics import (forward_kinematics_unchecked, column_xy, forward_kinematics, inverse_kinematics, is_reachable,
-                                min_leg_elevation)
+from pdr_gym.kinematics import (column_xy, forward_kinematics, forward_kinematics_unchecked, inverse_kinematics,
+                                is_reachable, min_leg_elevation)
 from pdr_gym.paper_data import table1_task_points
 from pdr_gym.params import RobotParams
 from pdr_gym.servo import cached_njit, platform_s
