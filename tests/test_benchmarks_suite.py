@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from pdr_gym import kernel_cache
@@ -166,3 +167,80 @@ def test_ab_benchmark_measures_this_checkout_against_a_base_commit(tmp_path: Pat
     with pytest.raises(SystemExit) as exc:
         ab.main(["--base", "no-such-revision-xyz"])
     assert exc.value.code == 2
+
+
+@pytest.fixture(scope="module")
+def stages_py() -> Any:
+    spec = importlib.util.spec_from_file_location("pdr_bench_stages", BENCH / "bench_stages.py")
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_stage_profile_rows_json_readme_and_figure(stages_py: Any, tmp_path: Path,
+                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    """benchmarks/bench_stages.py: every stage timed at each block size, the plant step's three parts as shares that
+    add up to 1, the whole kernel's plant step beside them, the acceleration's instruction count; the JSON, the README
+    block between its markers (the rest of the file kept) and the figure; in its smallest form."""
+    out, fig, readme = tmp_path / "stages.json", tmp_path / "stages.png", tmp_path / "README.md"
+    readme.write_text("before\n<!-- stages:begin -->\nold\n<!-- stages:end -->\nafter\n")
+    assert stages_py.main(["--lanes", "1", "5", "--calls", "3", "--repeats", "1", "--warm-steps", "2",
+                           "--instructions", "--json", str(out), "--plot", str(fig), "--readme", str(readme)]) == 0
+    data = json.loads(out.read_text())
+    assert [(r["env_id"], r["lanes"]) for r in data["profiles"]] == [("PDR-Track-v0", 1), ("PDR-Track-v0", 5)]
+    for r in data["profiles"]:
+        assert set(r["ns_per_robot"]) == set(stages_py.STAGES) and all(_positive(v) for v in r["ns_per_robot"].values())
+        assert math.isclose(sum(r["shares"][p] for p in stages_py.PARTS), 1.0)
+        assert r["whole"]["n_sub"] == 10 and _positive(r["parts_over_whole"])
+        assert all(_positive(r["whole"][k]) for k in ("agent_step", "plant_step", "call_with_nine_arrays"))
+    counts = data["accel_instructions"]["per_robot"]
+    # one acceleration is a few hundred multiplies and fused multiply-adds (eqs 8-21 and the 3x3 solve), and one
+    # square root and three divisions, in the vector loop (ymm: 4 robots an instruction, zmm: 8)
+    assert counts["multiply-class"] > 20 and counts["add-class"] > 1 and 0.4 <= counts["divide/sqrt"] <= 1.5
+    assert fig.stat().st_size > 10_000
+    text = readme.read_text()
+    assert text.startswith("before\n<!-- stages:begin -->\n`python benchmarks/bench_stages.py --lanes 1 5")
+    assert "| RK4 |" in text and "| parts / whole |" in text and "old" not in text and text.endswith("after\n")
+    assert "| acceleration |" in capsys.readouterr().out
+
+
+def test_stage_profile_block_is_the_kernels(stages_py: Any) -> None:
+    """The block the stages are timed on is what the kernel makes: the robots' state gathered, and an acceleration on
+    it equal to the single-robot entry's (``servo.accel_row``) for the same state and command."""
+    from pdr_gym import servo as S
+
+    core = stages_py.task_core("PDR-Track-v0", 6, warm_steps=3)
+    W, coulomb = stages_py.block_of(core)
+    assert not coulomb  # the paper's robot: viscous friction only
+    for j in range(6):
+        assert [W[(S.W_D + k) * S.BLOCK + j] for k in range(3)] == list(core.d[j])
+        assert [W[(S.W_V + k) * S.BLOCK + j] for k in range(3)] == list(core.v[j])
+    S._plant_step(W, 6, core.C, int(core.C[S.C_CTRL]), False)
+    for k in range(3):  # the accelerations' state: the robots' own (what _accel_at_state copies)
+        for j in range(6):
+            W[(S.W_SD + k) * S.BLOCK + j] = W[(S.W_D + k) * S.BLOCK + j]
+            W[(S.W_SV + k) * S.BLOCK + j] = W[(S.W_V + k) * S.BLOCK + j]
+    for j in range(6):
+        W[S.W_OK * S.BLOCK + j] = 1.0
+    S._accel_blk(W, 6, False)
+    for j in range(6):
+        command = [W[(S.W_QC + k) * S.BLOCK + j] for k in range(3)]
+        ok, acc = S.accel_row(core.R[j, :S.N_PARAMS], core.d[j], core.v[j], command, np.zeros(3))
+        assert ok and np.array_equal(acc, [W[(S.W_KA + k) * S.BLOCK + j] for k in range(3)])
+
+
+def test_stage_profile_counts_vector_instructions_per_lane(stages_py: Any) -> None:
+    """The instruction count: ymm instructions do 4 lanes, zmm 8; xmm and scalar ones (the remainder) are left out."""
+    asm = "\n".join(["\t.text", "# a comment", "\tvfmadd231pd\t%ymm1, %ymm2, %ymm3", "\tvmulpd\t%zmm1, %zmm2, %zmm3",
+                     "\tvfnmsub213pd\t(%rax), %ymm2, %ymm3", "\tvsubpd\t%ymm1, %ymm2, %ymm3",
+                     "\tvmaxpd\t%zmm1, %zmm2, %zmm3", "\tvdivpd\t%ymm1, %ymm2, %ymm3", "\tvsqrtpd\t%zmm1, %zmm2",
+                     "\tvmulsd\t%xmm1, %xmm2, %xmm3", "\tvaddpd\t%xmm1, %xmm2, %xmm3", "\tvmovupd\t%ymm1, (%rax)"])
+    assert stages_py.count_vector_fp(asm) == {"multiply-class": 0.25 + 0.125 + 0.25, "add-class": 0.25 + 0.125,
+                                              "divide/sqrt": 0.25 + 0.125}
+
+
+def test_stage_profile_lanes_are_checked(stages_py: Any, capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as e:
+        stages_py.main(["--lanes", "33"])
+    assert e.value.code == 2 and "--lanes must be between 1 and servo.BLOCK = 32, got [33]" in capsys.readouterr().err
