@@ -13,7 +13,8 @@ with random actions, so that the robots are mid-trajectory) with the kernel's ow
 kernel's below alternate), in nanoseconds per robot per call:
 
 * ``reference``: the quintic reference at the lanes' time (``_reference_blk``);
-* ``plant step``: error sums, the controller's measurement and baseline, the command (``_plant_step``); of which
+* ``plant step``: error sums, the controller's measurement and baseline, the command (``_plant_step`` of the
+  unperturbed servo loop, v0's and v1's: no measurement noise, delays or actuator lag); of which
   ``baseline`` (``_baseline_blk``: the fuzzy law in v0);
 * ``integrate``: saturation, the integrator, the pose check and the masked update (``_integrate_blk``); of which
   ``RK4`` (``_rk4_blk``: four accelerations and the stage sums), ``acceleration`` (one ``_accel_blk``: forward
