@@ -30,10 +30,12 @@ Each part's share is of the plant step.
 The stage loops are compiled here, when the benchmark starts, and call the stages' own compiled code (the shipped
 kernels where this host runs them, else numba's build for this machine: the header's ``kernels`` line).
 
-``--instructions`` also counts the vector floating-point instructions of one acceleration (``_accel_blk``'s lane
-loop, compiled afresh for this machine, since numba shows no code it loaded from a cache): multiply-class (``vmul``
+``--instructions`` also counts the vector floating-point instructions of one acceleration (``_accel_blk``'s vector
+code, compiled afresh for this machine, since numba shows no code it loaded from a cache): multiply-class (``vmul``
 and the fused multiply-adds), add-class (``vadd``, ``vsub``, ``vmin``, ``vmax``) and divisions and square roots, per
-robot (an instruction of ``ymm`` registers does 4 robots, of ``zmm`` 8). A core that issues ``--fma-pipes``
+robot (an instruction of ``ymm`` registers does 4 robots, of ``zmm`` 8). The count includes the Coulomb-friction
+loop, which the paper's robot skips: one division (the smoothing velocity's reciprocal) and two products a joint
+for a vector of robots, 0.25 and 1.5 of a robot's with ymm registers. A core that issues ``--fma-pipes``
 multiply-class instructions a cycle (two on most x86 cores) needs at least ``multiply-class / fma-pipes`` cycles a
 robot for them: a floor of what that arithmetic can cost on this CPU, at the clock ``/proc/cpuinfo`` reports.
 """

@@ -195,8 +195,8 @@ def test_stage_profile_rows_json_readme_and_figure(stages_py: Any, tmp_path: Pat
         assert r["whole"]["n_sub"] == 10 and _positive(r["parts_over_whole"])
         assert all(_positive(r["whole"][k]) for k in ("agent_step", "plant_step", "call_with_nine_arrays"))
     counts = data["accel_instructions"]["per_robot"]
-    # one acceleration is a few hundred multiplies and fused multiply-adds (eqs 8-21 and the 3x3 solve), and one
-    # square root and three divisions, in the vector loop (ymm: 4 robots an instruction, zmm: 8)
+    # one acceleration is some fifty multiplies and fused multiply-adds a robot (eqs 8-21 and the 3x3 solve), a square
+    # root and three divisions (and the Coulomb loop's division), in vector code (ymm: 4 robots an instruction, zmm: 8)
     assert counts["multiply-class"] > 20 and counts["add-class"] > 1 and 0.4 <= counts["divide/sqrt"] <= 1.5
     assert fig.stat().st_size > 10_000
     text = readme.read_text()
