@@ -62,6 +62,11 @@ from pdr_gym import kernel_cache, servo as S
 from pdr_gym.envs.config import EnvConfig
 from pdr_gym.envs.core import TrackingCore
 
+HERE = Path(__file__).resolve().parent
+if str(HERE) not in sys.path:  # the other benchmarks (run from anywhere, or loaded by file)
+    sys.path.insert(0, str(HERE))
+from bench_single import _best  # noqa: E402  (each loop's best over the rounds, the loops alternating in a round)
+
 #: The README block ``--readme`` rewrites.
 README_MARKERS = ("<!-- stages:begin -->", "<!-- stages:end -->")
 #: The timed stages, in the table's order, and the plant step's three parts (the others are inside one of them).
@@ -217,10 +222,7 @@ def profile(env_id: str, lanes: int, calls: int, repeats: int, warm_steps: int) 
     a round, so that a noisy machine slows all alike."""
     core = task_core(env_id, lanes, warm_steps)
     stage, whole = stage_loops(core, calls), whole_loops(core, max(1, calls // 10))
-    best = dict.fromkeys([*stage, *whole], float("inf"))
-    for _ in range(repeats):
-        for name, run in (*stage.items(), *whole.items()):
-            best[name] = min(best[name], run())
+    best = _best({**stage, **whole}, repeats)
     ns = {k: best[k] for k in stage}
     n_sub = int(core.C[S.C_NSUB])
     kernel = {"n_sub": n_sub, "agent_step": best["agent step"], "agent_step_no_plant_steps": best["no plant steps"],

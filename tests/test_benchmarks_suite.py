@@ -22,13 +22,18 @@ from pdr_gym import kernel_cache
 BENCH = Path(__file__).resolve().parent.parent / "benchmarks"
 
 
-@pytest.fixture(scope="module")
-def run_py() -> Any:
-    spec = importlib.util.spec_from_file_location("pdr_bench_run", BENCH / "run.py")
+def _bench_module(name: str) -> Any:
+    """``benchmarks/<name>.py`` loaded as a module (the benchmarks are scripts, not a package)."""
+    spec = importlib.util.spec_from_file_location(f"pdr_benchmark_{name}", BENCH / f"{name}.py")
     assert spec is not None and spec.loader is not None
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
+
+
+@pytest.fixture(scope="module")
+def run_py() -> Any:
+    return _bench_module("run")
 
 
 def _positive(x: Any) -> bool:
@@ -128,10 +133,7 @@ def test_vector_row_with_env_options(run_py: Any) -> None:
 def test_single_env_benchmark_parts_and_small_kernels(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """benchmarks/bench_single.py: every part of the step timed, the ratio to Pendulum-v1, both small-batch kernels
     at each N with which one kernel_for picks, the JSON; in its smallest form."""
-    spec = importlib.util.spec_from_file_location("pdr_bench_single", BENCH / "bench_single.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = _bench_module("bench_single")
     out = tmp_path / "single.json"
     assert mod.main(["--env-ids", "PDR-Track-v1", "--steps", "30", "--repeats", "1", "--n", "1", "12", "16",
                      "--json", str(out)]) == 0
@@ -151,10 +153,7 @@ def test_single_env_benchmark_parts_and_small_kernels(tmp_path: Path, capsys: py
 def test_ab_benchmark_measures_this_checkout_against_a_base_commit(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """benchmarks/bench_ab.py: both checkouts measured (a worktree of the base), rows with their ratio, the
     worktree removed after; a bad revision is a clear error. No JIT in its subprocesses (nothing compiles)."""
-    spec = importlib.util.spec_from_file_location("pdr_bench_ab", BENCH / "bench_ab.py")
-    assert spec is not None and spec.loader is not None
-    ab = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(ab)
+    ab = _bench_module("bench_ab")
     monkeypatch.setenv("NUMBA_DISABLE_JIT", "1")
     out = tmp_path / "ab.json"
     assert ab.main(["--base", "HEAD", "--n", "1", "--threads", "1", "--rounds", "1", "--json", str(out)]) == 0
@@ -171,11 +170,7 @@ def test_ab_benchmark_measures_this_checkout_against_a_base_commit(tmp_path: Pat
 
 @pytest.fixture(scope="module")
 def stages_py() -> Any:
-    spec = importlib.util.spec_from_file_location("pdr_bench_stages", BENCH / "bench_stages.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return _bench_module("bench_stages")
 
 
 def test_stage_profile_rows_json_readme_and_figure(stages_py: Any, tmp_path: Path,
