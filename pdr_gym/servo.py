@@ -109,7 +109,7 @@ from pdr_gym.servo_plant import (  # noqa: F401  (the compiled plant and the dec
 )
 from pdr_gym.servo_kernels import (  # noqa: F401  (the compiled stages of a block)
     _fz_cut, _fuzzy_sampled_blk, _fuzzy_blk, _no_force, _baseline_blk, _VECTOR_LANES, _segment, _quintic_basis, _inside_segment, _reference_lane, _segment_reference, _segment_rows, _reference_blk, _delayed_reference_blk, _measure_blk, _actuate_blk,
-    _gather, _measure_exact, _plant_step, _integrate_blk, _finish, _servo_block,
+    _gather, _measure_exact, _plant_step, _integrate_blk, _finish, _block_agent_step, _servo_block, _servo_one_robot,
 )
 
 __all__ = [
@@ -226,8 +226,21 @@ def _servo_small(X, Z, R, C, obs, act, stepping, noise, work):
     other batches' (:data:`pdr_gym.kernel_cache.PREFERRED_TARGETS`): the AVX-512 build, which runs full blocks
     fastest, runs a block of a few lanes, or the lanes past its last multiple of 8, slower than the AVX2 one. Its
     compiled library carries its own build of what it calls, as every caller's does.
+
+    One stepping robot (a single env's every step) runs :func:`_servo_one_robot`, the block with its lane count a
+    compile-time constant: the same results as :func:`_servo_serial`'s block, to the bit, in less time.
     """
-    return _servo_serial(X, Z, R, C, obs, act, stepping, noise, work)
+    bad = _take_actions(X, C, act, stepping)
+    if bad >= 0:
+        return bad
+    m = _index_stepping(Z, stepping)
+    vo, ko = _layout(R)
+    if m == 1:
+        _servo_one_robot(work, X, Z, R, C, obs, noise, vo, ko)
+        return -1
+    for b in range((m + BLOCK - 1) // BLOCK):
+        _servo_block(b, m, work, X, Z, R, C, obs, noise, vo, ko)
+    return -1
 
 
 @cached_njit(nogil=True, parallel=True, error_model="numpy")

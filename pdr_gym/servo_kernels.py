@@ -7,7 +7,8 @@ baselines by law id (``CTRL_*``: :func:`_baseline_blk`, the fuzzy law :func:`_fu
 sampled centroid), the quintic reference (:func:`_reference_blk`), the servo-loop perturbations
 (:func:`_measure_blk`, :func:`_actuate_blk`), and one block's agent step: gather, ``n_sub`` plant
 steps (:func:`_plant_step`, :func:`_integrate_blk` with the plant of :mod:`pdr_gym.servo_plant`),
-write-back with reward, flags and observation (:func:`_finish`).
+write-back with reward, flags and observation (:func:`_finish`); :func:`_servo_one_robot`, the block of a single
+robot.
 
 Vectorisation rules the loops keep (checked in the generated code: LLVM leaves a lane loop scalar otherwise):
 a lane loop ``for j in range(n)`` reads and writes rows at compile-time offsets and has no loop inside that
@@ -574,14 +575,10 @@ def _finish(W, n, lo_, X, Z, R, C, obs, vo, ko, ctrl):
         z[Z_TRUNC] = 1 if (nst >= z[Z_MAXSTEPS] and not te) else 0
 
 
-@_jit
-def _servo_block(b, m, W, X, Z, R, C, obs, noise, vo, ko):
-    """``n_sub`` plant steps and the agent's side of the step for block b of the m stepping robots.
-
-    ``W`` is the block's scratch (NW * BLOCK); the robots are ``Z[b * BLOCK:, Z_IDX]``.
-    """
-    lo_ = b * BLOCK
-    n = min(BLOCK, m - lo_)
+@_inline
+def _block_agent_step(W, n, lo_, X, Z, R, C, obs, noise, vo, ko):
+    """``n_sub`` plant steps and the agent's side of the step for the ``n`` robots ``Z[lo_:lo_ + n, Z_IDX]`` in the
+    block scratch ``W`` (inlined into :func:`_servo_block` and :func:`_servo_one_robot`)."""
     coulomb = _gather(W, n, lo_, X, Z, R, vo, ko)
     ctrl = int(C[C_CTRL])
     perturbed = C[C_PERTURB] != 0.0
@@ -598,3 +595,25 @@ def _servo_block(b, m, W, X, Z, R, C, obs, noise, vo, ko):
         _integrate_blk(W, n, C, coulomb)
     _finish(W, n, lo_, X, Z, R, C, obs, vo, ko, ctrl)
 
+
+@_jit
+def _servo_block(b, m, W, X, Z, R, C, obs, noise, vo, ko):
+    """``n_sub`` plant steps and the agent's side of the step for block b of the m stepping robots.
+
+    ``W`` is the block's scratch (NW * BLOCK); the robots are ``Z[b * BLOCK:, Z_IDX]``.
+    """
+    lo_ = b * BLOCK
+    _block_agent_step(W, min(BLOCK, m - lo_), lo_, X, Z, R, C, obs, noise, vo, ko)
+
+
+@_jit
+def _servo_one_robot(W, X, Z, R, C, obs, noise, vo, ko):
+    """:func:`_servo_block` of one stepping robot (``Z[0, Z_IDX]``): the same stages, with the block's lane count
+    a constant the compiler sees (1), so that it drops the lane loops' vector and remainder paths (a single env's
+    kernel: 6.2 us a step against the generic block's 6.7 us in ``python benchmarks/bench_single.py --n 1``'s part 2,
+    when this was written, on the 2-core AMD EPYC, shipped x86-64-v3 kernels).
+
+    The same operations on the one lane as :func:`_servo_block` runs there, so the same results to the bit
+    (``tests/test_servo.py``).
+    """
+    _block_agent_step(W, 1, 0, X, Z, R, C, obs, noise, vo, ko)

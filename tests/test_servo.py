@@ -171,6 +171,51 @@ def test_the_small_batches_kernel_is_the_serial_one(n):
     np.testing.assert_array_equal(small.obs, serial.obs)
 
 
+#: Configurations of a single robot (each kernel path: laws, centroids, friction, perturbations, integrators,
+#: action modes), and whether its robot must hit a joint limit under the test's late constant action.
+_ONE_ROBOT_CASES = {
+    "fuzzy": ({}, False),
+    "fuzzy, sampled centroid": (dict(baseline_kwargs={"output_samples": 101}), False),
+    "fuzzy, a residual that overpowers it": (dict(residual_scale=200.0), True),
+    "pd, randomised plant with Coulomb friction": (dict(baseline="pd", params={"coulomb_friction": 1.5, "coulomb_velocity_eps": 0.05},
+                                                        randomize={"coulomb_friction": 0.5, "m_MP": 0.4}), False),
+    "computed torque, reference delay": (dict(baseline="computed_torque", baseline_kwargs={"reference_delay": 0.004}), False),
+    "servo loop perturbed, pushes": (dict(meas_noise_position=2e-4, meas_noise_velocity=0.02, meas_filter_cutoff=50.0,
+                                          meas_delay=0.003, command_delay=0.002, actuator_noise=1.0, actuator_lag=0.01,
+                                          pushes={"count": 2, "force": 8.0, "duration": 0.1}), False),
+    "euler, two substeps": (dict(integrator="euler", integrator_substeps=2), False),
+    "const_accel": (dict(integrator="const_accel"), False),
+    "bandwidth actions": (dict(baseline="pd", action_mode="bandwidth"), False),
+    "no baseline, 500 Hz agent": (dict(baseline=None, control_freq=500.0), True),
+}
+
+
+@pytest.mark.parametrize("case", sorted(_ONE_ROBOT_CASES))
+def test_the_one_robot_block_is_the_generic_block(case):
+    """A single robot steps through _servo_one_robot (the block's lane count a compile-time constant) in
+    _servo_small; _servo_serial runs the generic block: the same state, counters and observations, to the bit, at
+    every step of 250 with resets: random actions, then a constant push (+1 on every joint) that drives the weakly
+    held robots into a joint limit (terminations, the frozen state)."""
+    kw, stops = _ONE_ROBOT_CASES[case]
+    one, generic = _core(1, **kw), _core(1, **kw)
+    assert one.kernel is S._servo_small
+    generic._kernel = S._servo_serial
+    rng = np.random.default_rng(7)
+    terminations = 0
+    for k in range(250):
+        a = rng.uniform(-1.5, 1.5, (1, 3)) if k < 150 else np.ones((1, 3))
+        one.step(a, np.ones(1, bool))
+        generic.step(a, np.ones(1, bool))
+        np.testing.assert_array_equal(one.X, generic.X)
+        np.testing.assert_array_equal(one.Z, generic.Z)
+        np.testing.assert_array_equal(one.obs, generic.obs)
+        terminations += int(one.Z[0, S.Z_TERM])
+        if one.Z[0, S.Z_TERM] or one.Z[0, S.Z_TRUNC]:
+            for c in (one, generic):
+                c.reset_envs([0], [np.random.default_rng(k)], None)
+    assert (terminations > 0) == stops, terminations
+
+
 def test_a_kernels_compiled_entry_computes_what_the_kernel_computes():
     """servo.compiled_entry: the dispatcher's own compiled code for these argument types (numba's dispatch skipped);
     what is no dispatcher (a ChosenKernel, a Python function) comes back as it is."""

@@ -16,7 +16,9 @@ from pdr_gym.params import RobotParams
 
 __all__ = ["PDRTrackEnv", "check_action"]
 
-_INFO_KEYS = tuple(enumerate(INFO_KEYS))
+# the info entries' keys, one name each: the step's info dict is one literal of them (a dict display of seven indexed
+# rows costs about 0.5 us less than a comprehension over the keys); an eighth entry fails here, at import
+_K0, _K1, _K2, _K3, _K4, _K5, _K6 = INFO_KEYS
 
 
 def check_action(action: Any, shape: tuple[int, ...]) -> NDArray[np.float64]:
@@ -315,12 +317,9 @@ class PDRTrackEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     def _info(self, reason: str) -> dict[str, Any]:
         # one copy of the robot's info entries (contiguous in the core's state, core.info_rows); the entries are views
         # into it (indexed: iterating an array ends with an IndexError, which costs more than the views)
-        rows = self._info_rows.copy()
-        info = {key: rows[k] for k, key in _INFO_KEYS}
-        info["status"] = self._status.item(0)
-        info["time"] = self._time.item(0)
-        info["termination_reason"] = reason
-        return info
+        r = self._info_rows.copy()
+        return {_K0: r[0], _K1: r[1], _K2: r[2], _K3: r[3], _K4: r[4], _K5: r[5], _K6: r[6],
+                "status": self._status.item(0), "time": self._time.item(0), "termination_reason": reason}
 
     # ------------------------------------------------------------------ rendering
     def render(self) -> NDArray[np.uint8] | None:
