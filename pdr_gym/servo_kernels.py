@@ -609,11 +609,13 @@ def _servo_block(b, m, W, X, Z, R, C, obs, noise, vo, ko):
 @_jit
 def _servo_one_robot(W, X, Z, R, C, obs, noise, vo, ko):
     """:func:`_servo_block` of one stepping robot (``Z[0, Z_IDX]``): the same stages, with the block's lane count
-    a constant the compiler sees (1), so that it drops the lane loops' vector and remainder paths (a single env's
-    kernel: 6.2 us a step against the generic block's 6.7 us in ``python benchmarks/bench_single.py --n 1``'s part 2,
-    when this was written, on the 2-core AMD EPYC, shipped x86-64-v3 kernels).
+    a constant the compiler sees. The literal 1 (and 0, the first lane) reach the stages as literal argument types,
+    so numba compiles each stage once more for them and LLVM drops the lane loops' vector and remainder paths: a
+    single env's kernel ran 6.2 against 6.7 us a step (``python benchmarks/bench_single.py --n 1``'s part 2, the
+    2-core AMD EPYC, shipped x86-64-v3 kernels, when this was written), for about 15 s more of a first compile
+    where no shipped kernel runs (``gym.make`` and a step with an empty cache: 43-44 against 26-29 s).
 
     The same operations on the one lane as :func:`_servo_block` runs there, so the same results to the bit
-    (``tests/test_servo.py``).
+    (``tests/test_servo.py::test_the_one_robot_block_is_the_generic_block``).
     """
     _block_agent_step(W, 1, 0, X, Z, R, C, obs, noise, vo, ko)

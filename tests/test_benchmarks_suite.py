@@ -168,6 +168,26 @@ def test_ab_benchmark_measures_this_checkout_against_a_base_commit(tmp_path: Pat
     assert exc.value.code == 2
 
 
+def test_ab_benchmark_of_the_single_env(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                        capsys: pytest.CaptureFixture[str]) -> None:
+    """bench_ab.py --single: the single env's steps/s of both checkouts, each with its ratio to Pendulum-v1 timed in
+    the same process; no vector rows; --single-steps checked."""
+    ab = _bench_module("bench_ab")
+    monkeypatch.setenv("NUMBA_DISABLE_JIT", "1")
+    out = tmp_path / "ab.json"
+    assert ab.main(["--base", "HEAD", "--single", "--single-steps", "3", "--rounds", "1", "--json", str(out)]) == 0
+    rows = json.loads(out.read_text())["rows"]
+    assert [(r["n"], r["threads"]) for r in rows] == [(1, "single env")]
+    r = rows[0]
+    assert _positive(r["this"]) and _positive(r["base"]) and r["ratio"] == pytest.approx(r["this"] / r["base"])
+    assert _positive(r["this_over_pendulum"]) and _positive(r["base_over_pendulum"])
+    table = capsys.readouterr().out
+    assert "| single env |" in table and "| N | threads |" not in table
+    with pytest.raises(SystemExit) as exc:
+        ab.main(["--base", "HEAD", "--single", "--single-steps", "0"])
+    assert exc.value.code == 2
+
+
 @pytest.fixture(scope="module")
 def stages_py() -> Any:
     return _bench_module("bench_stages")
