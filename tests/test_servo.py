@@ -216,6 +216,31 @@ def test_the_one_robot_block_is_the_generic_block(case):
     assert (terminations > 0) == stops, terminations
 
 
+def test_one_stepping_robot_of_a_batch_takes_the_one_robot_block():
+    """A batch of 5 of which one robot steps (the others idle: a vector env's robots that wait for their autoreset)
+    runs the one-robot block for whichever robot it is (its lane maps to that robot, Z_IDX), the idle ones untouched:
+    _servo_small equals _servo_serial to the bit."""
+    n = 5
+    kw = dict(randomize={"m_MP": 0.4, "viscous_friction": 0.4})
+    small, serial = _core(n, **kw), _core(n, **kw)
+    assert small.kernel is S._servo_small
+    serial._kernel = S._servo_serial
+    rng = np.random.default_rng(3)
+    for k in range(40):
+        a = rng.uniform(-1.5, 1.5, (n, 3))
+        stepping = np.zeros(n, bool)
+        stepping[k % n] = True  # robot 0, 1, ... 4 in turn, one at a time
+        X0 = small.X.copy()
+        small.step(a, stepping)
+        serial.step(a, stepping)
+        np.testing.assert_array_equal(small.X, serial.X)
+        np.testing.assert_array_equal(small.Z, serial.Z)
+        np.testing.assert_array_equal(small.obs, serial.obs)
+        idle = ~stepping
+        np.testing.assert_array_equal(small.X[idle, :S.NX], X0[idle, :S.NX])
+        assert not np.array_equal(small.X[k % n, S.X_D:S.X_D + 3], X0[k % n, S.X_D:S.X_D + 3])  # the one stepped
+
+
 def test_a_kernels_compiled_entry_computes_what_the_kernel_computes():
     """servo.compiled_entry: the dispatcher's own compiled code for these argument types (numba's dispatch skipped);
     what is no dispatcher (a ChosenKernel, a Python function) comes back as it is."""
