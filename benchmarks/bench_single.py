@@ -17,8 +17,10 @@ within a round, so that a noisy machine slows all alike), ``--steps`` steps with
 Part 2, the kernel of a few robots: ``servo._servo_small`` (the kernel of :func:`pdr_gym.servo.small_batch`'s
 batches, whose shipped code is the x86-64-v3 build's) against ``servo._servo_serial`` (the other serial batches',
 x86-64-v4-512 with 512-bit vectors on an AVX-512 host) on the same robots, alternating, microseconds a robot step.
-With the shipped kernels switched off or stale both are numba's build for this machine (the same code: a ratio
-near 1). Which code each runs is the header's ``kernels`` line.
+With the shipped kernels switched off or stale both are numba's build for this machine: the same code, a ratio
+near 1, except where one robot steps (N = 1), which ``_servo_small`` runs in its one-robot block
+(``servo_kernels._servo_one_robot``, the lane count a compile-time constant; the same results, about 1.1x faster
+here). Which code each runs is the header's ``kernels`` line.
 """
 
 from __future__ import annotations
