@@ -4,14 +4,16 @@
     python benchmarks/bench_ab.py --base 7141e6a --n 1 64 4096 --rounds 3 --json ab.json
     python benchmarks/bench_ab.py --base HEAD --trajectory random  # autoresets draw trajectories (run.py's env)
     python benchmarks/bench_ab.py --base HEAD~1 --single --host-cpu --rounds 4   # the single env's gym.make step
+    python benchmarks/bench_ab.py --base HEAD~1 --integrator const_accel        # the fast path's vector env
 
 On a shared machine the speed of the same code varies by 2-5x from hour to hour, so a change's effect is
 measured here against its base in the same run: ``git worktree add`` puts the base commit in a temporary
 folder, then each round measures both checkouts (in turn, each a fresh process with ``PYTHONPATH`` set to its
 checkout, so that it imports its own ``pdr_gym``) at every N and thread setting, the order swapped each round.
-A measurement is ``gym.make_vec("PDR-Track-v0", num_envs=N, trajectory=...)`` (``--trajectory``: the paper's, the
-default, or random ones as in ``benchmarks/run.py``, where every autoreset draws a new trajectory) stepped with
-fixed random actions: the best of 5 loops of 0.6 s, agent steps per second (autoresets included). Both compile their kernels for the same CPU target
+A measurement is ``gym.make_vec("PDR-Track-v0", num_envs=N, trajectory=..., integrator=...)`` (``--trajectory``: the
+paper's, the default, or random ones as in ``benchmarks/run.py``, where every autoreset draws a new trajectory;
+``--integrator``: the default RK4 or the fast path ``const_accel``) stepped with fixed random actions: the best of
+5 loops of 0.6 s, agent steps per second (autoresets included). Both compile their kernels for the same CPU target
 (``NUMBA_CPU_NAME=x86-64-v4``, 512-bit vectors, as the shipped kernels; ``--host-cpu`` for this machine's own),
 with the shipped kernels switched off (the base's may be stale). Reported: each side's best over the rounds and
 the ratio this / base; the exit status is 1 when this checkout is slower than ``--fail-below`` times the base.
@@ -39,7 +41,8 @@ _RATE = """
 import sys, time, numpy as np, gymnasium as gym, pdr_gym
 n = int(sys.argv[1])
 assert pdr_gym.__file__.startswith(sys.argv[2]), (pdr_gym.__file__, sys.argv[2])  # this checkout's package
-env = gym.make_vec("PDR-Track-v0", num_envs=n, vectorization_mode="vector_entry_point", trajectory=sys.argv[3])
+kw = {} if sys.argv[4] == "rk4" else {"integrator": sys.argv[4]}  # the default's: bases older than the option
+env = gym.make_vec("PDR-Track-v0", num_envs=n, vectorization_mode="vector_entry_point", trajectory=sys.argv[3], **kw)
 env.reset(seed=0)
 a = np.random.default_rng(0).uniform(-1, 1, (n, 3)).astype(np.float32)
 for _ in range(20):
@@ -91,9 +94,10 @@ def _environment(tree: Path, threads: int | None, host_cpu: bool) -> dict[str, s
     return env
 
 
-def rate(tree: Path, n: int, threads: int | None, host_cpu: bool, trajectory: str = "paper") -> float:
+def rate(tree: Path, n: int, threads: int | None, host_cpu: bool, trajectory: str = "paper",
+         integrator: str = "rk4") -> float:
     """Agent steps per second of the vector env of ``tree`` at N = n (a fresh process)."""
-    out = subprocess.run([sys.executable, "-c", _RATE, str(n), str(tree / "pdr_gym"), trajectory], cwd=tree,
+    out = subprocess.run([sys.executable, "-c", _RATE, str(n), str(tree / "pdr_gym"), trajectory, integrator], cwd=tree,
                          env=_environment(tree, threads, host_cpu), capture_output=True, text=True, check=True)
     return float(out.stdout.strip().splitlines()[-1])
 
@@ -116,6 +120,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--host-cpu", action="store_true", help="compile for this machine's CPU, not x86-64-v4")
     ap.add_argument("--trajectory", choices=("paper", "random"), default="paper",
                     help="the env's trajectories (default paper; random: every autoreset draws one, as in run.py)")
+    ap.add_argument("--integrator", choices=("rk4", "const_accel", "euler"), default="rk4",
+                    help="the env's plant integrator (default rk4, the default's; const_accel: the fast path)")
     ap.add_argument("--fail-below", type=float, default=0.0, help="exit 1 when a ratio this / base is below it")
     ap.add_argument("--single", action="store_true",
                     help="the single env's gym.make step (and Pendulum-v1's beside it) instead of the vector env")
@@ -151,12 +157,14 @@ def main(argv: list[str] | None = None) -> int:
                     for t in threads:
                         for side in order:
                             key = (side, n, "default" if t is None else str(t))
-                            best[key] = max(best.get(key, 0.0), rate(trees[side], n, t, args.host_cpu, args.trajectory))
+                            best[key] = max(best.get(key, 0.0), rate(trees[side], n, t, args.host_cpu, args.trajectory,
+                                                                     args.integrator))
         finally:
             subprocess.run(["git", "worktree", "remove", "--force", str(base)], cwd=HERE, check=False)
     rows: list[dict[str, Any]] = []
     print(f"this checkout against {args.base} ({rev.stdout.strip()}), best of {args.rounds} alternating rounds, "
-          f"agent steps/s of PDR-Track-v0 ({'single env' if args.single else f'trajectory={args.trajectory}'})")
+          f"agent steps/s of PDR-Track-v0 "
+          f"({'single env' if args.single else f'trajectory={args.trajectory}, integrator={args.integrator}'})")
     if args.single:
         a, b = best[("this", 1, "single env")], best[("base", 1, "single env")]
         rows.append({"n": 1, "threads": "single env", "this": a, "base": b, "ratio": a / b,
@@ -173,7 +181,9 @@ def main(argv: list[str] | None = None) -> int:
             rows.append({"n": n, "threads": tn, "this": a, "base": b, "ratio": a / b})
             print(f"| {n} | {tn} | {a:,.0f} | {b:,.0f} | {a / b:.2f} |")
     if args.json:
-        args.json.write_text(json.dumps({"base": args.base, "base_commit": rev.stdout.strip(), "rows": rows}, indent=1))
+        command = " ".join(["python benchmarks/bench_ab.py", *(argv if argv is not None else sys.argv[1:])])
+        args.json.write_text(json.dumps({"base": args.base, "base_commit": rev.stdout.strip(), "command": command,
+                                         "integrator": args.integrator, "rows": rows}, indent=1))
     return 1 if any(row["ratio"] < args.fail_below for row in rows) else 0
 
 

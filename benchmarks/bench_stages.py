@@ -3,6 +3,7 @@
     python benchmarks/bench_stages.py                        # PDR-Track-v0's task, a block of 32 lanes and of 1
     python benchmarks/bench_stages.py --instructions --json docs/figures/stages.json --plot docs/figures/stages.png
     python benchmarks/bench_stages.py --instructions --readme README.md   # the table between README's stages markers
+    python benchmarks/bench_stages.py --lanes 32 --integrators rk4 const_accel   # the default and the fast path
 
 The kernel (:mod:`pdr_gym.servo`) runs an agent step of a block of robots as ``n_sub`` plant steps, each a sequence
 of branch-free stages over the block's lanes (the scratch array ``W``). This benchmark fills one block's ``W`` from a
@@ -17,8 +18,13 @@ kernel's below alternate), in nanoseconds per robot per call:
   unperturbed servo loop, v0's and v1's: no measurement noise, delays or actuator lag); of which
   ``baseline`` (``_baseline_blk``: the fuzzy law in v0);
 * ``integrate``: saturation, the integrator, the pose check and the masked update (``_integrate_blk``); of which
-  ``RK4`` (``_rk4_blk``: four accelerations and the stage sums), ``acceleration`` (one ``_accel_blk``: forward
-  kinematics, Jacobian, the 3x3 solve) and ``elevation`` (``_elevation_blk``: the pose check's forward kinematics).
+  ``integrator step`` (the default RK4, ``_rk4_blk``: four accelerations and the stage sums; with ``--integrators``
+  also the fast path ``const_accel``, ``_const_accel_blk``: one acceleration and the update, or ``euler``),
+  ``acceleration`` (one ``_accel_blk``: forward kinematics, Jacobian, the 3x3 solve) and ``elevation``
+  (``_elevation_blk``: the pose check's forward kinematics).
+
+Each block size of ``--lanes`` is profiled with each integrator of ``--integrators`` (a column each; the task's
+configuration with ``integrator=`` set).
 
 One plant step is ``reference + plant step + integrate``. Against it, the whole kernel on the same robots
 (``servo._servo_serial`` on a batch of ``--lanes`` robots, called through its compiled entry as the env calls it):
@@ -70,7 +76,9 @@ from bench_single import _best  # noqa: E402  (each loop's best over the rounds,
 #: The README block ``--readme`` rewrites.
 README_MARKERS = ("<!-- stages:begin -->", "<!-- stages:end -->")
 #: The timed stages, in the table's order, and the plant step's three parts (the others are inside one of them).
-STAGES = ("reference", "plant step", "baseline", "integrate", "RK4", "acceleration", "elevation")
+STAGES = ("reference", "plant step", "baseline", "integrate", "integrator step", "acceleration", "elevation")
+#: The integrators a profile can take (the env's ``integrator=``), and the accelerations one step of each evaluates.
+INTEGRATORS = {"rk4": 4, "const_accel": 1, "euler": 1}
 PARTS = ("reference", "plant step", "integrate")
 
 
@@ -107,9 +115,14 @@ def _loop_integrate(W, n, C, coulomb, calls):
 
 
 @nb.njit(cache=False)
-def _loop_rk4(W, n, h, coulomb, calls):
+def _loop_integrator_step(W, n, h, coulomb, method, calls):
     for _ in range(calls):
-        S._rk4_blk(W, n, h, coulomb)
+        if method == S.METHOD_CONST_ACCEL:
+            S._const_accel_blk(W, n, h, coulomb)
+        elif method == S.METHOD_EULER:
+            S._euler_blk(W, n, h, coulomb)
+        else:
+            S._rk4_blk(W, n, h, coulomb)
 
 
 @nb.njit(cache=False)
@@ -124,10 +137,13 @@ def _loop_elevation(W, n, calls):
         S._elevation_blk(W, n)
 
 
-def task_core(env_id: str, lanes: int, warm_steps: int) -> TrackingCore:
-    """A batch of ``lanes`` robots of ``env_id``'s task (random trajectories), reset and stepped ``warm_steps``."""
+def task_core(env_id: str, lanes: int, warm_steps: int, integrator: str | None = None) -> TrackingCore:
+    """A batch of ``lanes`` robots of ``env_id``'s task (random trajectories; ``integrator`` if given, else the
+    task's), reset and stepped ``warm_steps``."""
     kwargs = {k: v for k, v in gym.spec(env_id).kwargs.items() if k != "max_episode_steps"}
     kwargs["trajectory"] = "random"
+    if integrator is not None:
+        kwargs["integrator"] = integrator
     core = TrackingCore(lanes, EnvConfig.from_kwargs(**kwargs))
     core.reset_envs(np.arange(lanes), [np.random.default_rng(i) for i in range(lanes)], None)
     rng = np.random.default_rng(lanes)
@@ -161,13 +177,14 @@ def stage_loops(core: TrackingCore, calls: int) -> dict[str, Callable[[], float]
     vo, ko = S._layout(R)
     ctrl = int(C[S.C_CTRL])
     h = float(C[S.C_DT]) / int(C[S.C_NINT])
+    method = int(C[S.C_METHOD])
     S._plant_step(W0, n, C, ctrl, False)  # the baseline and the command the integrator stages take
     stages: dict[str, Callable[[int], None]] = {
         "reference": lambda k: _loop_reference(W, n, Z, R, vo, ko, k),
         "plant step": lambda k: _loop_plant_step(W, n, C, ctrl, k),
         "baseline": lambda k: _loop_baseline(W, n, C, ctrl, k),
         "integrate": lambda k: _loop_integrate(W, n, C, coulomb, k),
-        "RK4": lambda k: _loop_rk4(W, n, h, coulomb, k),
+        "integrator step": lambda k: _loop_integrator_step(W, n, h, coulomb, method, k),
         "acceleration": lambda k: _loop_accel(W, n, coulomb, k),
         "elevation": lambda k: _loop_elevation(W, n, k),
     }
@@ -216,11 +233,12 @@ def whole_loops(core: TrackingCore, calls: int) -> dict[str, Callable[[], float]
     return loops
 
 
-def profile(env_id: str, lanes: int, calls: int, repeats: int, warm_steps: int) -> dict[str, Any]:
+def profile(env_id: str, lanes: int, calls: int, repeats: int, warm_steps: int,
+            integrator: str = "rk4") -> dict[str, Any]:
     """Each of :data:`STAGES` (:func:`stage_loops`) and the whole kernel (:func:`whole_loops`, a tenth of the calls)
-    on a block of ``lanes`` robots of ``env_id``'s task, the best of ``repeats`` rounds; all loops alternate within
-    a round, so that a noisy machine slows all alike."""
-    core = task_core(env_id, lanes, warm_steps)
+    on a block of ``lanes`` robots of ``env_id``'s task with ``integrator``, the best of ``repeats`` rounds; all loops
+    alternate within a round, so that a noisy machine slows all alike."""
+    core = task_core(env_id, lanes, warm_steps, integrator)
     stage, whole = stage_loops(core, calls), whole_loops(core, max(1, calls // 10))
     best = _best({**stage, **whole}, repeats)
     ns = {k: best[k] for k in stage}
@@ -229,7 +247,7 @@ def profile(env_id: str, lanes: int, calls: int, repeats: int, warm_steps: int) 
               "plant_step": (best["agent step"] - best["no plant steps"]) / n_sub,
               "call_with_nine_arrays": best["call"]}
     parts = sum(ns[p] for p in PARTS)
-    return {"env_id": env_id, "lanes": lanes, "ns_per_robot": ns, "plant_step_parts": parts,
+    return {"env_id": env_id, "lanes": lanes, "integrator": integrator, "ns_per_robot": ns, "plant_step_parts": parts,
             "shares": {k: v / parts for k, v in ns.items()}, "whole": kernel,
             "parts_over_whole": parts / kernel["plant_step"]}
 
@@ -292,22 +310,25 @@ def plot(rows: list[dict[str, Any]], path: str, instructions: dict[str, Any] | N
 
     fig, axes = plt.subplots(1, len(rows), figsize=(4.6 * len(rows), 4.0), squeeze=False)
     colours = {"reference": "#8da0cb", "plant step": "#66c2a5", "integrate": "#fc8d62"}
-    inner = {"baseline": "plant step", "RK4": "integrate", "acceleration": "integrate", "elevation": "integrate"}
+    inner = {"baseline": "plant step", "integrator step": "integrate", "acceleration": "integrate",
+             "elevation": "integrate"}
     for ax, r in zip(axes[0], rows):
         ns = r["ns_per_robot"]
         bottom = 0.0
         for p in PARTS:
             ax.bar(0, ns[p], bottom=bottom, color=colours[p], label=p)
             bottom += ns[p]
+        evals = INTEGRATORS[r["integrator"]]  # the accelerations of one integrator step
         for i, (s, parent) in enumerate(inner.items(), start=1):
-            ax.bar(i, ns[s] * (4 if s == "acceleration" else 1), color=colours[parent], alpha=0.55, hatch="//")
+            ax.bar(i, ns[s] * (evals if s == "acceleration" else 1), color=colours[parent], alpha=0.55, hatch="//")
         ax.axhline(r["whole"]["plant_step"], color="k", lw=1, ls="--", label="whole kernel, per plant step")
         if instructions is not None and instructions["floor_ns"] is not None and r["lanes"] >= S.BLOCK:
-            ax.plot([2.6, 3.4], [4 * instructions["floor_ns"]] * 2, color="k", lw=2,
-                    label="4 accelerations' multiply floor")
-        ax.set_xticks(range(5), ["plant step", "baseline", "RK4", "4 x accel.", "elevation"], rotation=30)
+            ax.plot([2.6, 3.4], [evals * instructions["floor_ns"]] * 2, color="k", lw=2,
+                    label="the step's accelerations' multiply floor")
+        ax.set_xticks(range(5), ["plant step", "baseline", _integrator_name(r["integrator"]),
+                                 f"{evals} x accel.", "elevation"], rotation=30)
         ax.set_ylabel("ns per robot")
-        ax.set_title(f"{r['env_id']}, {r['lanes']} lane{'s' if r['lanes'] > 1 else ''}")
+        ax.set_title(_column(r), fontsize=10)
     handles, labels = axes[0][0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8, frameon=False)
     fig.tight_layout(rect=(0, 0.07, 1, 1))
@@ -315,11 +336,20 @@ def plot(rows: list[dict[str, Any]], path: str, instructions: dict[str, Any] | N
     plt.close(fig)
 
 
+def _integrator_name(integrator: str) -> str:
+    return "RK4" if integrator == "rk4" else integrator
+
+
+def _column(r: dict[str, Any]) -> str:
+    """A profile's column head: the task, the block's lanes, the integrator."""
+    return f"{r['env_id']}, {r['lanes']} lane{'s' if r['lanes'] > 1 else ''}, {_integrator_name(r['integrator'])}"
+
+
 def format_table(rows: list[dict[str, Any]], instructions: dict[str, Any] | None) -> str:
     """The profiles as a markdown table (ns per robot per call, each stage's share of the plant step), and the
     acceleration's instruction count."""
     lines = ["| stage (ns per robot per call, share of the plant step) | "
-             + " | ".join(f"{r['env_id']}, {r['lanes']} lane{'s' if r['lanes'] > 1 else ''}" for r in rows) + " |",
+             + " | ".join(_column(r) for r in rows) + " |",
              "|---|" + "---|" * len(rows)]
     for s in STAGES:
         lines.append(f"| {s} | " + " | ".join(f"{r['ns_per_robot'][s]:.1f} ({100 * r['shares'][s]:.0f} %)"
@@ -348,6 +378,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--env-id", default="PDR-Track-v0", help="the task whose configuration fills the block")
     ap.add_argument("--lanes", type=int, nargs="+", default=[S.BLOCK, 1],
                     help=f"robots in the block (at most servo.BLOCK = {S.BLOCK}; default {S.BLOCK} 1)")
+    ap.add_argument("--integrators", nargs="+", default=["rk4"], choices=tuple(INTEGRATORS),
+                    help="the integrators each block size is profiled with (default rk4, the default's)")
     ap.add_argument("--calls", type=int, default=400, help="stage calls a timed loop (default 400)")
     ap.add_argument("--repeats", type=int, default=30, help="rounds; each loop's best is kept (default 30)")
     ap.add_argument("--warm-steps", type=int, default=20, help="agent steps before the block is filled (default 20)")
@@ -365,7 +397,8 @@ def main(argv: list[str] | None = None) -> int:
     print(head)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)  # v0 is not the newest version
-        rows = [profile(args.env_id, n, args.calls, args.repeats, args.warm_steps) for n in args.lanes]
+        rows = [profile(args.env_id, n, args.calls, args.repeats, args.warm_steps, integrator)
+                for integrator in args.integrators for n in args.lanes]
     instructions = accel_instructions(args.fma_pipes) if args.instructions else None
     command = "python benchmarks/bench_stages.py " + " ".join(argv if argv is not None else sys.argv[1:])
     table = format_table(rows, instructions)

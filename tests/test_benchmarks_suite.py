@@ -188,6 +188,25 @@ def test_ab_benchmark_of_the_single_env(tmp_path: Path, monkeypatch: pytest.Monk
     assert exc.value.code == 2
 
 
+def test_ab_benchmark_of_the_fast_path(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                       capsys: pytest.CaptureFixture[str]) -> None:
+    """bench_ab.py --integrator const_accel: both checkouts' vector env with the fast path (its rows and its name in
+    the header and the JSON, with the command); an unknown integrator is refused."""
+    ab = _bench_module("bench_ab")
+    monkeypatch.setenv("NUMBA_DISABLE_JIT", "1")
+    out = tmp_path / "ab.json"
+    argv = ["--base", "HEAD", "--n", "2", "--threads", "1", "--rounds", "1", "--integrator", "const_accel",
+            "--json", str(out)]
+    assert ab.main(argv) == 0
+    data = json.loads(out.read_text())
+    assert data["integrator"] == "const_accel" and data["command"] == " ".join(["python benchmarks/bench_ab.py", *argv])
+    assert [(r["n"], r["threads"]) for r in data["rows"]] == [(2, "1")] and _positive(data["rows"][0]["this"])
+    assert "integrator=const_accel" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as exc:
+        ab.main(["--base", "HEAD", "--integrator", "leapfrog"])
+    assert exc.value.code == 2
+
+
 @pytest.fixture(scope="module")
 def stages_py() -> Any:
     return _bench_module("bench_stages")
@@ -216,8 +235,24 @@ def test_stage_profile_rows_json_readme_and_figure(stages_py: Any, tmp_path: Pat
     assert fig.stat().st_size > 10_000
     text = readme.read_text()
     assert text.startswith("before\n<!-- stages:begin -->\n`python benchmarks/bench_stages.py --lanes 1 5")
-    assert "| RK4 |" in text and "| parts / whole |" in text and "old" not in text and text.endswith("after\n")
+    assert "| integrator step |" in text and "| parts / whole |" in text and "old" not in text
+    assert text.endswith("after\n") and "PDR-Track-v0, 5 lanes, RK4 |" in text
     assert "| acceleration |" in capsys.readouterr().out
+
+
+def test_stage_profile_of_the_fast_path(stages_py: Any, tmp_path: Path) -> None:
+    """--integrators: a column for each integrator at each block size; the fast path's step is one acceleration and
+    the update, so it costs less than RK4's four on the same robots and more than one acceleration alone's share."""
+    out = tmp_path / "stages.json"
+    assert stages_py.main(["--lanes", "4", "--integrators", "rk4", "const_accel", "--calls", "20", "--repeats", "3",
+                           "--warm-steps", "2", "--json", str(out)]) == 0
+    rk4, fast = json.loads(out.read_text())["profiles"]
+    assert (rk4["integrator"], fast["integrator"]) == ("rk4", "const_accel") and rk4["lanes"] == fast["lanes"] == 4
+    assert fast["ns_per_robot"]["integrator step"] < rk4["ns_per_robot"]["integrator step"]
+    assert rk4["ns_per_robot"]["integrator step"] > 2 * rk4["ns_per_robot"]["acceleration"]
+    with pytest.raises(SystemExit) as e:
+        stages_py.main(["--integrators", "rk5"])
+    assert e.value.code == 2
 
 
 def test_stage_profile_block_is_the_kernels(stages_py: Any) -> None:
