@@ -207,6 +207,28 @@ def test_ab_benchmark_of_the_fast_path(tmp_path: Path, monkeypatch: pytest.Monke
     assert exc.value.code == 2
 
 
+def test_copy_benchmark_tables_and_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """benchmarks/bench_copy.py: memcpy at each relative offset for each size, the vector env's rate with its aligned
+    and a misaligned observation copy (and their ratio), the JSON with its command; bad sizes refused."""
+    bench = _bench_module("bench_copy")
+    out = tmp_path / "copy.json"
+    assert bench.main(["--sizes", "32768", "--n", "3", "--steps", "2", "--repeats", "1", "--json", str(out)]) == 0
+    data = json.loads(out.read_text())
+    (row,) = data["memcpy"]
+    assert row["bytes"] == 32768 and sorted(int(k) for k in row["us"]) == sorted(bench.OFFSETS)
+    assert all(_positive(v) for v in row["us"].values())
+    (env,) = data["vector_env"]
+    assert env["n"] == 3 and env["obs_bytes"] == 3 * 22 * 4
+    assert env["aligned_over_misaligned"] == pytest.approx(env["steps_per_s"]["aligned"] / env["steps_per_s"]["misaligned"])
+    assert data["command"].startswith("python benchmarks/bench_copy.py --sizes 32768")
+    assert "| 32,768 |" in capsys.readouterr().out
+    from pdr_gym.envs import buffers, pdr_track_vector
+    assert pdr_track_vector.aligned_copy is buffers.aligned_copy  # the env's own copy put back after the loops
+    with pytest.raises(SystemExit) as exc:
+        bench.main(["--sizes", "0"])
+    assert exc.value.code == 2
+
+
 @pytest.fixture(scope="module")
 def stages_py() -> Any:
     return _bench_module("bench_stages")

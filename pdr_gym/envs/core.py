@@ -31,6 +31,7 @@ from pdr_gym.config import check_keys
 from pdr_gym.controllers.base import Controller
 from pdr_gym.controllers import make_controller
 from pdr_gym.dynamics import INTEGRATORS, inverse_dynamics
+from pdr_gym.envs.buffers import ALIGNED_COPY_MIN_BYTES, aligned_copy, aligned_zeros
 from pdr_gym.envs.config import PERTURBATIONS, SERVO_RANDOMIZABLE, EnvConfig
 from pdr_gym.envs.splits import (  # noqa: F401  (the trajectory sets, re-exported: core was their home)
     HELDOUT_SEED_BASE, SET_SIZE_LIMIT, TEST_SEED_BASE, TRAINING_SEED_LIMIT, VALIDATION_SEED_BASE, heldout_seeds,
@@ -286,7 +287,7 @@ class TrackingCore(servo.LayoutFields):
         self.push_force = float(pu.get("force", 5.0))
         self.push_duration = float(pu.get("duration", 0.1))
         self.push_sched = np.zeros((n, max(self.n_pushes, 1), 5))  # start (s), end (s), Fx, Fy, Fz (N)
-        self.obs = np.zeros((n, len(obs_names(config))), dtype=np.float32)
+        self.obs = aligned_zeros((n, len(obs_names(config))), np.float32)  # 64-byte aligned: buffers.aligned_copy
         self._all = np.arange(n)
         self._stepping_all = np.ones(n, dtype=bool)
         # per-step decisions made once (the single env's step costs a few microseconds)
@@ -353,6 +354,8 @@ class TrackingCore(servo.LayoutFields):
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
+        if self.obs.nbytes >= ALIGNED_COPY_MIN_BYTES:  # the pickled buffer comes back with numpy's alignment
+            self.obs = aligned_copy(self.obs)
         self._bind_views()
         self._kernel = servo.kernel_for(self.n)
         self._entry = None

@@ -12,6 +12,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
+from pdr_gym.envs.buffers import aligned_copy
 from pdr_gym.envs.config import EnvConfig
 from pdr_gym.envs.core import OBS_CLIP, TrackingCore
 from pdr_gym.errors import ConfigError
@@ -91,7 +92,7 @@ class PDRTrackVectorEnv(VectorEnv):
         self._prev_done[:] = False
         self._reset_called = True
         info = self._info(np.zeros(self.num_envs, dtype=bool))
-        return self.core.obs.copy(), info
+        return aligned_copy(self.core.obs), info
 
     def step(self, actions: Any):  # type: ignore[override]
         if not self._reset_called:
@@ -109,7 +110,7 @@ class PDRTrackVectorEnv(VectorEnv):
             reward[idx_reset] = 0.0
         self._prev_done = done_now
         info = self._info(term)
-        return self.core.obs.copy(), reward.astype(np.float64, copy=False), term, trunc, info
+        return aligned_copy(self.core.obs), reward.astype(np.float64, copy=False), term, trunc, info
 
     def _info(self, terminated: NDArray[np.bool_]) -> dict[str, Any]:
         info = self.core.info_arrays()

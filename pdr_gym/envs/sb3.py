@@ -23,6 +23,7 @@ from gymnasium.utils import seeding
 from numpy.typing import NDArray
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
+from pdr_gym.envs.buffers import aligned_copy
 from pdr_gym.envs.config import EnvConfig
 from pdr_gym.envs.core import OBS_CLIP, TrackingCore
 from pdr_gym.params import RobotParams
@@ -63,7 +64,7 @@ class PDRTrackSB3VecEnv(VecEnv):
             self._seed = None  # as SB3: the seed applies to the next reset only
         self.core.reset_envs(self._all, self._rngs, None)
         self.reset_infos = [{} for _ in range(self.num_envs)]
-        return self.core.obs.copy()
+        return aligned_copy(self.core.obs)
 
     def step_async(self, actions: np.ndarray) -> None:
         a = np.asarray(actions)
@@ -82,7 +83,7 @@ class PDRTrackSB3VecEnv(VecEnv):
                 infos[i]["TimeLimit.truncated"] = bool(trunc[i] and not term[i])
                 infos[i]["termination_reason"] = self.core.termination_reason(i) if term[i] else ""
             self.core.reset_envs(done_idx, self._rngs, None)
-        return self.core.obs.copy(), reward.astype(np.float32), dones, infos
+        return aligned_copy(self.core.obs), reward.astype(np.float32), dones, infos
 
     def close(self) -> None:
         pass
