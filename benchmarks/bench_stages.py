@@ -64,7 +64,7 @@ import numba as nb
 import numpy as np
 
 import pdr_gym  # noqa: F401  (registers the envs)
-from pdr_gym import kernel_cache, servo as S
+from pdr_gym import dynamics, kernel_cache, servo as S
 from pdr_gym.envs.config import EnvConfig
 from pdr_gym.envs.core import TrackingCore
 
@@ -77,8 +77,10 @@ from bench_single import _best  # noqa: E402  (each loop's best over the rounds,
 README_MARKERS = ("<!-- stages:begin -->", "<!-- stages:end -->")
 #: The timed stages, in the table's order, and the plant step's three parts (the others are inside one of them).
 STAGES = ("reference", "plant step", "baseline", "integrate", "integrator step", "acceleration", "elevation")
-#: The integrators a profile can take (the env's ``integrator=``), and the accelerations one step of each evaluates.
+#: The integrators a profile can take (the env's ``integrator=``, :data:`pdr_gym.dynamics.INTEGRATORS`), and the
+#: accelerations one step of each evaluates.
 INTEGRATORS = {"rk4": 4, "const_accel": 1, "euler": 1}
+assert set(INTEGRATORS) == set(dynamics.INTEGRATORS), "an integrator the stage profile does not know"
 PARTS = ("reference", "plant step", "integrate")
 
 

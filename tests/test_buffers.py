@@ -64,12 +64,16 @@ def test_the_vector_env_returns_aligned_copies_of_its_observation() -> None:
     second = env.step(a[1])[0]
     assert _address(second) % buffers.ALIGN == 0 and np.array_equal(first, kept) and not np.array_equal(first, second)
     assert np.array_equal(clone.step(a[1])[0], second) and np.array_equal(clone.core.obs, core.obs)
+    # numpy's own copies are 16-byte aligned, a quarter of them 64 by chance: more steps, so luck cannot pass this
+    assert all(_address(env.step(a[2])[0]) % buffers.ALIGN == 0 for _ in range(8))
 
 
 def test_the_sb3_adapter_returns_aligned_copies() -> None:
     venv = PDRTrackSB3VecEnv(512)
     obs = venv.reset()
     assert _address(obs) % buffers.ALIGN == 0 and np.array_equal(obs, venv.core.obs)
-    obs2, _, _, _ = venv.step(np.zeros((512, 3), np.float32))
-    assert _address(obs2) % buffers.ALIGN == 0 and np.array_equal(obs2, venv.core.obs)
-    assert not np.shares_memory(obs, venv.core.obs) and not np.shares_memory(obs2, venv.core.obs)
+    for _ in range(8):  # several steps: a quarter of numpy's own copies are 64-byte aligned by chance
+        obs2, _, _, _ = venv.step(np.zeros((512, 3), np.float32))
+        assert _address(obs2) % buffers.ALIGN == 0 and np.array_equal(obs2, venv.core.obs)
+        assert not np.shares_memory(obs2, venv.core.obs)
+    assert not np.shares_memory(obs, venv.core.obs)
