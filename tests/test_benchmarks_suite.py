@@ -316,3 +316,74 @@ def test_stage_profile_lanes_are_checked(stages_py: Any, capsys: pytest.CaptureF
     with pytest.raises(SystemExit) as e:
         stages_py.main(["--lanes", "33"])
     assert e.value.code == 2 and "--lanes must be between 1 and servo.BLOCK = 32, got [33]" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def goals_py() -> Any:
+    return _bench_module("bench_goals")
+
+
+def test_goal_verdicts_from_the_interval(goals_py: Any) -> None:
+    """bench_goals.summarise: met when the IQM's 95 % interval lies at or above the bar, not met when it lies below,
+    undecided when it straddles it; the IQM, median, range and rounds at the bar of the values given."""
+    above = goals_py.summarise([3.2, 3.4, 3.1, 3.6, 3.3, 3.5], 3.0)
+    assert above["verdict"] == "met" and above["at_goal"] == 6 and above["ci95"][0] >= 3.0
+    assert above["iqm"] == pytest.approx(np.mean([3.2, 3.3, 3.4, 3.5]))  # the middle half of six values
+    assert (above["median"], above["min"], above["max"]) == (pytest.approx(3.35), 3.1, 3.6)
+    below = goals_py.summarise([2.1, 2.4, 2.2, 2.6, 2.3], 3.0)
+    assert below["verdict"] == "not met" and below["at_goal"] == 0 and below["ci95"][1] < 3.0
+    mixed = goals_py.summarise([2.0, 4.0, 2.2, 3.9, 2.1, 4.1, 2.5, 3.5], 3.0)
+    assert mixed["verdict"] == "undecided" and mixed["at_goal"] == 4
+    assert mixed["ci95"][0] < 3.0 <= mixed["ci95"][1]
+    for bad in ([], [1.0, float("nan")]):
+        with pytest.raises(ValueError, match="values"):
+            goals_py.summarise(bad, 1.0)
+    # the goals read the rounds' rates: a ratio is of one round's rates
+    rates = [{"pendulum": 10.0, "v0": 20.0, "rk4": 1e6, "const_accel": 2.5e6, "envpool": 5e5}] * 4
+    v = goals_py.verdicts(rates, {}, [1.1, 1.2, 1.1, 1.3])
+    assert v["single"]["iqm"] == pytest.approx(2.0) and v["envpool_const"]["iqm"] == pytest.approx(5.0)
+    assert v["rate_const"]["verdict"] == "met" and v["rate_rk4"]["verdict"] == "not met"
+    assert v["busy"]["verdict"] == "met"
+    skipped = goals_py.verdicts([{k: r for k, r in rates[0].items() if k != "envpool"}], {"envpool": "skipped (x)"},
+                                None)
+    assert skipped["envpool_rk4"] == {"name": goals_py.GOALS[3].name, "goal": 3.0, "skipped": "skipped (x)"}
+    assert "busy" not in skipped and skipped["single"]["rounds"] == 1
+
+
+def test_goals_benchmark_table_json_readme_and_figure(goals_py: Any, tmp_path: Path,
+                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    """benchmarks/bench_goals.py in its smallest form: every subject's rate each round, each goal's summary (or
+    EnvPool's skip reason), the table between the README's markers (the rest kept), the JSON and the figure; the
+    busy-core goal refused for a batch whose kernel does not choose its threads, bad arguments refused."""
+    out, fig, readme = tmp_path / "goals.json", tmp_path / "goals.png", tmp_path / "README.md"
+    readme.write_text("before\n<!-- goals:begin -->\nold\n<!-- goals:end -->\nafter\n")
+    assert goals_py.main(["--n", "96", "--rounds", "2", "--slot", "0.02", "--busy-rounds", "2", "--no-progress",
+                          "--json", str(out), "--plot", str(fig), "--readme", str(readme)]) == 0
+    data = json.loads(out.read_text())
+    assert data["command"].startswith("python benchmarks/bench_goals.py --n 96") and data["n"] == 96
+    assert len(data["rates"]) == 2
+    ran = {"pendulum", "v0", "rk4", "const_accel"} | ({"envpool"} if "envpool" not in data["skipped"] else set())
+    assert all(set(r) == ran and all(_positive(x) for x in r.values()) for r in data["rates"])
+    goals = data["goals"]
+    assert set(goals) == {g.key for g in goals_py.GOALS} | {"busy"}
+    for key, s in goals.items():
+        if "skipped" in s:
+            assert key.startswith("envpool") and s["skipped"].startswith("skipped (pip install -e '.[bench]')")
+            continue
+        assert s["rounds"] == 2 and len(s["values"]) == 2 and s["verdict"] in ("met", "not met", "undecided")
+        assert s["ci95"][0] <= s["iqm"] <= s["ci95"][1]
+    r0 = data["rates"][0]
+    assert goals["single"]["values"][0] == pytest.approx(r0["v0"] / r0["pendulum"])
+    assert goals["busy"]["values"] == data["busy"]["round_ratios"]
+    text = readme.read_text()
+    assert text.startswith("before\n<!-- goals:begin -->\n`python benchmarks/bench_goals.py --n 96")
+    assert text.endswith("<!-- goals:end -->\nafter\n") and "old" not in text
+    assert "| single env PDR-Track-v0 / Pendulum-v1 | 1.5 | 2 |" in text and "vector N=96, const_accel" in text
+    assert fig.stat().st_size > 0
+    with pytest.raises(SystemExit) as exc:
+        goals_py.main(["--n", "32", "--rounds", "1"])  # the busy-core goal needs a batch above SERIAL_MAX
+    assert exc.value.code == 2
+    with pytest.raises(SystemExit) as exc:
+        goals_py.main(["--slot", "0"])
+    assert exc.value.code == 2
+    assert "must be" in capsys.readouterr().err
