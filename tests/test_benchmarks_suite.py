@@ -387,3 +387,17 @@ def test_goals_benchmark_table_json_readme_and_figure(goals_py: Any, tmp_path: P
         goals_py.main(["--slot", "0"])
     assert exc.value.code == 2
     assert "must be" in capsys.readouterr().err
+
+
+def test_readme_goals_table_is_the_committed_run(goals_py: Any) -> None:
+    """README's goals table is the one ``docs/figures/goals.json`` holds (the command's output, not typed by hand), and
+    the verdicts follow from its intervals."""
+    root = BENCH.parent
+    data = json.loads((root / "docs" / "figures" / "goals.json").read_text())
+    begin, end = goals_py.README_MARKERS
+    readme = (root / "README.md").read_text()
+    block = readme[readme.index(begin) + len(begin):readme.index(end)]
+    assert f"`{data['command']}`" in block
+    assert goals_py.format_table(data["goals"], data["n"]) in block
+    for s in data["goals"].values():
+        assert s == {**s, **goals_py.summarise(s["values"], s["goal"])}  # the summary is its values'
