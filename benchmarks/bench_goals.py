@@ -53,9 +53,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_system  # noqa: E402  (EnvPool's module and the busy-core pairs)
 
 README_MARKERS = ("<!-- goals:begin -->", "<!-- goals:end -->")
-#: The subjects of a round, in the order of the first round: (key, what it is).
-SUBJECTS = (("pendulum", "Pendulum-v1 (single)"), ("v0", "PDR-Track-v0 (single)"), ("rk4", "vector N, RK4"),
-            ("const_accel", "vector N, const_accel"), ("envpool", "EnvPool Pendulum-v1 N"))
+#: The subjects of a round, in the order of the first round (:func:`make_subjects` makes them): the single envs
+#: Pendulum-v1 and PDR-Track-v0, the vector env at N with RK4 and with const_accel, EnvPool's Pendulum-v1 at N.
+SUBJECTS = ("pendulum", "v0", "rk4", "const_accel", "envpool")
 
 
 class Goal(NamedTuple):
@@ -63,7 +63,7 @@ class Goal(NamedTuple):
 
     key: str
     name: str
-    value: Callable[[dict[str, float]], float]  # a round's rates -> the goal's value
+    value: Callable[[dict[str, float]], float] | None  # a round's rates -> the goal's value (None: not from the rounds)
     bar: float
     unit: str
     needs: tuple[str, ...]  # the subjects whose rates it reads
@@ -81,7 +81,7 @@ GOALS = (
          3.0, "x", ("const_accel", "envpool")),
 )
 #: The busy-core goal's key (its values come from the side-by-side pairs, not from the rounds' rates).
-BUSY = Goal("busy", "busy core: default threads / one thread, side by side", lambda r: float("nan"), 1.0, "x", ())
+BUSY = Goal("busy", "busy core: default threads / one thread, side by side", None, 1.0, "x", ())
 
 
 # --------------------------------------------------------------------- the subjects and a slot
@@ -140,7 +140,7 @@ def measure(n: int, rounds: int, seconds: float, pause: float = 0.0,
     import numba
 
     subjects, skipped = make_subjects(n)
-    keys = [k for k, _ in SUBJECTS if k in subjects]
+    keys = [k for k in SUBJECTS if k in subjects]
     out = []
     bar = None
     if progress:
@@ -193,7 +193,9 @@ def verdicts(rates: list[dict[str, float]], skipped: dict[str, str],
         if missing:
             out[g.key] = {"name": g.name, "goal": g.bar, "skipped": skipped[missing[0]]}
             continue
-        out[g.key] = {"name": g.name, "unit": g.unit, **summarise([g.value(r) for r in rates], g.bar)}
+        value = g.value
+        assert value is not None  # every goal of GOALS reads the rounds' rates
+        out[g.key] = {"name": g.name, "unit": g.unit, **summarise([value(r) for r in rates], g.bar)}
     if busy_ratios is not None:
         out[BUSY.key] = {"name": BUSY.name, "unit": BUSY.unit, **summarise(busy_ratios, BUSY.bar)}
     return out
