@@ -37,8 +37,9 @@ as before:
   the typed declarations of the named views; no compiled code.
 * :mod:`pdr_gym.servo_plant`: the compiled plant (the one compiled forward kinematics
   :func:`platform_s`, the dynamics, the integrators) and the decorators of all compiled
-  code (``_jit``, ``_inline``, :func:`cached_njit`: numba's cache, keyed also on the servo
-  modules' sources, so that an edit of any of them recompiles every kernel).
+  code (``_jit``, without numba's reference counting; ``_jit_nrt``, with it, for the functions that make arrays;
+  ``_inline``; :func:`cached_njit`: numba's cache, keyed also on the servo modules' sources, so that an edit of
+  any of them recompiles every kernel).
 * :mod:`pdr_gym.servo_kernels`: the compiled stages of a block (baselines, reference,
   servo-loop perturbations) and one block's agent step (:func:`_servo_block`).
 
@@ -104,7 +105,7 @@ from pdr_gym.servo_layout import (  # noqa: F401  (the layout tables, column con
     W_EL, W_FR, W_MF, W_MU, W_IV, W_IA, W_G, W_P, W_MP, NW, LayoutFields,
 )
 from pdr_gym.servo_plant import (  # noqa: F401  (the compiled plant and the decorators of compiled code)
-    cached_njit, _FM, _jit, _inline, _COS, _SIN, _C0, _C1, _C2, _S0, _S1, _S2, platform_s, _pose_s, elevation_s,
+    cached_njit, _FM, _jit, _jit_nrt, _inline, _COS, _SIN, _C0, _C1, _C2, _S0, _S1, _S2, platform_s, _pose_s, elevation_s,
     _jacobian_s, _accel_blk, _invdyn_blk, _elevation_blk, _accel_at_state, _rk4_blk, _euler_blk, _const_accel_blk,
 )
 from pdr_gym.servo_kernels import (  # noqa: F401  (the compiled stages of a block)
@@ -351,7 +352,7 @@ def servo_steps(X, Z, R, C, obs, act, stepping, noise, work=None) -> int:
 
 
 # --------------------------------------------------------------------- single-robot entry points (tests, benchmarks)
-@_jit
+@_jit_nrt
 def _one_robot_w(p, d, v, Q, F):
     W = np.zeros(NW * BLOCK)
     for c in range(N_PARAMS):
@@ -387,7 +388,7 @@ def inverse_dynamics_row(p, d, v, a):
     return W[W_BOK * BLOCK] != 0.0, _column(W, W_B)
 
 
-@_jit
+@_jit_nrt
 def fuzzy_errors(C, e_cm):
     """The kernel's fuzzy output (output units) for errors e (M, 3) in cm (tests)."""
     m = e_cm.shape[0]

@@ -77,7 +77,15 @@ def cached_njit(**options: Any) -> Callable[[Callable[..., Any]], Any]:
 
 
 _FM = {"contract", "nsz", "arcp"}  # FMA contraction, reciprocals; no assumptions about NaN/inf
-_jit = cached_njit(fastmath=_FM, nogil=True, error_model="numpy")
+#: The compiled stages and entry points: arrays in, no array made. Compiled without numba's runtime (NRT), so without
+#: reference counting: with it, a view of a robot's row (``x = X[i]``, in the lane loops of :func:`_gather` and
+#: :func:`_finish`) and a call passing an array incremented and decremented the array's reference count, an atomic
+#: ``lock`` instruction on a counter the threads of a parallel step share (one array's); the code of one block's
+#: step held 14 increments and 39 decrements, each stage's up to 6 and 26. The same arithmetic (results identical
+#: to the bit, ``tests/test_servo.py``); a function that makes an array takes :data:`_jit_nrt`.
+_jit = cached_njit(fastmath=_FM, nogil=True, error_model="numpy", _nrt=False)
+#: :data:`_jit` with numba's runtime, for the compiled functions that make arrays (the single-robot test helpers).
+_jit_nrt = cached_njit(fastmath=_FM, nogil=True, error_model="numpy")
 _inline = cached_njit(fastmath=_FM, nogil=True, error_model="numpy", inline="always")
 
 # cos, sin of the joints' angles beta_i = (i - 1) 2 pi / 3 (pdr_gym.params)

@@ -491,3 +491,44 @@ def test_strided_actions_are_taken_as_contiguous_ones():
     a.step(wide[:, ::2], np.ones(4, bool))  # a strided view
     b.step(np.ascontiguousarray(wide[:, ::2]), np.ones(4, bool))
     np.testing.assert_array_equal(a.X, b.X)
+
+
+def _asm_of_a_fresh_copy(disp, argtypes, **options):
+    """The machine code of ``disp``'s Python function compiled afresh (numba shows no code it loaded from a cache)
+    with the dispatcher's own options, ``options`` overriding them."""
+    import types
+
+    import numba as nb
+
+    func = disp.py_func
+    copy = types.FunctionType(func.__code__, func.__globals__, func.__name__ + "_fresh", func.__defaults__,
+                              func.__closure__)
+    copy.__module__ = __name__  # not pdr_gym's: its compile notice is for the kernels' own compilation
+    fresh = nb.njit(**{**disp.targetoptions, **options})(copy)
+    fresh.compile(argtypes)
+    return fresh.inspect_asm(fresh.signatures[0])
+
+
+def test_the_stage_kernels_count_no_references():
+    """The stages are compiled without numba's runtime (``_jit``): a view of a robot's row (``x = X[i]`` in
+    :func:`_gather`'s lane loop) increments no reference count, an atomic instruction on a counter that the threads
+    of a parallel step would share. Compiled afresh with its dispatcher's options, ``_gather`` calls neither
+    ``NRT_incref`` nor ``NRT_decref`` and holds no ``lock`` instruction; with the runtime on, the same function holds
+    them (so the check can fail). Every stage the block's step runs has the runtime off; the two functions that make
+    arrays (the single-robot helpers) have it on."""
+    import re
+
+    import numba as nb
+
+    f64_1d, f64_2d, i64_2d = nb.float64[::1], nb.float64[:, ::1], nb.int64[:, ::1]
+    argtypes = (f64_1d, nb.int64, nb.int64, f64_2d, i64_2d, f64_2d, nb.int64, nb.int64)
+    counting = re.compile(r"NRT_(incref|decref)|^\s*lock\b", re.M)
+    assert not counting.search(_asm_of_a_fresh_copy(S._gather, argtypes))
+    assert counting.search(_asm_of_a_fresh_copy(S._gather, argtypes, _nrt=True))
+    stages = (S._gather, S._finish, S._plant_step, S._integrate_blk, S._reference_blk, S._reference_lane,
+              S._delayed_reference_blk, S._baseline_blk, S._fuzzy_blk, S._fuzzy_sampled_blk, S._measure_blk,
+              S._measure_exact, S._actuate_blk, S._servo_block, S._servo_one_robot, S._servo_serial, S._servo_small,
+              S._take_actions, S._index_stepping, S._accel_blk, S._invdyn_blk, S._elevation_blk, S._rk4_blk,
+              S._euler_blk, S._const_accel_blk)
+    assert [s.py_func.__name__ for s in stages if s.targetoptions.get("_nrt", True)] == []
+    assert S._one_robot_w.targetoptions.get("_nrt", True) and S.fuzzy_errors.targetoptions.get("_nrt", True)
