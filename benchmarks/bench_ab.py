@@ -5,6 +5,7 @@
     python benchmarks/bench_ab.py --base HEAD --trajectory random  # autoresets draw trajectories (run.py's env)
     python benchmarks/bench_ab.py --base HEAD~1 --single --host-cpu --rounds 4   # the single env's gym.make step
     python benchmarks/bench_ab.py --base HEAD~1 --integrator const_accel        # the fast path's vector env
+    python benchmarks/bench_ab.py --base HEAD~1 --identical --n 1 96 4096       # and whether results are the same
 
 On a shared machine the speed of the same code varies by 2-5x from hour to hour, so a change's effect is
 measured here against its base in the same run: ``git worktree add`` puts the base commit in a temporary
@@ -13,15 +14,24 @@ checkout, so that it imports its own ``pdr_gym``) at every N and thread setting,
 A measurement is ``gym.make_vec("PDR-Track-v0", num_envs=N, trajectory=..., integrator=...)`` (``--trajectory``: the
 paper's, the default, or random ones as in ``benchmarks/run.py``, where every autoreset draws a new trajectory;
 ``--integrator``: the default RK4 or the fast path ``const_accel``) stepped with fixed random actions: the best of
-5 loops of 0.6 s, agent steps per second (autoresets included). Both compile their kernels for the same CPU target
-(``NUMBA_CPU_NAME=x86-64-v4``, 512-bit vectors, as the shipped kernels; ``--host-cpu`` for this machine's own),
-with the shipped kernels switched off (the base's may be stale). Reported: each side's best over the rounds and
+5 loops of 0.6 s, agent steps per second (autoresets included). Both compile their kernels for the same CPU target,
+the shipped kernels' best that this host runs (:func:`target`: ``x86-64-v4`` with 512-bit vectors on an AVX-512
+machine, ``x86-64-v3`` on an AVX2 one; ``--host-cpu`` for this machine's own), with the shipped kernels switched off
+(the base's may be stale). Reported: each side's best over the rounds and
 the ratio this / base; the exit status is 1 when this checkout is slower than ``--fail-below`` times the base.
 
 ``--single`` measures the single env instead (``gym.make("PDR-Track-v0")``, Gymnasium's wrappers, random actions,
 resets at the episodes' ends; ``--n`` and ``--threads`` do not apply): each fresh process times its loop of
 ``--single-steps`` agent steps and ``gym.make("Pendulum-v1")``'s, alternating, the best of 7 loops each, so each
 side's row also carries its ratio to Pendulum-v1 measured beside it (the speed issue's single-env goal).
+
+``--identical`` also asks whether the two checkouts' envs return the same results to the bit, the question an env's
+version turns on (a change that alters what an env returns for the same seed and actions gets a new version): at each
+N, a fresh process of each side steps :data:`IDENTICAL_CONFIGS` (the env as benchmarked; with every servo-loop
+perturbation, Coulomb friction and randomised masses; with the computed-torque baseline) ``--identical-steps`` agent
+steps with fixed random actions from ``reset(seed=0)`` and hashes every observation, reward, flag and info array
+(SHA-256). Both sides compile for the same CPU target, so the hashes are comparable; the exit status is 1 when any
+differs.
 """
 
 from __future__ import annotations
@@ -82,13 +92,64 @@ print(best[env], best[pend])
 """
 
 
+#: The env configurations ``--identical`` compares (keyword arguments over the benchmarked env's): as benchmarked; the
+#: servo loop's perturbations (noise, filter, delays, lag), Coulomb friction and randomised masses (the kernel's
+#: perturbation stages and the Python path around it); the computed-torque baseline (the inverse dynamics).
+IDENTICAL_CONFIGS: dict[str, dict[str, Any]] = {
+    "as benchmarked": {},
+    "perturbed": {"meas_noise_position": 2e-5, "meas_noise_velocity": 2e-4, "meas_filter_cutoff": 200.0,
+                  "meas_delay": 0.002, "command_delay": 0.001, "actuator_noise": 0.5, "actuator_lag": 0.005,
+                  "params": {"coulomb_friction": 1.5}, "randomize": {"m_MP": 0.2}},
+    "computed torque": {"baseline": "computed_torque"},
+}
+
+_DIGEST = """
+import hashlib, json, sys, numpy as np, gymnasium as gym, pdr_gym
+n, steps = int(sys.argv[1]), int(sys.argv[3])
+assert pdr_gym.__file__.startswith(sys.argv[2]), (pdr_gym.__file__, sys.argv[2])  # this checkout's package
+kw = json.loads(sys.argv[4])
+env = gym.make_vec("PDR-Track-v0", num_envs=n, vectorization_mode="vector_entry_point", **kw)
+h = hashlib.sha256()
+def add(*arrays):
+    for x in arrays:
+        h.update(np.ascontiguousarray(x).tobytes())
+obs, info = env.reset(seed=0)
+add(obs)
+a = np.random.default_rng(0).uniform(-1, 1, (steps, n, 3)).astype(np.float32)
+for k in range(steps):
+    obs, rew, term, trunc, info = env.step(a[k])
+    add(obs, rew, term, trunc, *(np.asarray(info[key], dtype=str if key == "termination_reason" else None)
+                                 for key in sorted(info) if not key.startswith("_")))
+print(h.hexdigest())
+"""
+
+
+def digest(tree: Path, n: int, host_cpu: bool, steps: int, kwargs: dict[str, Any]) -> str:
+    """SHA-256 of everything ``tree``'s vector env at N = n returns over ``steps`` agent steps (a fresh process)."""
+    out = subprocess.run([sys.executable, "-c", _DIGEST, str(n), str(tree / "pdr_gym"), str(steps), json.dumps(kwargs)],
+                         cwd=tree, env=_environment(tree, None, host_cpu), capture_output=True, text=True, check=True)
+    return out.stdout.strip().splitlines()[-1]
+
+
+def target() -> tuple[str, str] | None:
+    """``(NUMBA_CPU_NAME, NUMBA_CPU_FEATURES)`` of the best shipped kernel target this host runs
+    (:func:`pdr_gym.kernel_cache.host_targets`), or None where it runs none (then numba's own, this host's CPU).
+
+    Not always x86-64-v4: its code stops a CPU without AVX-512 with an illegal instruction."""
+    from pdr_gym import kernel_cache
+
+    best = next(iter(kernel_cache.host_targets()), None)
+    return None if best is None else (best.cpu, best.features)
+
+
 def _environment(tree: Path, threads: int | None, host_cpu: bool) -> dict[str, str]:
     """The environment of a measuring process of ``tree``: its package first on the path, the shipped kernels off,
-    the CPU target (x86-64-v4 with 256-bit preference, or this host's), the thread count."""
+    the CPU target (:func:`target`, or this host's), the thread count."""
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "NUMBA_NUM_THREADS", "OMP_NUM_THREADS")}
     env.update(PYTHONPATH=str(tree), PDR_GYM_SHIPPED_KERNELS="0", PYTHONWARNINGS="ignore")
-    if not host_cpu:
-        env.update(NUMBA_CPU_NAME="x86-64-v4", NUMBA_CPU_FEATURES="-prefer-256-bit")
+    cpu = None if host_cpu else target()
+    if cpu is not None:
+        env.update(NUMBA_CPU_NAME=cpu[0], NUMBA_CPU_FEATURES=cpu[1])
     if threads is not None:
         env.update(NUMBA_NUM_THREADS=str(threads), OMP_NUM_THREADS=str(threads))
     return env
@@ -117,7 +178,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--threads", nargs="+", default=["1", "default"],
                     help="numba thread settings: a count or 'default' (default: 1 and default)")
     ap.add_argument("--rounds", type=int, default=2, help="rounds of alternating measurements (default 2)")
-    ap.add_argument("--host-cpu", action="store_true", help="compile for this machine's CPU, not x86-64-v4")
+    ap.add_argument("--host-cpu", action="store_true", help="compile for this machine's CPU, not the best shipped target it runs")
     ap.add_argument("--trajectory", choices=("paper", "random"), default="paper",
                     help="the env's trajectories (default paper; random: every autoreset draws one, as in run.py)")
     ap.add_argument("--integrator", choices=("rk4", "const_accel", "euler"), default="rk4",
@@ -126,6 +187,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--single", action="store_true",
                     help="the single env's gym.make step (and Pendulum-v1's beside it) instead of the vector env")
     ap.add_argument("--single-steps", type=int, default=2000, help="agent steps of a --single loop (default 2000)")
+    ap.add_argument("--identical", action="store_true",
+                    help="also compare what the two envs return, to the bit, at each N (exit 1 when they differ)")
+    ap.add_argument("--identical-steps", type=int, default=300, help="agent steps of an --identical run (default 300)")
     ap.add_argument("--json", type=Path, help="write the rows here")
     args = ap.parse_args(argv)
     if args.rounds < 1:
@@ -134,6 +198,8 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--n must be >= 1, got {args.n}")
     if args.single_steps < 1:
         ap.error(f"--single-steps must be >= 1, got {args.single_steps}")
+    if args.identical_steps < 1:
+        ap.error(f"--identical-steps must be >= 1, got {args.identical_steps}")
     threads = [None if t == "default" else int(t) for t in args.threads]
     rev = subprocess.run(["git", "rev-parse", "--short", args.base], cwd=HERE, capture_output=True, text=True)
     if rev.returncode != 0:
@@ -143,6 +209,14 @@ def main(argv: list[str] | None = None) -> int:
         subprocess.run(["git", "worktree", "add", "--detach", "-q", str(base), rev.stdout.strip()], cwd=HERE, check=True)
         try:
             trees = {"this": HERE, "base": base}
+            same: dict[tuple[int, str], bool] = {}
+            if args.identical:
+                common = {"trajectory": args.trajectory, "integrator": args.integrator}
+                for n in args.n:
+                    for name, extra in IDENTICAL_CONFIGS.items():
+                        kw = {**common, **extra}
+                        same[(n, name)] = (digest(HERE, n, args.host_cpu, args.identical_steps, kw)
+                                           == digest(base, n, args.host_cpu, args.identical_steps, kw))
             best: dict[tuple[str, int, str], float] = {}
             pendulum: dict[str, float] = {}
             for r in range(args.rounds):
@@ -162,8 +236,10 @@ def main(argv: list[str] | None = None) -> int:
         finally:
             subprocess.run(["git", "worktree", "remove", "--force", str(base)], cwd=HERE, check=False)
     rows: list[dict[str, Any]] = []
-    print(f"this checkout against {args.base} ({rev.stdout.strip()}), best of {args.rounds} alternating rounds, "
-          f"agent steps/s of PDR-Track-v0 "
+    cpu = None if args.host_cpu else target()
+    compiled_for = "this host's CPU" if cpu is None else f"{cpu[0]} {cpu[1]}".strip()
+    print(f"this checkout against {args.base} ({rev.stdout.strip()}), kernels compiled for {compiled_for}, best of "
+          f"{args.rounds} alternating rounds, agent steps/s of PDR-Track-v0 "
           f"({'single env' if args.single else f'trajectory={args.trajectory}, integrator={args.integrator}'})")
     if args.single:
         a, b = best[("this", 1, "single env")], best[("base", 1, "single env")]
@@ -180,11 +256,21 @@ def main(argv: list[str] | None = None) -> int:
             a, b = best[("this", n, tn)], best[("base", n, tn)]
             rows.append({"n": n, "threads": tn, "this": a, "base": b, "ratio": a / b})
             print(f"| {n} | {tn} | {a:,.0f} | {b:,.0f} | {a / b:.2f} |")
+    identical = [{"n": n, "config": name, "identical": v} for (n, name), v in same.items()]
+    if identical:
+        print(f"\nresults identical to the bit ({args.identical_steps} agent steps from reset(seed=0), fixed random "
+              f"actions; observations, rewards, flags, infos):")
+        print("| N | " + " | ".join(IDENTICAL_CONFIGS) + " |\n|---|" + "---|" * len(IDENTICAL_CONFIGS))
+        for n in args.n:
+            print(f"| {n} | " + " | ".join("yes" if same[(n, c)] else "**no**" for c in IDENTICAL_CONFIGS) + " |")
     if args.json:
         command = " ".join(["python benchmarks/bench_ab.py", *(argv if argv is not None else sys.argv[1:])])
         args.json.write_text(json.dumps({"base": args.base, "base_commit": rev.stdout.strip(), "command": command,
-                                         "integrator": args.integrator, "rows": rows}, indent=1))
-    return 1 if any(row["ratio"] < args.fail_below for row in rows) else 0
+                                         "integrator": args.integrator, "compiled_for": compiled_for, "rows": rows,
+                                         "identical": identical},
+                                        indent=1))
+    slower = any(row["ratio"] < args.fail_below for row in rows)
+    return 1 if slower or not all(same.values()) else 0
 
 
 if __name__ == "__main__":

@@ -207,6 +207,33 @@ def test_ab_benchmark_of_the_fast_path(tmp_path: Path, monkeypatch: pytest.Monke
     assert exc.value.code == 2
 
 
+def test_ab_benchmark_says_whether_results_are_identical(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                         capsys: pytest.CaptureFixture[str]) -> None:
+    """bench_ab.py --identical: each configuration's digest of both checkouts at each N (the same code: identical,
+    exit 0); the digest tells two integrators apart; a differing digest is reported and makes the exit status 1."""
+    ab = _bench_module("bench_ab")
+    monkeypatch.setenv("NUMBA_DISABLE_JIT", "1")
+    out = tmp_path / "ab.json"
+    argv = ["--base", "HEAD", "--n", "2", "--threads", "1", "--rounds", "1", "--identical", "--identical-steps", "3",
+            "--json", str(out)]
+    assert ab.main(argv) == 0
+    data = json.loads(out.read_text())
+    assert [(r["n"], r["config"], r["identical"]) for r in data["identical"]] == [
+        (2, name, True) for name in ab.IDENTICAL_CONFIGS]
+    assert "| 2 | yes | yes | yes |" in capsys.readouterr().out
+    one = ab.digest(ab.HERE, 2, False, 3, {"trajectory": "random", "integrator": "rk4"})
+    assert len(one) == 64 and one == ab.digest(ab.HERE, 2, False, 3, {"trajectory": "random", "integrator": "rk4"})
+    assert one != ab.digest(ab.HERE, 2, False, 3, {"trajectory": "random", "integrator": "const_accel"})
+    real = ab.digest
+    monkeypatch.setattr(ab, "digest", lambda tree, n, host, steps, kw: real(tree, n, host, steps, kw) + (
+        str(tree) if kw.get("baseline") == "computed_torque" else ""))
+    assert ab.main(argv) == 1
+    assert "| 2 | yes | yes | **no** |" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as exc:
+        ab.main(["--base", "HEAD", "--identical", "--identical-steps", "0"])
+    assert exc.value.code == 2
+
+
 def test_copy_benchmark_tables_and_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """benchmarks/bench_copy.py: memcpy at each relative offset for each size, the vector env's rate with its aligned
     and a misaligned observation copy (and their ratio), the JSON with its command; bad sizes refused."""
