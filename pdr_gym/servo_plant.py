@@ -81,8 +81,10 @@ _FM = {"contract", "nsz", "arcp"}  # FMA contraction, reciprocals; no assumption
 #: reference counting: with it, a view of a robot's row (``x = X[i]``, in the lane loops of :func:`_gather` and
 #: :func:`_finish`) and a call passing an array incremented and decremented the array's reference count, an atomic
 #: ``lock`` instruction on a counter the threads of a parallel step share (one array's); the code of one block's
-#: step held 14 increments and 39 decrements, each stage's up to 6 and 26. The same arithmetic (results identical
-#: to the bit, ``tests/test_servo.py``); a function that makes an array takes :data:`_jit_nrt`.
+#: step held 14 increments and 39 decrements, each stage's up to 6 and 26. The same arithmetic: the envs return the
+#: same results to the bit as with it (``benchmarks/bench_ab.py --identical`` against the commit before), and
+#: ``tests/test_servo.py`` checks that the compiled code holds no reference counting (``_nrt`` is numba's own, if
+#: underscored, option: were it ignored, that test fails). A function that makes an array takes :data:`_jit_nrt`.
 _jit = cached_njit(fastmath=_FM, nogil=True, error_model="numpy", _nrt=False)
 #: :data:`_jit` with numba's runtime, for the compiled functions that make arrays (the single-robot test helpers).
 _jit_nrt = cached_njit(fastmath=_FM, nogil=True, error_model="numpy")
