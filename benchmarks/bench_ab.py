@@ -6,6 +6,7 @@
     python benchmarks/bench_ab.py --base HEAD~1 --single --host-cpu --rounds 4   # the single env's gym.make step
     python benchmarks/bench_ab.py --base HEAD~1 --integrator const_accel        # the fast path's vector env
     python benchmarks/bench_ab.py --base HEAD~1 --identical --n 1 96 4096       # and whether results are the same
+    python benchmarks/bench_ab.py --base HEAD~1 --paired --rounds 12 --integrator const_accel  # both in one process
 
 On a shared machine the speed of the same code varies by 2-5x from hour to hour, so a change's effect is
 measured here against its base in the same run: ``git worktree add`` puts the base commit in a temporary
@@ -25,6 +26,15 @@ resets at the episodes' ends; ``--n`` and ``--threads`` do not apply): each fres
 ``--single-steps`` agent steps and ``gym.make("Pendulum-v1")``'s, alternating, the best of 7 loops each, so each
 side's row also carries its ratio to Pendulum-v1 measured beside it (the speed issue's single-env goal).
 
+``--paired`` measures the two vector envs in one process instead, which this machine's drift cannot come between:
+the base's package is copied under another name (``pdr_gym_base``, every ``pdr_gym`` in its sources rewritten; its
+env ids are not registered, so ``gym.make`` stays this checkout's), both envs are made from their classes and stepped
+in turn, a ``--slot`` of seconds each, ``--rounds`` times (the order swapped each round), at each N and thread
+setting (fresh envs for each setting, so that neither kernel chooser carries a decision made under another); reported: each round's ratio this / base, their median and range, and their interquartile mean with a 95 %
+bootstrap interval (``pdr_gym.agents.stats``), the ratio's verdict against 1 (faster, slower, or within the
+interval). The fresh-process rows' best-of picks each side's luckiest loop; the paired ratio compares loops of the
+same minute.
+
 ``--identical`` also asks whether the two checkouts' envs return the same results to the bit, the question an env's
 version turns on (a change that alters what an env returns for the same seed and actions gets a new version): at each
 N, a fresh process of each side steps :data:`IDENTICAL_CONFIGS` (the env as benchmarked; with every servo-loop
@@ -39,11 +49,15 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
+import shutil
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 HERE = Path(__file__).resolve().parent.parent
 
@@ -124,6 +138,84 @@ print(h.hexdigest())
 """
 
 
+_PAIRED = """
+import json, sys, time, unittest.mock, numpy as np, numba, gymnasium as gym
+import pdr_gym
+from pdr_gym.envs.pdr_track_vector import PDRTrackVectorEnv as This
+with unittest.mock.patch.object(gym, "register", lambda *a, **k: None):  # the base's ids are not registered
+    import pdr_gym_base
+    from pdr_gym_base.envs.pdr_track_vector import PDRTrackVectorEnv as Base
+n, rounds, slot = int(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3])
+kw, threads = json.loads(sys.argv[4]), json.loads(sys.argv[5])
+assert pdr_gym.__file__.startswith(sys.argv[6]), (pdr_gym.__file__, sys.argv[6])  # this checkout's package
+assert pdr_gym_base.__file__.startswith(sys.argv[7]), (pdr_gym_base.__file__, sys.argv[7])  # the base's copy
+a = np.random.default_rng(0).uniform(-1, 1, (n, 3)).astype(np.float32)
+default = numba.get_num_threads()
+out = {}
+for t in threads:
+    numba.set_num_threads(default if t is None else t)
+    # fresh envs for each thread setting: a kernel chooser's decisions under the last setting do not carry over
+    envs = {"this": This(num_envs=n, **kw), "base": Base(num_envs=n, **kw)}
+    for e in envs.values():
+        e.reset(seed=0)
+        for _ in range(20):
+            e.step(a)
+    rates = {"this": [], "base": []}
+    for r in range(rounds):
+        for side in (("base", "this") if r % 2 == 0 else ("this", "base")):
+            e, k, t0 = envs[side], 0, time.perf_counter()
+            while True:
+                e.step(a)
+                k += 1
+                elapsed = time.perf_counter() - t0
+                if elapsed >= slot:
+                    break
+            rates[side].append(k * n / elapsed)
+    out["default" if t is None else str(t)] = rates
+numba.set_num_threads(default)
+print(json.dumps(out))
+"""
+
+
+def base_package_copy(base: Path, dest: Path) -> Path:
+    """``base``'s ``pdr_gym`` copied to ``dest/pdr_gym_base`` with every ``pdr_gym`` in its Python sources rewritten, so
+    that one process imports both checkouts (:data:`_PAIRED`); returns ``dest`` (the folder to put on the path)."""
+    pkg = dest / "pdr_gym_base"
+    shutil.copytree(base / "pdr_gym", pkg, ignore=shutil.ignore_patterns("__pycache__", "_kernel_cache"))
+    name = re.compile(r"\bpdr_gym\b")
+    for f in pkg.rglob("*.py"):
+        f.write_text(name.sub("pdr_gym_base", f.read_text()))
+    return dest
+
+
+def paired_rates(base_path: Path, n: int, threads: list[int | None], rounds: int, slot: float, host_cpu: bool,
+                 kwargs: dict[str, Any]) -> dict[str, dict[str, list[float]]]:
+    """Both checkouts' vector envs at N = n in one process (:data:`_PAIRED`): per thread setting, each side's agent
+    steps/s in each of ``rounds`` alternating slots of ``slot`` seconds."""
+    env = _environment(HERE, None, host_cpu)
+    env["PYTHONPATH"] = os.pathsep.join([str(HERE), str(base_path)])
+    out = subprocess.run([sys.executable, "-c", _PAIRED, str(n), str(rounds), str(slot), json.dumps(kwargs),
+                          json.dumps(threads), str(HERE / "pdr_gym"), str(base_path / "pdr_gym_base")],
+                         cwd=HERE, env=env, capture_output=True, text=True)
+    if out.returncode != 0:
+        raise RuntimeError(f"bench_ab --paired: the paired process failed (exit {out.returncode}):\n{out.stderr[-3000:]}")
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def paired_summary(this: list[float], base: list[float], reps: int = 2000, seed: int = 0) -> dict[str, Any]:
+    """The per-round ratios this / base: median, range, IQM with its 95 % bootstrap interval, and the verdict (faster
+    when the interval lies above 1, slower when below, else within)."""
+    from pdr_gym.agents.stats import interval_estimate
+
+    r = np.asarray(this, dtype=float) / np.asarray(base, dtype=float)
+    est = interval_estimate(r, "iqm", reps=reps, seed=seed)
+    lo, hi = float(est.low), float(est.high)
+    verdict = "faster" if lo > 1.0 else ("slower" if hi < 1.0 else "within")
+    return {"ratios": [float(v) for v in r], "median": float(np.median(r)), "min": float(r.min()), "max": float(r.max()),
+            "iqm": float(est.point), "ci95": [lo, hi], "verdict": verdict, "this_median": float(np.median(this)),
+            "base_median": float(np.median(base))}
+
+
 def digest(tree: Path, n: int, host_cpu: bool, steps: int, kwargs: dict[str, Any]) -> str:
     """SHA-256 of everything ``tree``'s vector env at N = n returns over ``steps`` agent steps (a fresh process)."""
     out = subprocess.run([sys.executable, "-c", _DIGEST, str(n), str(tree / "pdr_gym"), str(steps), json.dumps(kwargs)],
@@ -187,6 +279,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--single", action="store_true",
                     help="the single env's gym.make step (and Pendulum-v1's beside it) instead of the vector env")
     ap.add_argument("--single-steps", type=int, default=2000, help="agent steps of a --single loop (default 2000)")
+    ap.add_argument("--paired", action="store_true",
+                    help="both vector envs in one process, alternating slots (per-round ratios with an interval)")
+    ap.add_argument("--slot", type=float, default=0.5, help="seconds of a --paired slot (default 0.5)")
     ap.add_argument("--identical", action="store_true",
                     help="also compare what the two envs return, to the bit, at each N (exit 1 when they differ)")
     ap.add_argument("--identical-steps", type=int, default=300, help="agent steps of an --identical run (default 300)")
@@ -198,6 +293,10 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--n must be >= 1, got {args.n}")
     if args.single_steps < 1:
         ap.error(f"--single-steps must be >= 1, got {args.single_steps}")
+    if args.slot <= 0:
+        ap.error(f"--slot must be > 0 seconds, got {args.slot}")
+    if args.paired and args.single:
+        ap.error("--paired measures the vector env; it does not combine with --single")
     if args.identical_steps < 1:
         ap.error(f"--identical-steps must be >= 1, got {args.identical_steps}")
     threads = [None if t == "default" else int(t) for t in args.threads]
@@ -219,7 +318,14 @@ def main(argv: list[str] | None = None) -> int:
                                            == digest(base, n, args.host_cpu, args.identical_steps, kw))
             best: dict[tuple[str, int, str], float] = {}
             pendulum: dict[str, float] = {}
-            for r in range(args.rounds):
+            paired: dict[tuple[int, str], dict[str, Any]] = {}
+            if args.paired:
+                copy = base_package_copy(base, Path(tmp) / "paired")
+                kw = {"trajectory": args.trajectory, "integrator": args.integrator}
+                for n in args.n:
+                    for tn, rates in paired_rates(copy, n, threads, args.rounds, args.slot, args.host_cpu, kw).items():
+                        paired[(n, tn)] = paired_summary(rates["this"], rates["base"])
+            for r in range(0 if args.paired else args.rounds):
                 order = ("this", "base") if r % 2 else ("base", "this")
                 if args.single:
                     for side in order:
@@ -238,10 +344,21 @@ def main(argv: list[str] | None = None) -> int:
     rows: list[dict[str, Any]] = []
     cpu = None if args.host_cpu else target()
     compiled_for = "this host's CPU" if cpu is None else f"{cpu[0]} {cpu[1]}".strip()
-    print(f"this checkout against {args.base} ({rev.stdout.strip()}), kernels compiled for {compiled_for}, best of "
-          f"{args.rounds} alternating rounds, agent steps/s of PDR-Track-v0 "
+    how = (f"both in one process, {args.rounds} alternating slots of {args.slot} s" if args.paired
+           else f"best of {args.rounds} alternating rounds")
+    print(f"this checkout against {args.base} ({rev.stdout.strip()}), kernels compiled for {compiled_for}, {how}, "
+          f"agent steps/s of PDR-Track-v0 "
           f"({'single env' if args.single else f'trajectory={args.trajectory}, integrator={args.integrator}'})")
-    if args.single:
+    if args.paired:
+        print("| N | threads | this (median) | base (median) | this / base: IQM [95 % CI] | median | range | verdict |\n"
+              "|---|---|---|---|---|---|---|---|")
+        for (n, tn), p in paired.items():
+            rows.append({"n": n, "threads": tn, "this": p["this_median"], "base": p["base_median"], "ratio": p["iqm"],
+                         "paired": p})
+            print(f"| {n} | {tn} | {p['this_median']:,.0f} | {p['base_median']:,.0f} | {p['iqm']:.3f} "
+                  f"[{p['ci95'][0]:.3f}, {p['ci95'][1]:.3f}] | {p['median']:.3f} | {p['min']:.2f}-{p['max']:.2f} | "
+                  f"{p['verdict']} |")
+    elif args.single:
         a, b = best[("this", 1, "single env")], best[("base", 1, "single env")]
         rows.append({"n": 1, "threads": "single env", "this": a, "base": b, "ratio": a / b,
                      "this_over_pendulum": a / pendulum["this"], "base_over_pendulum": b / pendulum["base"]})
@@ -250,12 +367,12 @@ def main(argv: list[str] | None = None) -> int:
               f"{b / pendulum['base']:.2f} |")
     else:
         print("| N | threads | this | base | this / base |\n|---|---|---|---|---|")
-    for n in ([] if args.single else args.n):
-        for t in threads:
-            tn = "default" if t is None else str(t)
-            a, b = best[("this", n, tn)], best[("base", n, tn)]
-            rows.append({"n": n, "threads": tn, "this": a, "base": b, "ratio": a / b})
-            print(f"| {n} | {tn} | {a:,.0f} | {b:,.0f} | {a / b:.2f} |")
+        for n in args.n:
+            for t in threads:
+                tn = "default" if t is None else str(t)
+                a, b = best[("this", n, tn)], best[("base", n, tn)]
+                rows.append({"n": n, "threads": tn, "this": a, "base": b, "ratio": a / b})
+                print(f"| {n} | {tn} | {a:,.0f} | {b:,.0f} | {a / b:.2f} |")
     identical = [{"n": n, "config": name, "identical": v} for (n, name), v in same.items()]
     if identical:
         print(f"\nresults identical to the bit ({args.identical_steps} agent steps from reset(seed=0), fixed random "
@@ -266,7 +383,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         command = " ".join(["python benchmarks/bench_ab.py", *(argv if argv is not None else sys.argv[1:])])
         args.json.write_text(json.dumps({"base": args.base, "base_commit": rev.stdout.strip(), "command": command,
-                                         "integrator": args.integrator, "compiled_for": compiled_for, "rows": rows,
+                                         "integrator": args.integrator, "compiled_for": compiled_for,
+                                         "mode": "paired" if args.paired else "fresh processes", "rows": rows,
                                          "identical": identical},
                                         indent=1))
     slower = any(row["ratio"] < args.fail_below for row in rows)

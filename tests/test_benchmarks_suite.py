@@ -207,6 +207,42 @@ def test_ab_benchmark_of_the_fast_path(tmp_path: Path, monkeypatch: pytest.Monke
     assert exc.value.code == 2
 
 
+def test_ab_benchmark_paired_in_one_process(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                            capsys: pytest.CaptureFixture[str]) -> None:
+    """bench_ab.py --paired: the base's package copied under another name with every ``pdr_gym`` rewritten (it imports
+    beside this checkout's, and registers no env id over this checkout's); both vector envs in one process, a row per
+    N and thread setting with the per-round ratios, their IQM inside their range, and a verdict that follows the
+    interval (faster / slower / within on synthetic rounds); --slot 0 and --paired with --single refused."""
+    ab = _bench_module("bench_ab")
+    copy = ab.base_package_copy(ab.HERE, tmp_path / "copy")
+    sources = list((copy / "pdr_gym_base").rglob("*.py"))
+    assert sources and not any(ab.re.search(r"\bpdr_gym\b", f.read_text()) for f in sources)
+    assert not (copy / "pdr_gym_base" / "_kernel_cache").exists()
+    rng = np.random.default_rng(0)
+    base = list(rng.uniform(0.9e6, 1.1e6, 20))
+    assert ab.paired_summary([1.2 * b for b in base], base)["verdict"] == "faster"
+    assert ab.paired_summary([0.8 * b for b in base], base)["verdict"] == "slower"
+    same = ab.paired_summary([b * f for b, f in zip(base, rng.uniform(0.9, 1.1, 20))], base)
+    assert same["verdict"] == "within" and same["ci95"][0] <= same["iqm"] <= same["ci95"][1]
+    monkeypatch.setenv("NUMBA_DISABLE_JIT", "1")
+    out = tmp_path / "ab.json"
+    argv = ["--base", "HEAD", "--paired", "--n", "2", "--threads", "1", "--rounds", "2", "--slot", "0.02",
+            "--json", str(out)]
+    assert ab.main(argv) == 0
+    data = json.loads(out.read_text())
+    assert data["mode"] == "paired" and [(r["n"], r["threads"]) for r in data["rows"]] == [(2, "1")]
+    (row,) = data["rows"]
+    p = row["paired"]
+    assert len(p["ratios"]) == 2 and all(_positive(r) for r in p["ratios"])
+    assert p["min"] <= p["iqm"] <= p["max"] and row["ratio"] == p["iqm"] and p["verdict"] in ("faster", "slower", "within")
+    assert _positive(row["this"]) and _positive(row["base"])
+    assert "both in one process" in capsys.readouterr().out
+    for bad in (["--slot", "0"], ["--single"]):
+        with pytest.raises(SystemExit) as exc:
+            ab.main(["--base", "HEAD", "--paired", *bad])
+        assert exc.value.code == 2
+
+
 def test_ab_benchmark_says_whether_results_are_identical(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                                                          capsys: pytest.CaptureFixture[str]) -> None:
     """bench_ab.py --identical: each configuration's digest of both checkouts at each N (the same code: identical,
