@@ -54,7 +54,6 @@ import platform
 import re
 import sys
 import time
-import types
 import warnings
 from pathlib import Path
 from typing import Any, Callable
@@ -290,12 +289,8 @@ def _clock_ghz() -> float | None:
 def accel_instructions(fma_pipes: int) -> dict[str, Any]:
     """:func:`count_vector_fp` of one acceleration (``_accel_blk``, compiled afresh for this machine), and the
     cycles (and ns, at :func:`_clock_ghz`) a robot its multiply-class instructions need at ``fma_pipes`` a cycle."""
-    func = S._accel_blk.py_func
-    copy = types.FunctionType(func.__code__, func.__globals__, "accel_blk_fresh", func.__defaults__, func.__closure__)
-    copy.__module__ = __name__  # not pdr_gym's: its compile notice is for the kernels' own compilation
-    fresh = nb.njit(fastmath=S._FM, nogil=True, error_model="numpy")(copy)
-    fresh(np.zeros(S.NW * S.BLOCK), S.BLOCK, False)
-    counts = count_vector_fp(fresh.inspect_asm(fresh.signatures[0]))
+    argtypes = tuple(nb.typeof(a) for a in (np.zeros(S.NW * S.BLOCK), S.BLOCK, False))
+    counts = count_vector_fp(kernel_cache.fresh_asm(S._accel_blk, argtypes))
     cycles = counts["multiply-class"] / fma_pipes
     ghz = _clock_ghz()
     return {"per_robot": counts, "fma_pipes": fma_pipes, "floor_cycles": cycles, "clock_ghz": ghz,

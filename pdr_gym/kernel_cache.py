@@ -39,6 +39,7 @@ import inspect
 import json
 import os
 import sys
+import types
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -241,3 +242,21 @@ def write_manifest(folder: Path, built: list[tuple[Target, tuple[str, str, str]]
     man = {"numba": numba.__version__, "python": _python_tag(), "sources": sources_digest(),
            "targets": [{"name": t.name, "cpu": t.cpu, "features": t.features, "magic": list(m)} for t, m in built]}
     (folder / MANIFEST).write_text(json.dumps(man, indent=1) + "\n")
+
+
+def fresh_asm(kernel: Any, argtypes: tuple[Any, ...], **options: Any) -> str:
+    """The machine code (AT&T assembly) numba makes now of ``kernel`` (a compiled function of the servo modules) for
+    the numba types ``argtypes``, with the kernel's own compile options, ``options`` overriding them.
+
+    numba shows no code it loaded from a cache (the shipped kernels, or its own), so this compiles a copy of the
+    kernel's Python function afresh, for this host's CPU (or ``NUMBA_CPU_NAME``'s), under a module name that is not
+    pdr_gym's (the kernels' compile notice is for their own compilation). For the benchmarks and tests that read the
+    code: ``benchmarks/bench_stages.py --instructions``, ``tests/test_servo.py``'s reference-counting check.
+    """
+    func = kernel.py_func
+    copy = types.FunctionType(func.__code__, func.__globals__, func.__name__ + "_fresh", func.__defaults__,
+                              func.__closure__)
+    copy.__module__ = "fresh_asm"
+    fresh = numba.njit(**{**kernel.targetoptions, **options})(copy)
+    fresh.compile(argtypes)
+    return str(fresh.inspect_asm(fresh.signatures[0]))

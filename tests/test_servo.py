@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from pdr_gym import RobotParams, inverse_dynamics
-from pdr_gym import kernel_choice
+from pdr_gym import kernel_cache, kernel_choice
 from pdr_gym import servo as S
 from pdr_gym.controllers import ComputedTorqueController, FuzzyController, PDController
 from pdr_gym.dynamics import plant_acceleration
@@ -493,22 +493,6 @@ def test_strided_actions_are_taken_as_contiguous_ones():
     np.testing.assert_array_equal(a.X, b.X)
 
 
-def _asm_of_a_fresh_copy(disp, argtypes, **options):
-    """The machine code of ``disp``'s Python function compiled afresh (numba shows no code it loaded from a cache)
-    with the dispatcher's own options, ``options`` overriding them."""
-    import types
-
-    import numba as nb
-
-    func = disp.py_func
-    copy = types.FunctionType(func.__code__, func.__globals__, func.__name__ + "_fresh", func.__defaults__,
-                              func.__closure__)
-    copy.__module__ = __name__  # not pdr_gym's: its compile notice is for the kernels' own compilation
-    fresh = nb.njit(**{**disp.targetoptions, **options})(copy)
-    fresh.compile(argtypes)
-    return fresh.inspect_asm(fresh.signatures[0])
-
-
 def test_the_stage_kernels_count_no_references():
     """The stages are compiled without numba's runtime (``_jit``): a view of a robot's row (``x = X[i]`` in
     :func:`_gather`'s lane loop) increments no reference count, an atomic instruction on a counter that the threads
@@ -523,8 +507,8 @@ def test_the_stage_kernels_count_no_references():
     f64_1d, f64_2d, i64_2d = nb.float64[::1], nb.float64[:, ::1], nb.int64[:, ::1]
     argtypes = (f64_1d, nb.int64, nb.int64, f64_2d, i64_2d, f64_2d, nb.int64, nb.int64)
     counting = re.compile(r"NRT_(incref|decref)|^\s*lock\b", re.M)
-    assert not counting.search(_asm_of_a_fresh_copy(S._gather, argtypes))
-    assert counting.search(_asm_of_a_fresh_copy(S._gather, argtypes, _nrt=True))
+    assert not counting.search(kernel_cache.fresh_asm(S._gather, argtypes))
+    assert counting.search(kernel_cache.fresh_asm(S._gather, argtypes, _nrt=True))
     stages = (S._gather, S._finish, S._plant_step, S._integrate_blk, S._reference_blk, S._reference_lane,
               S._delayed_reference_blk, S._baseline_blk, S._fuzzy_blk, S._fuzzy_sampled_blk, S._measure_blk,
               S._measure_exact, S._actuate_blk, S._servo_block, S._servo_one_robot, S._servo_serial, S._servo_small,
