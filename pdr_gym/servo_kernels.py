@@ -13,20 +13,28 @@ robot.
 Vectorisation rules the loops keep (checked in the generated code: LLVM leaves a lane loop scalar otherwise):
 a lane loop ``for j in range(n)`` reads and writes rows at compile-time offsets and has no loop inside that
 stores (per-joint work is ``for k in range(3): for j in range(n):``, joints outside), and reads no per-robot
-array through ``Z_IDX`` (the reference keeps its segment in rows, :func:`_reference_blk`).
+array through ``Z_IDX`` (the reference keeps its segment in rows, :func:`_reference_blk`). A lane loop stores no
+select of its destination's own value (``W[row] = x if c else W[row]``, ``max(W[row], x)``, or a select of constants
+chosen by flags): LLVM makes those masked stores (``vmaskmovpd``), which cost AMD's cores more than a plain store, so
+the kernels select into rows free at that point (the integrator's stage rows ``W_SD``, ``W_SV``, ``W_KA``, ``W_KS``
+between integrations) and copy them back, or compute flags as ``np.float64`` of a bool (the status); the values are
+the same to the bit (``benchmarks/bench_ab.py --identical``), and ``tests/test_servo.py`` checks the stages' code
+holds no masked store.
 """
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from pdr_gym.servo_layout import (
     _B, _DMAX, _DMIN, _FC, _FMAX, _FZSW, _FZW, _M_TO_CM, _VEPS, BLOCK, CMD_W, CTRL_FUZZY, CTRL_NONE, CTRL_PD, C_ACC,
     C_ACTC, C_CLIP, C_COMP, C_CTRL, C_RDELAY, C_DT, C_ERR, C_FORCE, C_FZ, C_FZGAIN, C_FZHI, C_FZLO, C_FZM, C_FZS, C_FZSAMPLED,
     C_HC, C_HM, C_KD, C_KP, C_MAXC, C_METHOD, C_MINEL, C_NINT, C_NSUB, C_PEN, C_PERTURB, C_POS, C_PREVOBS, C_RATEC, C_SHAPE,
     C_VEL, MEAS_W, METHOD_CONST_ACCEL, METHOD_EULER, NX, N_PARAMS, STATUS_DIVERGED, STATUS_JOINT_LIMIT, STATUS_OK, STATUS_SINGULAR,
-    W_ALIVE, W_B, W_BOK, W_D, W_E, W_EL, W_F, W_FR, W_G, W_IA, W_IV, W_M, W_MF, W_MP, W_MU, W_ND, W_NV, W_OK, W_P, W_Q, W_QC, W_R,
-    W_RA, W_RH, W_RHV, W_RV, W_SG0, W_SG1, W_SGB, W_SGD, W_SGQ, W_SGT, W_SF, W_ST, W_T, W_U, W_V, W_Y, W_YV, X_ACT, X_APPL, X_BASE, X_D, X_DUR, X_ERR, X_FALPHA, X_FILT,
+    W_ALIVE, W_B, W_BOK, W_D, W_E, W_EL, W_F, W_FR, W_G, W_IA, W_IV, W_KA, W_KS, W_M, W_MF, W_MP, W_MU, W_ND, W_NV, W_OK, W_P, W_Q, W_QC, W_R,
+    W_RA, W_RH, W_RHV, W_RV, W_SD, W_SG0, W_SG1, W_SGB, W_SGD, W_SGQ, W_SGT, W_SF, W_ST, W_SV, W_T, W_U, W_V, W_Y, W_YV, X_ACT, X_APPL, X_BASE, X_D, X_DUR, X_ERR, X_FALPHA, X_FILT,
     X_GAIN, X_LAG, X_MAXE, X_PREV, X_PUSH, X_QACT, X_RES, X_REW, X_SIGA, X_SIGP, X_SIGV, X_SQE, X_SQF, X_T, X_V, Z_ADELAY,
     Z_HEAD, Z_IDX, Z_MAXSTEPS, Z_MDELAY, Z_NSEG, Z_SEG, Z_STATUS, Z_STEPS, Z_TERM, Z_TRUNC,
 )
@@ -285,13 +293,24 @@ def _reference_blk(W, n, lo_, Z, R, vo, ko):
         W[(W_SGB + 2) * BLOCK + j] = ba
         alive += 1 if al else 0
         outside += 1 if (al and not inside) else 0
+    # each lane's new reference, or its old one if dead, selected into the integrator's stage rows (free between
+    # integrations) and copied back: a select stored over its own row becomes a masked store (module docstring)
     for k in range(3):
         for j in range(n):
             al = W[(W_ALIVE) * BLOCK + j] != 0.0
             dq = W[(W_SGD + k) * BLOCK + j]
-            W[(W_R + k) * BLOCK + j] = W[(W_SGQ + k) * BLOCK + j] + dq * W[(W_SGB) * BLOCK + j] if al else W[(W_R + k) * BLOCK + j]
-            W[(W_RV + k) * BLOCK + j] = dq * W[(W_SGB + 1) * BLOCK + j] if al else W[(W_RV + k) * BLOCK + j]
-            W[(W_RA + k) * BLOCK + j] = dq * W[(W_SGB + 2) * BLOCK + j] if al else W[(W_RA + k) * BLOCK + j]
+            r, rv, ra = W[(W_R + k) * BLOCK + j], W[(W_RV + k) * BLOCK + j], W[(W_RA + k) * BLOCK + j]
+            nr = W[(W_SGQ + k) * BLOCK + j] + dq * W[(W_SGB) * BLOCK + j]
+            nrv = dq * W[(W_SGB + 1) * BLOCK + j]
+            nra = dq * W[(W_SGB + 2) * BLOCK + j]
+            W[(W_SD + k) * BLOCK + j] = nr if al else r
+            W[(W_SV + k) * BLOCK + j] = nrv if al else rv
+            W[(W_KA + k) * BLOCK + j] = nra if al else ra
+    for k in range(3):
+        for j in range(n):
+            W[(W_R + k) * BLOCK + j] = W[(W_SD + k) * BLOCK + j]
+            W[(W_RV + k) * BLOCK + j] = W[(W_SV + k) * BLOCK + j]
+            W[(W_RA + k) * BLOCK + j] = W[(W_KA + k) * BLOCK + j]
     if outside:
         for j in range(n):
             if W[(W_ALIVE) * BLOCK + j] != 0.0 and not _inside_segment(W, j):
@@ -447,7 +466,10 @@ def _plant_step(W, n, C, ctrl, perturbed):
             mk = W[(W_ALIVE) * BLOCK + j]
             e = W[(W_R + k) * BLOCK + j] - W[(W_D + k) * BLOCK + j]
             W[(W_E + k) * BLOCK + j] += mk * (e * e)
-            W[(W_M + k) * BLOCK + j] = max(W[(W_M + k) * BLOCK + j], mk * abs(e))
+            W[(W_KS + k) * BLOCK + j] = max(W[(W_M + k) * BLOCK + j], mk * abs(e))  # copied back below
+    for k in range(3):
+        for j in range(n):
+            W[(W_M + k) * BLOCK + j] = W[(W_KS + k) * BLOCK + j]
     if not perturbed:
         _measure_exact(W, n)
     _baseline_blk(W, n, C, ctrl)
@@ -482,33 +504,51 @@ def _integrate_blk(W, n, C, coulomb):
         for _ in range(n_int):
             _rk4_blk(W, n, h, coulomb)
     _elevation_blk(W, n)
+    # the status as arithmetic on 1.0 / 0.0 flags (``np.float64`` of a bool), exact for these small integers: as
+    # selects, LLVM splits the stores into masked ones (module docstring)
     for j in range(n):
-        al = W[(W_ALIVE) * BLOCK + j] != 0.0
+        alf = np.float64(W[(W_ALIVE) * BLOCK + j] != 0.0)
         nd0, nd1, nd2 = W[(W_ND) * BLOCK + j], W[(W_ND + 1) * BLOCK + j], W[(W_ND + 2) * BLOCK + j]
         fin = math.isfinite(nd0 + nd1 + nd2 + W[(W_NV) * BLOCK + j] + W[(W_NV + 1) * BLOCK + j] + W[(W_NV + 2) * BLOCK + j])
         iok = (W[(W_OK) * BLOCK + j] != 0.0) & fin
         bok = W[(W_BOK) * BLOCK + j] != 0.0
         lo, hi = W[(W_P + _DMIN) * BLOCK + j], W[(W_P + _DMAX) * BLOCK + j]
         inlim = (nd0 >= lo) & (nd1 >= lo) & (nd2 >= lo) & (nd0 <= hi) & (nd1 <= hi) & (nd2 <= hi)
-        st = (STATUS_OK if W[(W_EL) * BLOCK + j] >= min_elev else STATUS_SINGULAR) if inlim else STATUS_JOINT_LIMIT
-        st = st if (bok & iok) else STATUS_DIVERGED
+        # OK, or SINGULAR below the elevation (NaN too); JOINT_LIMIT outside the travel; DIVERGED without a valid
+        # baseline or integration
+        st = STATUS_OK + np.float64(not (W[(W_EL) * BLOCK + j] >= min_elev)) * (STATUS_SINGULAR - STATUS_OK)
+        st = STATUS_JOINT_LIMIT + np.float64(inlim) * (st - STATUS_JOINT_LIMIT)
+        st = STATUS_DIVERGED + np.float64(bok & iok) * (st - STATUS_DIVERGED)
         # the force counts once the baseline is valid, the new state once the integration is valid (masks W_MF, W_MU)
-        fq = al & bok
-        up = fq & iok
-        W[(W_MF) * BLOCK + j] = 1.0 if fq else 0.0
-        W[(W_MU) * BLOCK + j] = 1.0 if up else 0.0
-        W[(W_T) * BLOCK + j] += dt if up else 0.0
-        W[(W_ST) * BLOCK + j] = st if al else W[(W_ST) * BLOCK + j]
-        W[(W_ALIVE) * BLOCK + j] = 1.0 if (al and st == STATUS_OK) else 0.0
+        mf = alf * np.float64(bok)
+        mu = mf * np.float64(iok)
+        W[(W_MF) * BLOCK + j] = mf
+        W[(W_MU) * BLOCK + j] = mu
+        W[(W_T) * BLOCK + j] += dt * mu
+        st0 = W[(W_ST) * BLOCK + j]
+        W[(W_KS) * BLOCK + j] = st0 + alf * (st - st0)  # a live lane's new status, a dead one's old; copied back below
+        W[(W_ALIVE) * BLOCK + j] = alf * np.float64(st == STATUS_OK)
+    # the masked update selected into the integrator's stage rows (free now) and copied back: a select stored over
+    # its own row becomes a masked store (module docstring)
     for k in range(3):
         for j in range(n):
-            fq = W[(W_MF) * BLOCK + j] != 0.0
+            mf = W[(W_MF) * BLOCK + j]
+            fq = mf != 0.0
             up = W[(W_MU) * BLOCK + j] != 0.0
-            q = W[(W_QC + k) * BLOCK + j]
-            W[(W_SF + k) * BLOCK + j] += W[(W_MF) * BLOCK + j] * (q * q)
-            W[(W_Q + k) * BLOCK + j] = q if fq else W[(W_Q + k) * BLOCK + j]
-            W[(W_D + k) * BLOCK + j] = W[(W_ND + k) * BLOCK + j] if up else W[(W_D + k) * BLOCK + j]
-            W[(W_V + k) * BLOCK + j] = W[(W_NV + k) * BLOCK + j] if up else W[(W_V + k) * BLOCK + j]
+            q, q0 = W[(W_QC + k) * BLOCK + j], W[(W_Q + k) * BLOCK + j]
+            nd, d = W[(W_ND + k) * BLOCK + j], W[(W_D + k) * BLOCK + j]
+            nv, v = W[(W_NV + k) * BLOCK + j], W[(W_V + k) * BLOCK + j]
+            W[(W_SF + k) * BLOCK + j] += mf * (q * q)
+            W[(W_KA + k) * BLOCK + j] = q if fq else q0
+            W[(W_SD + k) * BLOCK + j] = nd if up else d
+            W[(W_SV + k) * BLOCK + j] = nv if up else v
+    for j in range(n):
+        W[(W_ST) * BLOCK + j] = W[(W_KS) * BLOCK + j]
+    for k in range(3):
+        for j in range(n):
+            W[(W_Q + k) * BLOCK + j] = W[(W_KA + k) * BLOCK + j]
+            W[(W_D + k) * BLOCK + j] = W[(W_SD + k) * BLOCK + j]
+            W[(W_V + k) * BLOCK + j] = W[(W_SV + k) * BLOCK + j]
 
 
 @_jit

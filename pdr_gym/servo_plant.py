@@ -241,7 +241,7 @@ def _accel_blk(W, n, coulomb):
         W[(dst) * BLOCK + j] = (c00 * r0 + c01 * r1 + c02 * r2) * inv
         W[(dst + 1) * BLOCK + j] = (c01 * r0 + c11 * r1 + c12 * r2) * inv
         W[(dst + 2) * BLOCK + j] = (c02 * r0 + c12 * r1 + c22 * r2) * inv
-        W[(W_OK) * BLOCK + j] = W[(W_OK) * BLOCK + j] if ok else 0.0
+        W[(W_OK) * BLOCK + j] *= 1.0 if ok else 0.0  # W_OK is 1 or 0: an AND (not a select over its own row)
 
 
 @_jit
@@ -278,7 +278,7 @@ def _elevation_blk(W, n):
         d0, d1, d2 = W[(sd) * BLOCK + j], W[(sd + 1) * BLOCK + j], W[(sd + 2) * BLOCK + j]
         ok, el = elevation_s(rho, Lk, loff, d0, d1, d2)
         W[(W_EL) * BLOCK + j] = el
-        W[(W_OK) * BLOCK + j] = W[(W_OK) * BLOCK + j] if ok else 0.0
+        W[(W_OK) * BLOCK + j] *= 1.0 if ok else 0.0  # W_OK is 1 or 0: an AND (not a select over its own row)
 
 
 @_inline

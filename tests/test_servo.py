@@ -516,3 +516,40 @@ def test_the_stage_kernels_count_no_references():
               S._euler_blk, S._const_accel_blk)
     assert [s.py_func.__name__ for s in stages if s.targetoptions.get("_nrt", True)] == []
     assert S._one_robot_w.targetoptions.get("_nrt", True) and S.fuzzy_errors.targetoptions.get("_nrt", True)
+
+
+def _select_over_own_row(W, n, c):
+    for j in range(n):
+        x, y = W[S.BLOCK + j], W[j]
+        W[j] = x if W[2 * S.BLOCK + j] > c else y
+
+
+def test_the_plant_step_stores_no_masked_select():
+    """No lane loop of a plant step stores a select of its destination's own value, which LLVM compiles for AVX2 to
+    masked stores (``vmaskmovpd``; slower on AMD's cores than a blend and a plain store): compiled afresh for this
+    AVX2 host, each stage's own code (its callees are separate functions) holds none, while a loop that writes
+    ``W[j] = x if c else W[j]`` (its two values read first) does (so the check can fail). Skipped where AVX2's masked stores are not the code
+    LLVM makes (no AVX2, or AVX-512 with its mask registers)."""
+    import llvmlite.binding as ll
+    import numba as nb
+
+    features = dict(ll.get_host_cpu_features())
+    if not features.get("avx2", False) or features.get("avx512f", False):
+        pytest.skip("the masked-store check reads AVX2 code (this host: no AVX2, or AVX-512)")
+    W = f64_1d = nb.float64[::1]
+    f64_2d, i64_2d = nb.float64[:, ::1], nb.int64[:, ::1]
+    own = kernel_cache.fresh_asm(nb.njit(_select_over_own_row), (W, nb.int64, nb.float64))
+    assert "vmaskmovpd" in own.split(".Lfunc_end0")[0]
+    stages = {
+        S._reference_blk: (W, nb.int64, nb.int64, i64_2d, f64_2d, nb.int64, nb.int64),
+        S._plant_step: (W, nb.int64, f64_1d, nb.int64, nb.boolean),
+        S._fuzzy_blk: (W, nb.int64, f64_1d),
+        S._integrate_blk: (W, nb.int64, f64_1d, nb.boolean),
+        S._accel_blk: (W, nb.int64, nb.boolean),
+        S._elevation_blk: (W, nb.int64),
+        S._rk4_blk: (W, nb.int64, nb.float64, nb.boolean),
+        S._const_accel_blk: (W, nb.int64, nb.float64, nb.boolean),
+    }
+    masked = {stage.py_func.__name__: body.count("vmaskmovpd") for stage, argtypes in stages.items()
+              if (body := kernel_cache.fresh_asm(stage, argtypes).split(".Lfunc_end0")[0])}
+    assert masked == dict.fromkeys(masked, 0), masked
