@@ -17,11 +17,13 @@ kernel's below alternate), in nanoseconds per robot per call:
 * ``plant step``: error sums, the controller's measurement and baseline, the command (``_plant_step`` of the
   unperturbed servo loop, v0's and v1's: no measurement noise, delays or actuator lag); of which
   ``baseline`` (``_baseline_blk``: the fuzzy law in v0);
-* ``integrate``: saturation, the integrator, the pose check and the masked update (``_integrate_blk``); of which
-  ``integrator step`` (the default RK4, ``_rk4_blk``: four accelerations and the stage sums; with ``--integrators``
-  also the fast path ``const_accel``, ``_const_accel_blk``: one acceleration and the update, or ``euler``),
-  ``acceleration`` (one ``_accel_blk``: forward kinematics, Jacobian, the 3x3 solve) and ``elevation``
-  (``_elevation_blk``: the pose check's forward kinematics).
+* ``integrate``: saturation, the integrator, the pose check and the masked update (``_integrate_blk``), as every
+  plant step of an agent step but the first runs it (``posed``: the first acceleration takes the pose the last check
+  kept); of which ``integrator step`` (the default RK4, ``_rk4_blk``: four accelerations and the stage sums; with
+  ``--integrators`` also the fast path ``const_accel``, ``_const_accel_blk``: one acceleration and the update, or
+  ``euler``; posed as well), ``acceleration`` (one ``_accel_blk``: forward kinematics, Jacobian, the 3x3 solve),
+  ``acceleration, posed`` (one ``_accel_blk`` from the kept pose: Jacobian and solve) and ``elevation``
+  (``_elevation_blk``: the pose check's forward kinematics, keeping the pose).
 
 Each block size of ``--lanes`` is profiled with each integrator of ``--integrators`` (a column each; the task's
 configuration with ``integrator=`` set).
@@ -75,7 +77,8 @@ from bench_single import _best  # noqa: E402  (each loop's best over the rounds,
 #: The README block ``--readme`` rewrites.
 README_MARKERS = ("<!-- stages:begin -->", "<!-- stages:end -->")
 #: The timed stages, in the table's order, and the plant step's three parts (the others are inside one of them).
-STAGES = ("reference", "plant step", "baseline", "integrate", "integrator step", "acceleration", "elevation")
+STAGES = ("reference", "plant step", "baseline", "integrate", "integrator step", "acceleration", "acceleration, posed",
+          "elevation")
 #: The integrators a profile can take (the env's ``integrator=``, :data:`pdr_gym.dynamics.INTEGRATORS`), and the
 #: accelerations one step of each evaluates.
 INTEGRATORS = {"rk4": 4, "const_accel": 1, "euler": 1}
@@ -112,24 +115,24 @@ def _loop_integrate(W, n, C, coulomb, calls):
     for _ in range(calls):
         for j in range(n):  # every lane live (a lane the pose check stops would skip nothing: the loops are branch-free)
             W[S.W_ALIVE * S.BLOCK + j] = 1.0
-        S._integrate_blk(W, n, C, coulomb)
+        S._integrate_blk(W, n, C, coulomb, True)
 
 
 @nb.njit(cache=False)
 def _loop_integrator_step(W, n, h, coulomb, method, calls):
     for _ in range(calls):
         if method == S.METHOD_CONST_ACCEL:
-            S._const_accel_blk(W, n, h, coulomb)
+            S._const_accel_blk(W, n, h, coulomb, True)
         elif method == S.METHOD_EULER:
-            S._euler_blk(W, n, h, coulomb)
+            S._euler_blk(W, n, h, coulomb, True)
         else:
-            S._rk4_blk(W, n, h, coulomb)
+            S._rk4_blk(W, n, h, coulomb, True)
 
 
 @nb.njit(cache=False)
-def _loop_accel(W, n, coulomb, calls):
+def _loop_accel(W, n, coulomb, posed, calls):
     for _ in range(calls):
-        S._accel_blk(W, n, coulomb)
+        S._accel_blk(W, n, coulomb, posed)
 
 
 @nb.njit(cache=False)
@@ -180,13 +183,19 @@ def stage_loops(core: TrackingCore, calls: int) -> dict[str, Callable[[], float]
     h = float(C[S.C_DT]) / int(C[S.C_NINT])
     method = int(C[S.C_METHOD])
     S._plant_step(W0, n, C, ctrl, False)  # the baseline and the command the integrator stages take
+    for k in range(3):  # the pose check of the state, which keeps its pose, as a plant step after the first finds it
+        W0[(S.W_ND + k) * S.BLOCK:(S.W_ND + k + 1) * S.BLOCK] = W0[(S.W_D + k) * S.BLOCK:(S.W_D + k + 1) * S.BLOCK]
+        W0[(S.W_SD + k) * S.BLOCK:(S.W_SD + k + 1) * S.BLOCK] = W0[(S.W_D + k) * S.BLOCK:(S.W_D + k + 1) * S.BLOCK]
+        W0[(S.W_SV + k) * S.BLOCK:(S.W_SV + k + 1) * S.BLOCK] = W0[(S.W_V + k) * S.BLOCK:(S.W_V + k + 1) * S.BLOCK]
+    S._elevation_blk(W0, n)
     stages: dict[str, Callable[[int], None]] = {
         "reference": lambda k: _loop_reference(W, n, Z, R, vo, ko, k),
         "plant step": lambda k: _loop_plant_step(W, n, C, ctrl, k),
         "baseline": lambda k: _loop_baseline(W, n, C, ctrl, k),
         "integrate": lambda k: _loop_integrate(W, n, C, coulomb, k),
         "integrator step": lambda k: _loop_integrator_step(W, n, h, coulomb, method, k),
-        "acceleration": lambda k: _loop_accel(W, n, coulomb, k),
+        "acceleration": lambda k: _loop_accel(W, n, coulomb, False, k),
+        "acceleration, posed": lambda k: _loop_accel(W, n, coulomb, True, k),
         "elevation": lambda k: _loop_elevation(W, n, k),
     }
 
@@ -287,14 +296,18 @@ def _clock_ghz() -> float | None:
 
 
 def accel_instructions(fma_pipes: int) -> dict[str, Any]:
-    """:func:`count_vector_fp` of one acceleration (``_accel_blk``, compiled afresh for this machine), and the
-    cycles (and ns, at :func:`_clock_ghz`) a robot its multiply-class instructions need at ``fma_pipes`` a cycle."""
-    argtypes = tuple(nb.typeof(a) for a in (np.zeros(S.NW * S.BLOCK), S.BLOCK, False))
-    counts = count_vector_fp(kernel_cache.fresh_asm(S._accel_blk, argtypes))
-    cycles = counts["multiply-class"] / fma_pipes
+    """:func:`count_vector_fp` of one acceleration (``_accel_blk``, compiled afresh for this machine; its loop that
+    computes the pose, and apart its loop from the kept pose, ``per_robot_posed``), and the cycles (and ns, at
+    :func:`_clock_ghz`) a robot the first's multiply-class instructions need at ``fma_pipes`` a cycle."""
+    def counts(posed: bool) -> dict[str, float]:  # ``posed`` a literal: the other loop is not compiled
+        argtypes = (*(nb.typeof(a) for a in (np.zeros(S.NW * S.BLOCK), S.BLOCK, False)), nb.types.literal(posed))
+        return count_vector_fp(kernel_cache.fresh_asm(S._accel_blk, argtypes))
+
+    full = counts(False)
+    cycles = full["multiply-class"] / fma_pipes
     ghz = _clock_ghz()
-    return {"per_robot": counts, "fma_pipes": fma_pipes, "floor_cycles": cycles, "clock_ghz": ghz,
-            "floor_ns": cycles / ghz if ghz else None}
+    return {"per_robot": full, "per_robot_posed": counts(True), "fma_pipes": fma_pipes, "floor_cycles": cycles,
+            "clock_ghz": ghz, "floor_ns": cycles / ghz if ghz else None}
 
 
 def plot(rows: list[dict[str, Any]], path: str, instructions: dict[str, Any] | None = None) -> None:
@@ -308,7 +321,7 @@ def plot(rows: list[dict[str, Any]], path: str, instructions: dict[str, Any] | N
     fig, axes = plt.subplots(1, len(rows), figsize=(4.6 * len(rows), 4.0), squeeze=False)
     colours = {"reference": "#8da0cb", "plant step": "#66c2a5", "integrate": "#fc8d62"}
     inner = {"baseline": "plant step", "integrator step": "integrate", "acceleration": "integrate",
-             "elevation": "integrate"}
+             "acceleration, posed": "integrate", "elevation": "integrate"}
     for ax, r in zip(axes[0], rows):
         ns = r["ns_per_robot"]
         bottom = 0.0
@@ -322,8 +335,8 @@ def plot(rows: list[dict[str, Any]], path: str, instructions: dict[str, Any] | N
         if instructions is not None and instructions["floor_ns"] is not None and r["lanes"] >= S.BLOCK:
             ax.plot([2.6, 3.4], [evals * instructions["floor_ns"]] * 2, color="k", lw=2,
                     label="the step's accelerations' multiply floor")
-        ax.set_xticks(range(5), ["plant step", "baseline", _integrator_name(r["integrator"]),
-                                 f"{evals} x accel.", "elevation"], rotation=30)
+        ax.set_xticks(range(6), ["plant step", "baseline", _integrator_name(r["integrator"]),
+                                 f"{evals} x accel.", "accel., posed", "elevation"], rotation=30)
         ax.set_ylabel("ns per robot")
         ax.set_title(_column(r), fontsize=10)
     handles, labels = axes[0][0].get_legend_handles_labels()
@@ -360,13 +373,15 @@ def format_table(rows: list[dict[str, Any]], instructions: dict[str, Any] | None
               + " | ".join(f"{r['whole']['call_with_nine_arrays']:.1f}" for r in rows) + " |",
               "| parts / whole | " + " | ".join(f"{r['parts_over_whole']:.2f}" for r in rows) + " |"]
     if instructions is not None:
-        c = instructions["per_robot"]
+        c, p = instructions["per_robot"], instructions["per_robot_posed"]
         floor = (f", {instructions['floor_ns']:.1f} ns at {instructions['clock_ghz']:.2f} GHz"
                  if instructions["floor_ns"] is not None else "")
         lines += ["", f"One acceleration's vector instructions per robot: {c['multiply-class']:.1f} multiply-class, "
                       f"{c['add-class']:.1f} add-class, {c['divide/sqrt']:.2f} divide/sqrt; at "
                       f"{instructions['fma_pipes']} multiply-class a cycle at least "
-                      f"{instructions['floor_cycles']:.1f} cycles a robot{floor}."]
+                      f"{instructions['floor_cycles']:.1f} cycles a robot{floor}. From the kept pose (posed): "
+                      f"{p['multiply-class']:.1f} multiply-class, {p['add-class']:.1f} add-class, "
+                      f"{p['divide/sqrt']:.2f} divide/sqrt."]
     return "\n".join(lines)
 
 

@@ -209,7 +209,7 @@ def bench_dynamics(steps: int) -> list[dict[str, Any]]:
     @numba.njit
     def drive(W: np.ndarray, n: int, k: int) -> None:
         for _ in range(k):
-            servo._rk4_blk(W, n, 1e-3, False)
+            servo._rk4_blk(W, n, 1e-3, False, False)
 
     rows = []
     for n in (1, servo.BLOCK):

@@ -102,10 +102,10 @@ from pdr_gym.servo_layout import (  # noqa: F401  (the layout tables, column con
     C_FZHI, C_FZSAMPLED, C_FZM, C_KP, C_KD, C_COMP, C_RDELAY, C_FZS, BLOCK, SERIAL_MAX, pack_params, pack_controller,
     fuzzy_table, fuzzy_sample_table, pack_task, pack_constants, W_LAYOUT, W_D, W_V, W_T, W_U, W_F, W_E, W_M, W_SF,
     W_Q, W_ALIVE, W_ST, W_R, W_RV, W_RA, W_SG0, W_SG1, W_SGT, W_SGQ, W_SGD, W_SGB, W_RH, W_RHV, W_Y, W_YV, W_B, W_BOK, W_QC, W_SD, W_SV, W_KA, W_KS, W_ND, W_NV, W_OK,
-    W_EL, W_FR, W_MF, W_MU, W_IV, W_IA, W_G, W_P, W_MP, NW, LayoutFields,
+    W_EL, W_FR, W_LEG, W_MF, W_MU, W_IV, W_IA, W_G, W_P, W_MP, NW, LayoutFields,
 )
 from pdr_gym.servo_plant import (  # noqa: F401  (the compiled plant and the decorators of compiled code)
-    cached_njit, _FM, _jit, _jit_nrt, _inline, _COS, _SIN, _C0, _C1, _C2, _S0, _S1, _S2, platform_s, _pose_s, elevation_s,
+    cached_njit, _FM, _jit, _jit_nrt, _inline, _COS, _SIN, _C0, _C1, _C2, _S0, _S1, _S2, platform_s, _legs_s, _pose_of_legs, _pose_s, _jacobian_of_pose, _accel_lane,
     _jacobian_s, _accel_blk, _invdyn_blk, _elevation_blk, _accel_at_state, _rk4_blk, _euler_blk, _const_accel_blk,
 )
 from pdr_gym.servo_kernels import (  # noqa: F401  (the compiled stages of a block)
@@ -374,7 +374,7 @@ def _column(W: NDArray[np.float64], row: int) -> NDArray[np.float64]:
 def accel_row(p, d, v, Q, F):
     """Plant acceleration (m/s^2) of one robot from a packed parameter row (tests)."""
     W = _one_robot_w(p, np.asarray(d, float), np.asarray(v, float), np.asarray(Q, float), np.asarray(F, float))
-    _accel_blk(W, 1, p[_FC] > 0.0)
+    _accel_blk(W, 1, p[_FC] > 0.0, False)
     return W[W_OK * BLOCK] != 0.0, _column(W, W_KA)
 
 

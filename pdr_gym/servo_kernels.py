@@ -479,8 +479,11 @@ def _plant_step(W, n, C, ctrl, perturbed):
 
 
 @_jit
-def _integrate_blk(W, n, C, coulomb):
-    """Saturate W_QC, integrate ``n_int`` steps, check the new state, masked update (vectorised)."""
+def _integrate_blk(W, n, C, coulomb, posed):
+    """Saturate W_QC, integrate ``n_int`` steps, check the new state, masked update (vectorised).
+
+    ``posed``: the state is the one the last pose check passed, its forward kinematics kept (every plant step of an
+    agent step but the first): the first integrator step's first acceleration takes it (:func:`_accel_blk`)."""
     dt = C[C_DT]
     min_elev = C[C_MINEL]
     n_int = int(C[C_NINT])
@@ -495,14 +498,14 @@ def _integrate_blk(W, n, C, coulomb):
         W[(W_OK) * BLOCK + j] = 1.0
     method = int(C[C_METHOD])
     if method == METHOD_EULER:
-        for _ in range(n_int):
-            _euler_blk(W, n, h, coulomb)
+        for i in range(n_int):
+            _euler_blk(W, n, h, coulomb, posed and i == 0)
     elif method == METHOD_CONST_ACCEL:
-        for _ in range(n_int):
-            _const_accel_blk(W, n, h, coulomb)
+        for i in range(n_int):
+            _const_accel_blk(W, n, h, coulomb, posed and i == 0)
     else:
-        for _ in range(n_int):
-            _rk4_blk(W, n, h, coulomb)
+        for i in range(n_int):
+            _rk4_blk(W, n, h, coulomb, posed and i == 0)
     _elevation_blk(W, n)
     # the status as arithmetic on 1.0 / 0.0 flags (``np.float64`` of a bool), exact for these small integers: as
     # selects, LLVM splits the stores into masked ones (module docstring)
@@ -632,7 +635,7 @@ def _block_agent_step(W, n, lo_, X, Z, R, C, obs, noise, vo, ko):
         _plant_step(W, n, C, ctrl, perturbed)
         if perturbed:
             _actuate_blk(W, n, lo_, X, Z, C, noise, kk)
-        _integrate_blk(W, n, C, coulomb)
+        _integrate_blk(W, n, C, coulomb, kk > 0)
     _finish(W, n, lo_, X, Z, R, C, obs, vo, ko, ctrl)
 
 

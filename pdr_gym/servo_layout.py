@@ -222,9 +222,10 @@ C_TASK = C_LAYOUT.span(TASK.names[0], TASK.names[-1])
 C_FZGAIN, C_FZLO, C_FZHI, C_FZSAMPLED, C_FZM = (C_GAINS + o for o in FUZZY_GAINS.start(*FUZZY_GAINS.names))
 C_KP, C_KD, C_COMP, C_RDELAY = (C_GAINS + o for o in PD_GAINS.start(*PD_GAINS.names))
 C_FZS = NC
-#: Robots per block (lanes of the vectorised loops). 32: a block's scratch array ``W`` (NW rows) is 32 KiB, one
-#: L1 data cache of the project's machine. Against 64 lanes (``benchmarks/bench_ab.py``, alternating rounds, N = 256-4096):
-#: 1.02-1.23x on one thread, 0.96-1.11x on two; 16 lanes 0.85-0.92x. Results do not depend on it (lanes are independent).
+#: Robots per block (lanes of the vectorised loops). 32: a block's scratch array ``W`` (NW rows) is about one L1 data
+#: cache of the project's machine (32 KiB when this was measured; 34 KiB since the pose check keeps its leg vectors).
+#: Against 64 lanes (``benchmarks/bench_ab.py``, alternating rounds, N = 256-4096): 1.02-1.23x on one thread,
+#: 0.96-1.11x on two; 16 lanes 0.85-0.92x. Results do not depend on it (lanes are independent).
 BLOCK = 32
 #: Batches up to this size run in the serial build.
 SERIAL_MAX = 64
@@ -350,13 +351,14 @@ W_LAYOUT = Layout((
     ("b", (3,)), ("bok", ()), ("qc", (3,)),  # baseline force and its validity, the command (saturated)
     ("sd", (3,)), ("sv", (3,)), ("ka", (3,)), ("ks", (6,)),  # RK4 stage state, its acceleration, the sums of the k's
     ("nd", (3,)), ("nv", (3,)), ("ok", ()), ("el", ()), ("fr", (3,)),  # new state, validity, elevation, Coulomb friction
+    ("leg", (9,)),  # the pose check's leg vectors u_i = P - S_i (m; u_0, u_1, u_2): the next plant step's first pose
     ("mf", ()), ("mu", ()),  # masks of the step: the force counts (1 / 0), the new state is taken
     ("iv", (3,)), ("ia", (3,)),  # inverse dynamics: velocity and acceleration
     ("g", (3,)),  # the scale s of each joint's feedback bandwidth (X's gain; 1 unless action_mode "bandwidth")
     ("p", (N_PARAMS,)), ("mp", (N_PARAMS,)),  # plant parameters, then the controller's model parameters
 ))
 (W_D, W_V, W_T, W_U, W_F, W_E, W_M, W_SF, W_Q, W_ALIVE, W_ST, W_R, W_RV, W_RA, W_SG0, W_SG1, W_SGT, W_SGQ, W_SGD, W_SGB, W_RH, W_RHV, W_Y, W_YV, W_B, W_BOK, W_QC,
- W_SD, W_SV, W_KA, W_KS, W_ND, W_NV, W_OK, W_EL, W_FR, W_MF, W_MU, W_IV, W_IA, W_G, W_P, W_MP) = W_LAYOUT.start(*W_LAYOUT.names)
+ W_SD, W_SV, W_KA, W_KS, W_ND, W_NV, W_OK, W_EL, W_FR, W_LEG, W_MF, W_MU, W_IV, W_IA, W_G, W_P, W_MP) = W_LAYOUT.start(*W_LAYOUT.names)
 NW = W_LAYOUT.width
 assert W_YV == W_Y + 3
 

@@ -27,7 +27,7 @@ from numba.core.dispatcher import Dispatcher
 from pdr_gym import _compile_notice  # noqa: F401  (says so on stderr when the kernels compile: a cold cache)
 from pdr_gym import kernel_cache
 from pdr_gym.servo_layout import (
-    _B, _FC, _G, _L, _LOFF, _MC, _MP, _RHO, _VEPS, BLOCK, W_BOK, W_EL, W_FR, W_IA, W_IV, W_KA, W_KS, W_MP, W_ND,
+    _B, _FC, _G, _L, _LOFF, _MC, _MP, _RHO, _VEPS, BLOCK, W_BOK, W_EL, W_FR, W_IA, W_IV, W_KA, W_KS, W_LEG, W_MP, W_ND,
     W_NV, W_OK, W_P, W_QC, W_SD, W_SV, W_Y, W_B, W_F,
 )
 
@@ -105,7 +105,7 @@ def platform_s(rho, Lk, loff, d0, d1, d2):
     (S_3 - S_1)``, meets the first sphere at the lower root (platform below the
     carriages); ``ok`` is False when the legs cannot close. Returns ``ok, Px, Py, Pz``
     and the centres ``S_i = (c_ix, c_iy, z_i)``. Branch-free, inlined. The one compiled
-    forward kinematics: the kernel's pose (:func:`_pose_s`, :func:`elevation_s`) and the random
+    forward kinematics: the kernel's pose (:func:`_legs_s`: the acceleration, the pose check) and the random
     trajectories' acceptance test (:func:`pdr_gym.trajectory._admissible_compiled`) use it.
     """
     c0x, c0y = rho * _C0, rho * _S0
@@ -137,17 +137,18 @@ def platform_s(rho, Lk, loff, d0, d1, d2):
 
 
 @_inline
-def _pose_s(rho, Lk, loff, d0, d1, d2):
-    """Forward kinematics of one robot (:func:`platform_s`): ``ok``, ``Jp^{-1}`` (9, column-wise), leg z-components.
-
-    The columns of ``Jp^{-1}`` (rows of ``Jp`` are the leg vectors ``u_i = P - S_i``) are the
-    cross products ``u_1 x u_2``, ``u_2 x u_0``, ``u_0 x u_1`` over ``det Jp``.
-    Branch-free, inlined into the lane loops.
-    """
+def _legs_s(rho, Lk, loff, d0, d1, d2):
+    """Forward kinematics of one robot (:func:`platform_s`): ``ok`` and the leg vectors ``u_i = P - S_i`` (m)."""
     ok, Px, Py, Pz, c0x, c0y, c1x, c1y, c2x, c2y, z0, z1, z2 = platform_s(rho, Lk, loff, d0, d1, d2)
-    u0x, u0y, u0z = Px - c0x, Py - c0y, Pz - z0
-    u1x, u1y, u1z = Px - c1x, Py - c1y, Pz - z1
-    u2x, u2y, u2z = Px - c2x, Py - c2y, Pz - z2
+    return ok, Px - c0x, Py - c0y, Pz - z0, Px - c1x, Py - c1y, Pz - z1, Px - c2x, Py - c2y, Pz - z2
+
+
+@_inline
+def _pose_of_legs(u0x, u0y, u0z, u1x, u1y, u1z, u2x, u2y, u2z):
+    """``Jp^{-1}`` (9, column-wise) and the legs' z-components of the leg vectors ``u_i`` (rows of ``Jp``).
+
+    The columns of ``Jp^{-1}`` are the cross products ``u_1 x u_2``, ``u_2 x u_0``, ``u_0 x u_1`` over ``det Jp``.
+    """
     k0x = u1y * u2z - u1z * u2y
     k0y = u1z * u2x - u1x * u2z
     k0z = u1x * u2y - u1y * u2x
@@ -158,25 +159,28 @@ def _pose_s(rho, Lk, loff, d0, d1, d2):
     k2y = u0z * u1x - u0x * u1z
     k2z = u0x * u1y - u0y * u1x
     inv = 1.0 / (u0x * k0x + u0y * k0y + u0z * k0z)
-    return (ok, k0x * inv, k0y * inv, k0z * inv, k1x * inv, k1y * inv, k1z * inv, k2x * inv, k2y * inv, k2z * inv,
+    return (k0x * inv, k0y * inv, k0z * inv, k1x * inv, k1y * inv, k1z * inv, k2x * inv, k2y * inv, k2z * inv,
             u0z, u1z, u2z)
 
 
 @_inline
-def elevation_s(rho, Lk, loff, d0, d1, d2):
-    """``ok`` (the legs close) and the smallest leg elevation ``-max(uz_i) / L`` (sine of the link angle) of one pose."""
-    ok, _px, _py, Pz, _c0x, _c0y, _c1x, _c1y, _c2x, _c2y, z0, z1, z2 = platform_s(rho, Lk, loff, d0, d1, d2)
-    return ok, -max(Pz - z0, max(Pz - z1, Pz - z2)) / Lk
+def _pose_s(rho, Lk, loff, d0, d1, d2):
+    """Forward kinematics of one robot (:func:`platform_s`): ``ok``, ``Jp^{-1}`` (9, column-wise), leg z-components
+    (:func:`_legs_s`, :func:`_pose_of_legs`). Branch-free, inlined into the lane loops.
+    """
+    ok, u0x, u0y, u0z, u1x, u1y, u1z, u2x, u2y, u2z = _legs_s(rho, Lk, loff, d0, d1, d2)
+    k0x, k0y, k0z, k1x, k1y, k1z, k2x, k2y, k2z, u0z, u1z, u2z = _pose_of_legs(u0x, u0y, u0z, u1x, u1y, u1z, u2x, u2y, u2z)
+    return ok, k0x, k0y, k0z, k1x, k1y, k1z, k2x, k2y, k2z, u0z, u1z, u2z
 
 
 @_inline
-def _jacobian_s(rho, Lk, loff, d0, d1, d2, v0, v1, v2):
-    """``ok``, the Jacobian ``J = Jp^{-1} diag(uz)`` (9, column-wise: P_dot = J d_dot, eq 21 corrected), ``Jp^{-1} w``.
+def _jacobian_of_pose(k0x, k0y, k0z, k1x, k1y, k1z, k2x, k2y, k2z, u0z, u1z, u2z, v0, v1, v2):
+    """The Jacobian ``J = Jp^{-1} diag(uz)`` (9, column-wise: P_dot = J d_dot, eq 21 corrected) and ``Jp^{-1} w`` of
+    a pose (:func:`_pose_of_legs`) at the joint velocities ``v``.
 
     ``w_i = |P_dot - d_dot_i e_z|^2`` are the velocity terms of the differentiated
     constraints, so ``P_ddot = J d_ddot - Jp^{-1} w``.
     """
-    ok, k0x, k0y, k0z, k1x, k1y, k1z, k2x, k2y, k2z, u0z, u1z, u2z = _pose_s(rho, Lk, loff, d0, d1, d2)
     J0, J1, J2 = k0x * u0z, k0y * u0z, k0z * u0z
     J3, J4, J5 = k1x * u1z, k1y * u1z, k1z * u1z
     J6, J7, J8 = k2x * u2z, k2y * u2z, k2z * u2z
@@ -187,12 +191,53 @@ def _jacobian_s(rho, Lk, loff, d0, d1, d2, v0, v1, v2):
     w0 = s - 2.0 * Pdz * v0 + v0 * v0
     w1 = s - 2.0 * Pdz * v1 + v1 * v1
     w2 = s - 2.0 * Pdz * v2 + v2 * v2
-    return (ok, J0, J1, J2, J3, J4, J5, J6, J7, J8, k0x * w0 + k1x * w1 + k2x * w2, k0y * w0 + k1y * w1 + k2y * w2,
+    return (J0, J1, J2, J3, J4, J5, J6, J7, J8, k0x * w0 + k1x * w1 + k2x * w2, k0y * w0 + k1y * w1 + k2y * w2,
             k0z * w0 + k1z * w1 + k2z * w2)
 
 
+@_inline
+def _jacobian_s(rho, Lk, loff, d0, d1, d2, v0, v1, v2):
+    """``ok``, the Jacobian ``J`` (9, column-wise) and ``Jp^{-1} w`` at the joint positions ``d`` and velocities ``v``
+    (:func:`_pose_s`, :func:`_jacobian_of_pose`)."""
+    ok, k0x, k0y, k0z, k1x, k1y, k1z, k2x, k2y, k2z, u0z, u1z, u2z = _pose_s(rho, Lk, loff, d0, d1, d2)
+    J0, J1, J2, J3, J4, J5, J6, J7, J8, jw0, jw1, jw2 = _jacobian_of_pose(k0x, k0y, k0z, k1x, k1y, k1z, k2x, k2y, k2z,
+                                                                        u0z, u1z, u2z, v0, v1, v2)
+    return ok, J0, J1, J2, J3, J4, J5, J6, J7, J8, jw0, jw1, jw2
+
+
+@_inline
+def _accel_lane(W, j, ok, J0, J1, J2, J3, J4, J5, J6, J7, J8, jw0, jw1, jw2, v0, v1, v2):
+    """Lane j's acceleration into W_KA from its Jacobian and ``Jp^{-1} w`` (:func:`_jacobian_of_pose`): the
+    right-hand side and the 3x3 solve of :func:`_accel_blk`; ANDs ``ok`` into W_OK."""
+    P = W_P
+    dst = W_KA
+    m, M, g, b = W[(P + _MC) * BLOCK + j], W[(P + _MP) * BLOCK + j], W[(P + _G) * BLOCK + j], W[(P + _B) * BLOCK + j]
+    xx, xy, xz = -jw0, -jw1, g - jw2
+    Fx, Fy, Fz = W[(W_F) * BLOCK + j], W[(W_F + 1) * BLOCK + j], W[(W_F + 2) * BLOCK + j]
+    r0 = W[(W_QC) * BLOCK + j] - b * v0 + W[(W_FR) * BLOCK + j] - m * g - M * (J0 * xx + J1 * xy + J2 * xz) + (J0 * Fx + J1 * Fy + J2 * Fz)
+    r1 = W[(W_QC + 1) * BLOCK + j] - b * v1 + W[(W_FR + 1) * BLOCK + j] - m * g - M * (J3 * xx + J4 * xy + J5 * xz) + (J3 * Fx + J4 * Fy + J5 * Fz)
+    r2 = W[(W_QC + 2) * BLOCK + j] - b * v2 + W[(W_FR + 2) * BLOCK + j] - m * g - M * (J6 * xx + J7 * xy + J8 * xz) + (J6 * Fx + J7 * Fy + J8 * Fz)
+    A00 = m + M * (J0 * J0 + J1 * J1 + J2 * J2)
+    A11 = m + M * (J3 * J3 + J4 * J4 + J5 * J5)
+    A22 = m + M * (J6 * J6 + J7 * J7 + J8 * J8)
+    A01 = M * (J0 * J3 + J1 * J4 + J2 * J5)
+    A02 = M * (J0 * J6 + J1 * J7 + J2 * J8)
+    A12 = M * (J3 * J6 + J4 * J7 + J5 * J8)
+    c00 = A11 * A22 - A12 * A12
+    c01 = A02 * A12 - A01 * A22
+    c02 = A01 * A12 - A02 * A11
+    c11 = A00 * A22 - A02 * A02
+    c12 = A01 * A02 - A00 * A12
+    c22 = A00 * A11 - A01 * A01
+    inv = 1.0 / (A00 * c00 + A01 * c01 + A02 * c02)
+    W[(dst) * BLOCK + j] = (c00 * r0 + c01 * r1 + c02 * r2) * inv
+    W[(dst + 1) * BLOCK + j] = (c01 * r0 + c11 * r1 + c12 * r2) * inv
+    W[(dst + 2) * BLOCK + j] = (c02 * r0 + c12 * r1 + c22 * r2) * inv
+    W[(W_OK) * BLOCK + j] *= 1.0 if ok else 0.0  # W_OK is 1 or 0: an AND (not a select over its own row)
+
+
 @_jit
-def _accel_blk(W, n, coulomb):
+def _accel_blk(W, n, coulomb, posed):
     """Plant acceleration (m/s^2) of every lane at the stage state (W_SD, W_SV) for the command W_QC into W_KA.
 
     ANDs the lanes' validity into W_OK. All rows are compile-time constants, so
@@ -204,44 +249,38 @@ def _accel_blk(W, n, coulomb):
     ``J = Jp^{-1} diag(uz)`` (eq 21 corrected) and ``w_i = |P_dot - d_dot_i e_z|^2``.
     The forward kinematics (eqs 8-14) intersect the line of the two radical planes
     with the first sphere; a lane whose legs cannot close gets ``W_OK = 0``.
+
+    ``posed``: the stage state is the state the last pose check passed (:func:`_elevation_blk`), whose leg vectors
+    W_LEG hold its forward kinematics, so the lanes take them instead of intersecting the spheres again (about half
+    an acceleration's cost: its square root and two of its divisions). The same values to the bit: the leg vectors are
+    the same expressions of the same state (:func:`_legs_s`), compiled alike in both loops. The lanes it serves passed
+    that check, so their legs close (``ok``).
     """
     P = W_P
-    sd, sv, dst = W_SD, W_SV, W_KA
+    sd, sv = W_SD, W_SV
     if coulomb:
         for j in range(n):
             fc, veps = W[(P + _FC) * BLOCK + j], W[(P + _VEPS) * BLOCK + j]
             W[(W_FR) * BLOCK + j] = -fc * math.tanh(W[(sv) * BLOCK + j] / veps)
             W[(W_FR + 1) * BLOCK + j] = -fc * math.tanh(W[(sv + 1) * BLOCK + j] / veps)
             W[(W_FR + 2) * BLOCK + j] = -fc * math.tanh(W[(sv + 2) * BLOCK + j] / veps)
+    if posed:  # two loops, not a branch in one: LLVM would compute both sides of a branch and select
+        for j in range(n):
+            v0, v1, v2 = W[(sv) * BLOCK + j], W[(sv + 1) * BLOCK + j], W[(sv + 2) * BLOCK + j]
+            k0x, k0y, k0z, k1x, k1y, k1z, k2x, k2y, k2z, u0z, u1z, u2z = _pose_of_legs(
+                W[(W_LEG) * BLOCK + j], W[(W_LEG + 1) * BLOCK + j], W[(W_LEG + 2) * BLOCK + j],
+                W[(W_LEG + 3) * BLOCK + j], W[(W_LEG + 4) * BLOCK + j], W[(W_LEG + 5) * BLOCK + j],
+                W[(W_LEG + 6) * BLOCK + j], W[(W_LEG + 7) * BLOCK + j], W[(W_LEG + 8) * BLOCK + j])
+            J0, J1, J2, J3, J4, J5, J6, J7, J8, jw0, jw1, jw2 = _jacobian_of_pose(
+                k0x, k0y, k0z, k1x, k1y, k1z, k2x, k2y, k2z, u0z, u1z, u2z, v0, v1, v2)
+            _accel_lane(W, j, True, J0, J1, J2, J3, J4, J5, J6, J7, J8, jw0, jw1, jw2, v0, v1, v2)
+        return
     for j in range(n):
         rho, Lk, loff = W[(P + _RHO) * BLOCK + j], W[(P + _L) * BLOCK + j], W[(P + _LOFF) * BLOCK + j]
-        m, M, g, b = W[(P + _MC) * BLOCK + j], W[(P + _MP) * BLOCK + j], W[(P + _G) * BLOCK + j], W[(P + _B) * BLOCK + j]
         d0, d1, d2 = W[(sd) * BLOCK + j], W[(sd + 1) * BLOCK + j], W[(sd + 2) * BLOCK + j]
         v0, v1, v2 = W[(sv) * BLOCK + j], W[(sv + 1) * BLOCK + j], W[(sv + 2) * BLOCK + j]
         ok, J0, J1, J2, J3, J4, J5, J6, J7, J8, jw0, jw1, jw2 = _jacobian_s(rho, Lk, loff, d0, d1, d2, v0, v1, v2)
-        xx, xy, xz = -jw0, -jw1, g - jw2
-        # ---- right-hand side and the 3x3 solve
-        Fx, Fy, Fz = W[(W_F) * BLOCK + j], W[(W_F + 1) * BLOCK + j], W[(W_F + 2) * BLOCK + j]
-        r0 = W[(W_QC) * BLOCK + j] - b * v0 + W[(W_FR) * BLOCK + j] - m * g - M * (J0 * xx + J1 * xy + J2 * xz) + (J0 * Fx + J1 * Fy + J2 * Fz)
-        r1 = W[(W_QC + 1) * BLOCK + j] - b * v1 + W[(W_FR + 1) * BLOCK + j] - m * g - M * (J3 * xx + J4 * xy + J5 * xz) + (J3 * Fx + J4 * Fy + J5 * Fz)
-        r2 = W[(W_QC + 2) * BLOCK + j] - b * v2 + W[(W_FR + 2) * BLOCK + j] - m * g - M * (J6 * xx + J7 * xy + J8 * xz) + (J6 * Fx + J7 * Fy + J8 * Fz)
-        A00 = m + M * (J0 * J0 + J1 * J1 + J2 * J2)
-        A11 = m + M * (J3 * J3 + J4 * J4 + J5 * J5)
-        A22 = m + M * (J6 * J6 + J7 * J7 + J8 * J8)
-        A01 = M * (J0 * J3 + J1 * J4 + J2 * J5)
-        A02 = M * (J0 * J6 + J1 * J7 + J2 * J8)
-        A12 = M * (J3 * J6 + J4 * J7 + J5 * J8)
-        c00 = A11 * A22 - A12 * A12
-        c01 = A02 * A12 - A01 * A22
-        c02 = A01 * A12 - A02 * A11
-        c11 = A00 * A22 - A02 * A02
-        c12 = A01 * A02 - A00 * A12
-        c22 = A00 * A11 - A01 * A01
-        inv = 1.0 / (A00 * c00 + A01 * c01 + A02 * c02)
-        W[(dst) * BLOCK + j] = (c00 * r0 + c01 * r1 + c02 * r2) * inv
-        W[(dst + 1) * BLOCK + j] = (c01 * r0 + c11 * r1 + c12 * r2) * inv
-        W[(dst + 2) * BLOCK + j] = (c02 * r0 + c12 * r1 + c22 * r2) * inv
-        W[(W_OK) * BLOCK + j] *= 1.0 if ok else 0.0  # W_OK is 1 or 0: an AND (not a select over its own row)
+        _accel_lane(W, j, ok, J0, J1, J2, J3, J4, J5, J6, J7, J8, jw0, jw1, jw2, v0, v1, v2)
 
 
 @_jit
@@ -270,41 +309,50 @@ def _invdyn_blk(W, n):
 
 @_jit
 def _elevation_blk(W, n):
-    """Smallest leg elevation ``-max(uz_i) / L`` (sine of the link angle) at the new state W_ND into W_EL; ANDs W_OK."""
+    """Smallest leg elevation ``-max(uz_i) / L`` (sine of the link angle) at the new state W_ND into W_EL; ANDs W_OK.
+
+    Keeps the pose's leg vectors in W_LEG, which the next plant step's first acceleration takes (``posed``,
+    :func:`_accel_blk`). The elevation is the leg vectors' (:func:`_legs_s`); before they were kept it was
+    :func:`elevation_s`'s, compiled apart, which differs from it in the last bit in some lanes: W_EL is only compared
+    with the smallest elevation (the status), so a result changes only for a robot within 1e-16 of that bound.
+    """
     P = W_P
     sd = W_ND
     for j in range(n):
         rho, Lk, loff = W[(P + _RHO) * BLOCK + j], W[(P + _L) * BLOCK + j], W[(P + _LOFF) * BLOCK + j]
         d0, d1, d2 = W[(sd) * BLOCK + j], W[(sd + 1) * BLOCK + j], W[(sd + 2) * BLOCK + j]
-        ok, el = elevation_s(rho, Lk, loff, d0, d1, d2)
-        W[(W_EL) * BLOCK + j] = el
+        ok, u0x, u0y, u0z, u1x, u1y, u1z, u2x, u2y, u2z = _legs_s(rho, Lk, loff, d0, d1, d2)
+        W[(W_LEG) * BLOCK + j], W[(W_LEG + 1) * BLOCK + j], W[(W_LEG + 2) * BLOCK + j] = u0x, u0y, u0z
+        W[(W_LEG + 3) * BLOCK + j], W[(W_LEG + 4) * BLOCK + j], W[(W_LEG + 5) * BLOCK + j] = u1x, u1y, u1z
+        W[(W_LEG + 6) * BLOCK + j], W[(W_LEG + 7) * BLOCK + j], W[(W_LEG + 8) * BLOCK + j] = u2x, u2y, u2z
+        W[(W_EL) * BLOCK + j] = -max(u0z, max(u1z, u2z)) / Lk
         W[(W_OK) * BLOCK + j] *= 1.0 if ok else 0.0  # W_OK is 1 or 0: an AND (not a select over its own row)
 
 
 @_inline
-def _accel_at_state(W, n, coulomb):
+def _accel_at_state(W, n, coulomb, posed):
     """The first stage of an integrator step: the stage state (W_SD, W_SV) = the state (W_ND, W_NV), its
-    acceleration into W_KA (:func:`_accel_blk`)."""
+    acceleration into W_KA (:func:`_accel_blk`; ``posed``: the state is the one the last pose check passed)."""
     for k in range(3):
         for j in range(n):
             W[(W_SD + k) * BLOCK + j] = W[(W_ND + k) * BLOCK + j]
             W[(W_SV + k) * BLOCK + j] = W[(W_NV + k) * BLOCK + j]
-    _accel_blk(W, n, coulomb)
+    _accel_blk(W, n, coulomb, posed)
 
 
 @_jit
-def _rk4_blk(W, n, dt, coulomb):
+def _rk4_blk(W, n, dt, coulomb, posed):
     """Classical RK4 of rows (W_ND, W_NV) in place, command W_QC held (m, m/s)."""
     h = 0.5 * dt
     c = dt / 6.0
-    _accel_at_state(W, n, coulomb)
+    _accel_at_state(W, n, coulomb, posed)
     for k in range(3):
         for j in range(n):
             a = W[(W_KA + k) * BLOCK + j]
             W[(W_KS + k) * BLOCK + j] = a
             W[(W_SD + k) * BLOCK + j] = W[(W_ND + k) * BLOCK + j] + h * W[(W_NV + k) * BLOCK + j]
             W[(W_SV + k) * BLOCK + j] = W[(W_NV + k) * BLOCK + j] + h * a
-    _accel_blk(W, n, coulomb)
+    _accel_blk(W, n, coulomb, False)
     for k in range(3):
         for j in range(n):
             a = W[(W_KA + k) * BLOCK + j]
@@ -312,7 +360,7 @@ def _rk4_blk(W, n, dt, coulomb):
             W[(W_KS + k) * BLOCK + j] += 2.0 * a  # k1 + 2 k2
             W[(W_SD + k) * BLOCK + j] = W[(W_ND + k) * BLOCK + j] + h * W[(W_SV + k) * BLOCK + j]
             W[(W_SV + k) * BLOCK + j] = W[(W_NV + k) * BLOCK + j] + h * a
-    _accel_blk(W, n, coulomb)
+    _accel_blk(W, n, coulomb, False)
     for k in range(3):
         for j in range(n):
             a = W[(W_KA + k) * BLOCK + j]
@@ -320,7 +368,7 @@ def _rk4_blk(W, n, dt, coulomb):
             W[(W_KS + k) * BLOCK + j] += 2.0 * a  # k1 + 2 k2 + 2 k3
             W[(W_SD + k) * BLOCK + j] = W[(W_ND + k) * BLOCK + j] + dt * W[(W_SV + k) * BLOCK + j]
             W[(W_SV + k) * BLOCK + j] = W[(W_NV + k) * BLOCK + j] + dt * a
-    _accel_blk(W, n, coulomb)
+    _accel_blk(W, n, coulomb, False)
     for k in range(3):
         for j in range(n):
             v = W[(W_NV + k) * BLOCK + j]
@@ -330,9 +378,9 @@ def _rk4_blk(W, n, dt, coulomb):
 
 
 @_jit
-def _euler_blk(W, n, dt, coulomb):
+def _euler_blk(W, n, dt, coulomb, posed):
     """Semi-implicit (symplectic) Euler of rows (W_ND, W_NV) in place: v += dt a(d, v); d += dt v."""
-    _accel_at_state(W, n, coulomb)
+    _accel_at_state(W, n, coulomb, posed)
     for k in range(3):
         for j in range(n):
             v = W[(W_NV + k) * BLOCK + j] + dt * W[(W_KA + k) * BLOCK + j]
@@ -341,11 +389,11 @@ def _euler_blk(W, n, dt, coulomb):
 
 
 @_jit
-def _const_accel_blk(W, n, dt, coulomb):
+def _const_accel_blk(W, n, dt, coulomb, posed):
     """The step's first acceleration held (:func:`pdr_gym.dynamics.const_accel_step`) on rows (W_ND, W_NV) in place:
     d += dt v + dt^2 / 2 a(d, v); v += dt a(d, v)."""
     h2 = 0.5 * dt * dt
-    _accel_at_state(W, n, coulomb)
+    _accel_at_state(W, n, coulomb, posed)
     for k in range(3):
         for j in range(n):
             a = W[(W_KA + k) * BLOCK + j]

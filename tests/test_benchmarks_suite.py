@@ -317,6 +317,9 @@ def test_stage_profile_rows_json_readme_and_figure(stages_py: Any, tmp_path: Pat
     # one acceleration is some fifty multiplies and fused multiply-adds a robot (eqs 8-21 and the 3x3 solve), a square
     # root and three divisions (and the Coulomb loop's division), in vector code (ymm: 4 robots an instruction, zmm: 8)
     assert counts["multiply-class"] > 20 and counts["add-class"] > 1 and 0.4 <= counts["divide/sqrt"] <= 1.5
+    # from the kept pose: no sphere intersection (its square root and division), fewer multiplies
+    posed = data["accel_instructions"]["per_robot_posed"]
+    assert counts["multiply-class"] > posed["multiply-class"] > 10 and posed["divide/sqrt"] <= counts["divide/sqrt"] - 0.4
     assert fig.stat().st_size > 10_000
     text = readme.read_text()
     assert text.startswith("before\n<!-- stages:begin -->\n`python benchmarks/bench_stages.py --lanes 1 5")
@@ -358,7 +361,7 @@ def test_stage_profile_block_is_the_kernels(stages_py: Any) -> None:
             W[(S.W_SV + k) * S.BLOCK + j] = W[(S.W_V + k) * S.BLOCK + j]
     for j in range(6):
         W[S.W_OK * S.BLOCK + j] = 1.0
-    S._accel_blk(W, 6, False)
+    S._accel_blk(W, 6, False, False)
     for j in range(6):
         command = [W[(S.W_QC + k) * S.BLOCK + j] for k in range(3)]
         ok, acc = S.accel_row(core.R[j, :S.N_PARAMS], core.d[j], core.v[j], command, np.zeros(3))

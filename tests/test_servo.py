@@ -544,12 +544,44 @@ def test_the_plant_step_stores_no_masked_select():
         S._reference_blk: (W, nb.int64, nb.int64, i64_2d, f64_2d, nb.int64, nb.int64),
         S._plant_step: (W, nb.int64, f64_1d, nb.int64, nb.boolean),
         S._fuzzy_blk: (W, nb.int64, f64_1d),
-        S._integrate_blk: (W, nb.int64, f64_1d, nb.boolean),
-        S._accel_blk: (W, nb.int64, nb.boolean),
+        S._integrate_blk: (W, nb.int64, f64_1d, nb.boolean, nb.boolean),
+        S._accel_blk: (W, nb.int64, nb.boolean, nb.boolean),
         S._elevation_blk: (W, nb.int64),
-        S._rk4_blk: (W, nb.int64, nb.float64, nb.boolean),
-        S._const_accel_blk: (W, nb.int64, nb.float64, nb.boolean),
+        S._rk4_blk: (W, nb.int64, nb.float64, nb.boolean, nb.boolean),
+        S._const_accel_blk: (W, nb.int64, nb.float64, nb.boolean, nb.boolean),
     }
     masked = {stage.py_func.__name__: body.count("vmaskmovpd") for stage, argtypes in stages.items()
               if (body := kernel_cache.fresh_asm(stage, argtypes).split(".Lfunc_end0")[0])}
     assert masked == dict.fromkeys(masked, 0), masked
+
+
+@pytest.mark.parametrize("lanes, coulomb", [(S.BLOCK, False), (S.BLOCK, True), (5, False), (1, False)])
+def test_the_acceleration_from_the_kept_pose_is_the_computed_one(lanes, coulomb):
+    """Every plant step of an agent step but the first starts its integration from the state the last pose check
+    passed, and takes that check's leg vectors (W_LEG) instead of intersecting the spheres again (``posed``): its
+    acceleration and validity are the computed ones to the bit, for a block's vector loop, its remainder and a robot
+    alone, with and without Coulomb friction. The robots mid-trajectory, their command random."""
+    core = _core(lanes, params={"coulomb_friction": 1.5, "coulomb_velocity_eps": 0.05} if coulomb else None)
+    rng = np.random.default_rng(lanes)
+    for _ in range(20):
+        core.step(rng.uniform(-1, 1, (lanes, 3)), np.ones(lanes, bool))
+    W = np.zeros(S.NW * S.BLOCK)
+    S._index_stepping(core.Z, np.ones(lanes, dtype=bool))
+    vo, ko = S._layout(core.R)
+    assert S._gather(W, lanes, 0, core.X, core.Z, core.R, vo, ko) == coulomb
+    for k in range(3):
+        for row, src in ((S.W_ND, S.W_D), (S.W_SD, S.W_D), (S.W_SV, S.W_V)):
+            W[(row + k) * S.BLOCK:(row + k) * S.BLOCK + lanes] = W[(src + k) * S.BLOCK:(src + k) * S.BLOCK + lanes]
+        W[(S.W_QC + k) * S.BLOCK:(S.W_QC + k) * S.BLOCK + lanes] = rng.uniform(-100, 100, lanes)
+    W[S.W_OK * S.BLOCK:S.W_OK * S.BLOCK + lanes] = 1.0
+    S._elevation_blk(W, lanes)  # the pose check of the state: its elevation, its leg vectors kept
+    assert (W[S.W_OK * S.BLOCK:S.W_OK * S.BLOCK + lanes] == 1.0).all()
+    computed, posed = W.copy(), W.copy()
+    S._accel_blk(computed, lanes, coulomb, False)
+    S._accel_blk(posed, lanes, coulomb, True)
+    rows = np.r_[S.W_KA * S.BLOCK:(S.W_KA + 3) * S.BLOCK, S.W_OK * S.BLOCK:(S.W_OK + 1) * S.BLOCK,
+                 S.W_FR * S.BLOCK:(S.W_FR + 3) * S.BLOCK]
+    assert np.abs(computed[S.W_KA * S.BLOCK:S.W_KA * S.BLOCK + lanes]).max() > 0.0
+    assert computed[rows].tobytes() == posed[rows].tobytes()
+    legs = W[S.W_LEG * S.BLOCK:(S.W_LEG + 9) * S.BLOCK].reshape(9, S.BLOCK)[:, :lanes]
+    assert np.isfinite(legs).all() and (legs[[2, 5, 8]] < 0.0).all()  # the platform below the carriages
