@@ -351,7 +351,7 @@ W_LAYOUT = Layout((
     ("b", (3,)), ("bok", ()), ("qc", (3,)),  # baseline force and its validity, the command (saturated)
     ("sd", (3,)), ("sv", (3,)), ("ka", (3,)), ("ks", (6,)),  # RK4 stage state, its acceleration, the sums of the k's
     ("nd", (3,)), ("nv", (3,)), ("ok", ()), ("el", ()), ("fr", (3,)),  # new state, validity, elevation, Coulomb friction
-    ("leg", (9,)),  # the pose check's leg vectors u_i = P - S_i (m; u_0, u_1, u_2): the next plant step's first pose
+    ("leg", (9,)),  # the pose check's leg vectors u_i = P - S_i (m; u_0, u_1, u_2), for the next plant step's first acceleration
     ("mf", ()), ("mu", ()),  # masks of the step: the force counts (1 / 0), the new state is taken
     ("iv", (3,)), ("ia", (3,)),  # inverse dynamics: velocity and acceleration
     ("g", (3,)),  # the scale s of each joint's feedback bandwidth (X's gain; 1 unless action_mode "bandwidth")

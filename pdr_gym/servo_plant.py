@@ -252,7 +252,8 @@ def _accel_blk(W, n, coulomb, posed):
 
     ``posed``: the stage state is the state the last pose check passed (:func:`_elevation_blk`), whose leg vectors
     W_LEG hold its forward kinematics, so the lanes take them instead of intersecting the spheres again (about half
-    an acceleration's cost: its square root and two of its divisions). The same values to the bit: the leg vectors are
+    an acceleration's cost: its square root and one of its three divisions; 8.7 against 18.1 ns a robot,
+    ``benchmarks/bench_stages.py``). The same values to the bit: the leg vectors are
     the same expressions of the same state (:func:`_legs_s`), compiled alike in both loops. The lanes it serves passed
     that check, so their legs close (``ok``).
     """
