@@ -550,8 +550,8 @@ def test_the_plant_step_stores_no_masked_select():
         S._rk4_blk: (W, nb.int64, nb.float64, nb.boolean, nb.boolean),
         S._const_accel_blk: (W, nb.int64, nb.float64, nb.boolean, nb.boolean),
     }
-    masked = {stage.py_func.__name__: body.count("vmaskmovpd") for stage, argtypes in stages.items()
-              if (body := kernel_cache.fresh_asm(stage, argtypes).split(".Lfunc_end0")[0])}
+    masked = {stage.py_func.__name__: kernel_cache.fresh_asm(stage, argtypes).split(".Lfunc_end0")[0].count("vmaskmovpd")
+              for stage, argtypes in stages.items()}
     assert masked == dict.fromkeys(masked, 0), masked
 
 
@@ -585,3 +585,13 @@ def test_the_acceleration_from_the_kept_pose_is_the_computed_one(lanes, coulomb)
     assert computed[rows].tobytes() == posed[rows].tobytes()
     legs = W[S.W_LEG * S.BLOCK:(S.W_LEG + 9) * S.BLOCK].reshape(9, S.BLOCK)[:, :lanes]
     assert np.isfinite(legs).all() and (legs[[2, 5, 8]] < 0.0).all()  # the platform below the carriages
+    # the posed acceleration reads the kept legs (it is not the computed one under another name): other legs, another
+    # acceleration; the computed one does not read them
+    garbled = W.copy()
+    garbled[S.W_LEG * S.BLOCK:(S.W_LEG + 9) * S.BLOCK] *= 1.01
+    unposed = garbled.copy()
+    S._accel_blk(garbled, lanes, coulomb, True)
+    S._accel_blk(unposed, lanes, coulomb, False)
+    ka = slice(S.W_KA * S.BLOCK, S.W_KA * S.BLOCK + lanes)
+    assert not np.isclose(garbled[ka], posed[ka], rtol=1e-6, atol=0.0).all()
+    assert unposed[rows].tobytes() == computed[rows].tobytes()
