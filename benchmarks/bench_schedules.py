@@ -52,7 +52,7 @@ if mode == "dynamic":
         return types.int64(arr, idx, val), codegen
 
     @numba.njit(nogil=True, parallel=True, error_model="numpy")
-    def dynamic(X, Z, R, C, obs, act, stepping, noise, work, counter):
+    def dynamic(X, Z, R, C, obs, act, stepping, noise, work, info, counter):
         bad = _take_actions(X, C, act, stepping)
         if bad >= 0:
             return bad
@@ -66,13 +66,13 @@ if mode == "dynamic":
                 b = fetch_add(counter, 0, np.int64(1))
                 if b >= nblocks:
                     break
-                _servo_block(b, m, scratch, X, Z, R, C, obs, noise, vo, ko)
+                _servo_block(b, m, scratch, X, Z, R, C, obs, noise, vo, ko, info)
         return -1
 
     counter = np.zeros(8, np.int64)
     default_parallel = servo._servo_parallel
-    servo._servo_parallel = lambda X, Z, R, C, obs, act, stepping, noise, work: dynamic(
-        X, Z, R, C, obs, act, stepping, noise, work, counter)
+    servo._servo_parallel = lambda X, Z, R, C, obs, act, stepping, noise, work, info: dynamic(
+        X, Z, R, C, obs, act, stepping, noise, work, info, counter)
     # the same results as the default kernel, bit for bit (the blocks are independent)
     outs = []
     for fn in (default_parallel, servo._servo_parallel):

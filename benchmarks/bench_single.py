@@ -69,7 +69,7 @@ def step_parts(env_id: str, steps: int, repeats: int) -> dict[str, Any]:
     buf = np.zeros((1, 3))
     stepping = np.ones(1, dtype=bool)
     entry = servo.compiled_entry(core.kernel, core.X, core.Z, core.R, core.C, core.obs, buf, stepping,
-                                 core._no_noise, core._work)
+                                 core._no_noise, core._work, servo.NO_INFO)
 
     def run(step: Callable[[Any], Any], actions: np.ndarray, reset: Callable[[], Any]) -> float:
         reset()
@@ -92,7 +92,7 @@ def step_parts(env_id: str, steps: int, repeats: int) -> dict[str, Any]:
             t0 = time.perf_counter()
             for a in acts:
                 buf[0] = a
-                kernel(core.X, core.Z, core.R, core.C, core.obs, buf, stepping, core._no_noise, core._work)
+                kernel(core.X, core.Z, core.R, core.C, core.obs, buf, stepping, core._no_noise, core._work, servo.NO_INFO)
                 if core.Z[0, servo.Z_TERM] or core.Z[0, servo.Z_TRUNC]:
                     raw.reset(seed=0)
             return (time.perf_counter() - t0) / steps * 1e6
@@ -147,12 +147,12 @@ def small_kernels(ns: list[int], steps: int, repeats: int) -> list[dict[str, Any
                 core.reset_envs(np.arange(n), [np.random.default_rng(i) for i in range(n)], None)
                 t0 = time.perf_counter()
                 for _ in range(calls):
-                    kernel(core.X, core.Z, core.R, core.C, core.obs, act, stepping, core._no_noise, core._work)
+                    kernel(core.X, core.Z, core.R, core.C, core.obs, act, stepping, core._no_noise, core._work, servo.NO_INFO)
                 return (time.perf_counter() - t0) / calls / n * 1e6
             return run
 
         for k in (servo._servo_small, servo._servo_serial):
-            k(core.X, core.Z, core.R, core.C, core.obs, act, stepping, core._no_noise, core._work)  # load
+            k(core.X, core.Z, core.R, core.C, core.obs, act, stepping, core._no_noise, core._work, servo.NO_INFO)  # load
         best = _best({"_servo_small": loop(servo._servo_small), "_servo_serial": loop(servo._servo_serial)}, repeats)
         rows.append({"n": n, "us_per_robot_step": best, "serial_over_small": best["_servo_serial"] / best["_servo_small"],
                      "kernel_for": "_servo_small" if servo.small_batch(n) else "_servo_serial"})

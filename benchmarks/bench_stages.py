@@ -30,9 +30,9 @@ configuration with ``integrator=`` set).
 
 One plant step is ``reference + plant step + integrate``. Against it, the whole kernel on the same robots
 (``servo._servo_serial`` on a batch of ``--lanes`` robots, called through its compiled entry as the env calls it):
-an agent step with the task's ``n_sub`` plant steps minus one with none (``n_sub = 0``: the call with its nine
+an agent step with the task's ``n_sub`` plant steps minus one with none (``n_sub = 0``: the call with its ten
 arrays, the actions, gather, write-back), over ``n_sub``, and the call alone (a compiled function that takes the
-same nine arrays and returns); ``parts / whole`` near 1 says the stages timed alone are what the kernel spends.
+same ten arrays and returns); ``parts / whole`` near 1 says the stages timed alone are what the kernel spends.
 Each part's share is of the plant step.
 
 The stage loops are compiled here, when the benchmark starts, and call the stages' own compiled code (the shipped
@@ -87,8 +87,8 @@ PARTS = ("reference", "plant step", "integrate")
 
 
 @nb.njit(cache=False)
-def _nothing(X, Z, R, C, obs, act, stepping, noise, work):
-    """The kernel's nine arrays taken and nothing done: what a call of the kernel costs before its first stage."""
+def _nothing(X, Z, R, C, obs, act, stepping, noise, work, info):
+    """The kernel's ten arrays taken and nothing done: what a call of the kernel costs before its first stage."""
     return -1
 
 
@@ -165,7 +165,7 @@ def block_of(core: TrackingCore) -> tuple[np.ndarray, bool]:
     W = np.zeros(S.NW * S.BLOCK)
     S._index_stepping(core.Z, np.ones(core.n, dtype=bool))
     vo, ko = S._layout(core.R)
-    coulomb = S._gather(W, n, 0, core.X, core.Z, core.R, vo, ko)
+    coulomb = S._gather(W, n, 0, core.X, core.Z, core.R, vo, ko, S._reads_model(core.C))
     S._reference_blk(W, n, 0, core.Z, core.R, vo, ko)
     S._measure_exact(W, n)
     return W, bool(coulomb)
@@ -217,13 +217,13 @@ def whole_loops(core: TrackingCore, calls: int) -> dict[str, Callable[[], float]
     """Timed loops of the serial kernel on ``core``'s robots (through its compiled entry, as the env's
     ``advance_all`` calls it), ``calls`` agent steps each, ns per robot: ``agent step`` with the task's ``n_sub``
     plant steps, ``no plant steps`` with ``n_sub = 0``, and ``call`` a compiled function that takes the kernel's
-    nine arrays and does nothing (the call's own cost). The batch is restored after each loop."""
+    ten arrays and does nothing (the call's own cost). The batch is restored after each loop."""
     idle = core.C.copy()
     idle[S.C_NSUB] = 0
     act = np.random.default_rng(1).uniform(-1, 1, (core.n, 3))
     stepping = np.ones(core.n, dtype=bool)
     X0, Z0 = core.X.copy(), core.Z.copy()
-    args = (core.X, core.Z, core.R, core.C, core.obs, act, stepping, core._no_noise, core._work)
+    args = (core.X, core.Z, core.R, core.C, core.obs, act, stepping, core._no_noise, core._work, S.NO_INFO)
     entry = S.compiled_entry(S._servo_serial, *args)
     nothing = S.compiled_entry(_nothing, *args)
 
@@ -231,7 +231,7 @@ def whole_loops(core: TrackingCore, calls: int) -> dict[str, Callable[[], float]
         def run() -> float:
             t0 = time.perf_counter()
             for _ in range(calls):
-                kernel(core.X, core.Z, core.R, C, core.obs, act, stepping, core._no_noise, core._work)
+                kernel(core.X, core.Z, core.R, C, core.obs, act, stepping, core._no_noise, core._work, S.NO_INFO)
             t = (time.perf_counter() - t0) / calls / core.n * 1e9
             core.X[:], core.Z[:] = X0, Z0
             return t
@@ -255,7 +255,7 @@ def profile(env_id: str, lanes: int, calls: int, repeats: int, warm_steps: int,
     n_sub = int(core.C[S.C_NSUB])
     kernel = {"n_sub": n_sub, "agent_step": best["agent step"], "agent_step_no_plant_steps": best["no plant steps"],
               "plant_step": (best["agent step"] - best["no plant steps"]) / n_sub,
-              "call_with_nine_arrays": best["call"]}
+              "call_with_ten_arrays": best["call"]}
     parts = sum(ns[p] for p in PARTS)
     return {"env_id": env_id, "lanes": lanes, "integrator": integrator, "ns_per_robot": ns, "plant_step_parts": parts,
             "shares": {k: v / parts for k, v in ns.items()}, "whole": kernel,
@@ -369,8 +369,8 @@ def format_table(rows: list[dict[str, Any]], instructions: dict[str, Any] | None
               "| whole kernel, per plant step | " + " | ".join(f"{r['whole']['plant_step']:.1f}" for r in rows) + " |",
               "| whole kernel, an agent step's rest (the call, actions, gather, write-back) | "
               + " | ".join(f"{r['whole']['agent_step_no_plant_steps']:.1f}" for r in rows) + " |",
-              "| of which the call (a compiled function taking the kernel's nine arrays) | "
-              + " | ".join(f"{r['whole']['call_with_nine_arrays']:.1f}" for r in rows) + " |",
+              "| of which the call (a compiled function taking the kernel's ten arrays) | "
+              + " | ".join(f"{r['whole']['call_with_ten_arrays']:.1f}" for r in rows) + " |",
               "| parts / whole | " + " | ".join(f"{r['parts_over_whole']:.2f}" for r in rows) + " |"]
     if instructions is not None:
         c, p = instructions["per_robot"], instructions["per_robot_posed"]

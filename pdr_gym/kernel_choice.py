@@ -15,7 +15,7 @@ import numba
 
 __all__ = ["KernelChooser", "KERNEL_POLICIES", "SPIN_COUNT", "launch_threads"]
 
-#: A kernel's signature: the servo loop's nine arrays in, -1 or the first bad robot's index out.
+#: A kernel's signature: the servo loop's ten arrays in, -1 or the first bad robot's index out.
 Kernel = Callable[..., Any]
 
 

@@ -99,7 +99,7 @@ from pdr_gym.servo_layout import (  # noqa: F401  (the layout tables, column con
     _R_WIDTH_0, _R_WIDTH_PER_POINT, _FZW, _FZSW, FUZZY_GAINS, PD_GAINS, N_GAINS, TASK, COST_SHAPES, C_LAYOUT, NC,
     C_CTRL, C_DT, C_NSUB, C_MINEL, C_RSCALE, C_OWNRES, C_HM, C_HC, C_PERTURB, C_LOGBW, C_BWBETA, C_ERR, C_ACTC, C_MAXC, C_PEN, C_CLIP,
     C_POS, C_VEL, C_ACC, C_FORCE, C_METHOD, C_NINT, C_RATEC, C_SHAPE, C_PREVOBS, C_GAINS, C_FZ, C_TASK, C_FZGAIN, C_FZLO,
-    C_FZHI, C_FZSAMPLED, C_FZM, C_KP, C_KD, C_COMP, C_RDELAY, C_FZS, BLOCK, SERIAL_MAX, pack_params, pack_controller,
+    C_FZHI, C_FZSAMPLED, C_FZM, C_KP, C_KD, C_COMP, C_RDELAY, C_FZS, BLOCK, SERIAL_MAX, INFO_W, pack_params, pack_controller,
     fuzzy_table, fuzzy_sample_table, pack_task, pack_constants, W_LAYOUT, W_D, W_V, W_T, W_U, W_F, W_E, W_M, W_SF,
     W_Q, W_ALIVE, W_ST, W_R, W_RV, W_RA, W_SG0, W_SG1, W_SGT, W_SGQ, W_SGD, W_SGB, W_RH, W_RHV, W_Y, W_YV, W_B, W_BOK, W_QC, W_SD, W_SV, W_KA, W_KS, W_ND, W_NV, W_OK,
     W_EL, W_FR, W_LEG, W_MF, W_MU, W_IV, W_IA, W_G, W_P, W_MP, NW, LayoutFields,
@@ -110,7 +110,7 @@ from pdr_gym.servo_plant import (  # noqa: F401  (the compiled plant and the dec
 )
 from pdr_gym.servo_kernels import (  # noqa: F401  (the compiled stages of a block)
     _fz_cut, _fuzzy_sampled_blk, _fuzzy_blk, _no_force, _baseline_blk, _VECTOR_LANES, _segment, _quintic_basis, _inside_segment, _reference_lane, _segment_reference, _segment_rows, _reference_blk, _delayed_reference_blk, _measure_blk, _actuate_blk,
-    _gather, _measure_exact, _plant_step, _integrate_blk, _finish, _block_agent_step, _servo_block, _servo_one_robot,
+    _gather, _reads_model, _measure_exact, _plant_step, _integrate_blk, _finish, _block_agent_step, _servo_block, _servo_one_robot,
 )
 
 __all__ = [
@@ -126,6 +126,8 @@ __all__ = [
     "pack_constants",
     "r_layout",
     "servo_steps",
+    "NO_INFO",
+    "INFO_W",
     "kernel_for",
     "compiled_entry",
     "small_batch",
@@ -191,14 +193,14 @@ def _index_stepping(Z, stepping):
 
 
 @_jit
-def _servo_serial(X, Z, R, C, obs, act, stepping, noise, work):
+def _servo_serial(X, Z, R, C, obs, act, stepping, noise, work, info):
     bad = _take_actions(X, C, act, stepping)
     if bad >= 0:
         return bad
     m = _index_stepping(Z, stepping)
     vo, ko = _layout(R)
     for b in range((m + BLOCK - 1) // BLOCK):
-        _servo_block(b, m, work, X, Z, R, C, obs, noise, vo, ko)
+        _servo_block(b, m, work, X, Z, R, C, obs, noise, vo, ko, info)
     return -1
 
 
@@ -220,7 +222,7 @@ def small_batch(n: int) -> bool:
 
 
 @_jit
-def _servo_small(X, Z, R, C, obs, act, stepping, noise, work):
+def _servo_small(X, Z, R, C, obs, act, stepping, noise, work, info):
     """:func:`_servo_serial` for the batches of :func:`small_batch` (a single env), compiled as a function of its own.
 
     The same code and results; apart so that its shipped machine code can come from another CPU target than the
@@ -237,15 +239,15 @@ def _servo_small(X, Z, R, C, obs, act, stepping, noise, work):
     m = _index_stepping(Z, stepping)
     vo, ko = _layout(R)
     if m == 1:
-        _servo_one_robot(work, X, Z, R, C, obs, noise, vo, ko)
+        _servo_one_robot(work, X, Z, R, C, obs, noise, vo, ko, info)
         return -1
     for b in range((m + BLOCK - 1) // BLOCK):
-        _servo_block(b, m, work, X, Z, R, C, obs, noise, vo, ko)
+        _servo_block(b, m, work, X, Z, R, C, obs, noise, vo, ko, info)
     return -1
 
 
 @cached_njit(nogil=True, parallel=True, error_model="numpy")
-def _servo_parallel(X, Z, R, C, obs, act, stepping, noise, work):
+def _servo_parallel(X, Z, R, C, obs, act, stepping, noise, work, info):
     bad = _take_actions(X, C, act, stepping)
     if bad >= 0:
         return bad
@@ -253,11 +255,11 @@ def _servo_parallel(X, Z, R, C, obs, act, stepping, noise, work):
     vo, ko = _layout(R)
     for b in nb.prange((m + BLOCK - 1) // BLOCK):
         # prange's index is unsigned: cast, so that the serial and the parallel entry share one _servo_block
-        _servo_block(np.int64(b), m, np.empty(NW * BLOCK), X, Z, R, C, obs, noise, vo, ko)
+        _servo_block(np.int64(b), m, np.empty(NW * BLOCK), X, Z, R, C, obs, noise, vo, ko, info)
     return -1
 
 
-def _servo_one_thread(X, Z, R, C, obs, act, stepping, noise, work):
+def _servo_one_thread(X, Z, R, C, obs, act, stepping, noise, work, info):
     """:func:`_servo_parallel` on the calling thread alone (``numba.set_num_threads(1)`` for the call).
 
     The one-thread choice of :class:`ChosenKernel`: at N = 4096 it runs about 8 % faster than the serial build
@@ -266,7 +268,7 @@ def _servo_one_thread(X, Z, R, C, obs, act, stepping, noise, work):
     prev = nb.get_num_threads()
     nb.set_num_threads(1)
     try:
-        return _servo_parallel(X, Z, R, C, obs, act, stepping, noise, work)
+        return _servo_parallel(X, Z, R, C, obs, act, stepping, noise, work, info)
     finally:
         nb.set_num_threads(prev)
 
@@ -296,7 +298,7 @@ def compiled_entry(kernel, *args):
     """The compiled code ``kernel`` runs for arguments of these types, callable without numba's dispatch.
 
     A numba dispatcher chooses its compiled version by the types of the arguments (``typeof`` of each array,
-    then the overload's match) at every call: about 1 us of a 9-array call, a few percent of a single env's step.
+    then the overload's match) at every call: about 1 us of a 10-array call, a few percent of a single env's step.
     For a caller whose arrays never change type (:meth:`pdr_gym.envs.core.TrackingCore.advance_all`), this
     returns that version's entry point (loaded or compiled now, as a first call would): the same code, for the
     unboxing of the arrays alone. It checks no type: the caller passes arrays of the types of ``args`` (dtype,
@@ -308,7 +310,7 @@ def compiled_entry(kernel, *args):
     return kernel.compile(tuple(nb.typeof(a) for a in args))
 
 
-def servo_steps(X, Z, R, C, obs, act, stepping, noise, work=None) -> int:
+def servo_steps(X, Z, R, C, obs, act, stepping, noise, work=None, info=None) -> int:
     """Take the agents' actions and advance the stepping robots by one agent step, in place.
 
     Args:
@@ -335,6 +337,10 @@ def servo_steps(X, Z, R, C, obs, act, stepping, noise, work=None) -> int:
             velocity and the actuator force, scaled by ``X_SIG*``; shape (N, 0, 9)
             when the loop is noise-free.
         work: float64 scratch (NW * BLOCK,) for the serial build (allocated if None).
+        info: out, float64 (N, :data:`INFO_W`) C-contiguous, or None: each stepping robot's row gets its info block
+            as the step leaves it in X (the columns from ``X_ERR``: tracking error (m), baseline, applied and residual
+            force (N), the step's sums of squared error (m^2), max |error| (m), sum of squared force (N^2)), so
+            that a vector env returns them without copying X's columns; other rows are not touched.
 
     Returns:
         -1, or the index of the first stepping robot whose action is not finite
@@ -348,7 +354,17 @@ def servo_steps(X, Z, R, C, obs, act, stepping, noise, work=None) -> int:
     """
     if work is None:
         work = np.empty(NW * BLOCK)
-    return kernel_for(X.shape[0])(X, Z, R, C, obs, act, stepping, noise, work)
+    if info is None:
+        info = NO_INFO
+    elif info.shape != (X.shape[0], INFO_W) or info.dtype != np.float64 or not info.flags.c_contiguous:
+        raise ValueError(f"info must be a C-contiguous float64 array of shape {(X.shape[0], INFO_W)} or None, got "
+                         f"{info.dtype} {info.shape}")
+    return kernel_for(X.shape[0])(X, Z, R, C, obs, act, stepping, noise, work, info)
+
+
+#: The kernels' ``info`` when no info block is wanted: no rows, so the kernel writes none (writeable, as a step's own
+#: info array is: a read-only one would be another argument type, compiled apart).
+NO_INFO = np.empty((0, INFO_W))
 
 
 # --------------------------------------------------------------------- single-robot entry points (tests, benchmarks)

@@ -32,7 +32,7 @@ from pdr_gym.servo_layout import (
     _B, _DMAX, _DMIN, _FC, _FMAX, _FZSW, _FZW, _M_TO_CM, _VEPS, BLOCK, CMD_W, CTRL_FUZZY, CTRL_NONE, CTRL_PD, C_ACC,
     C_ACTC, C_CLIP, C_COMP, C_CTRL, C_RDELAY, C_DT, C_ERR, C_FORCE, C_FZ, C_FZGAIN, C_FZHI, C_FZLO, C_FZM, C_FZS, C_FZSAMPLED,
     C_HC, C_HM, C_KD, C_KP, C_MAXC, C_METHOD, C_MINEL, C_NINT, C_NSUB, C_PEN, C_PERTURB, C_POS, C_PREVOBS, C_RATEC, C_SHAPE,
-    C_VEL, MEAS_W, METHOD_CONST_ACCEL, METHOD_EULER, NX, N_PARAMS, STATUS_DIVERGED, STATUS_JOINT_LIMIT, STATUS_OK, STATUS_SINGULAR,
+    C_VEL, INFO_W, MEAS_W, METHOD_CONST_ACCEL, METHOD_EULER, NX, N_PARAMS, STATUS_DIVERGED, STATUS_JOINT_LIMIT, STATUS_OK, STATUS_SINGULAR,
     W_ALIVE, W_B, W_BOK, W_D, W_E, W_EL, W_F, W_FR, W_G, W_IA, W_IV, W_KA, W_KS, W_M, W_MF, W_MP, W_MU, W_ND, W_NV, W_OK, W_P, W_Q, W_QC, W_R,
     W_RA, W_RH, W_RHV, W_RV, W_SD, W_SG0, W_SG1, W_SGB, W_SGD, W_SGQ, W_SGT, W_SF, W_ST, W_SV, W_T, W_U, W_V, W_Y, W_YV, X_ACT, X_APPL, X_BASE, X_D, X_DUR, X_ERR, X_FALPHA, X_FILT,
     X_GAIN, X_LAG, X_MAXE, X_PREV, X_PUSH, X_QACT, X_RES, X_REW, X_SIGA, X_SIGP, X_SIGV, X_SQE, X_SQF, X_T, X_V, Z_ADELAY,
@@ -419,9 +419,24 @@ def _actuate_blk(W, n, lo_, X, Z, C, noise, kk):
 
 # --------------------------------------------------------------------- one block
 @_jit
-def _gather(W, n, lo_, X, Z, R, vo, ko):
+def _gather(W, n, lo_, X, Z, R, vo, ko, model):
     """The block's lanes from the batch: state, residual, force, parameters, the current segment's rows; whether any
-    robot has Coulomb friction."""
+    robot has Coulomb friction.
+
+    ``model``: whether the baseline reads its model's parameters (rows W_MP: the computed-torque law, PD with gravity
+    compensation; :func:`_reads_model`); the fuzzy law and PD without it do not, and their rows are left as they were.
+    The rows every lane starts from a constant are filled row by row (vector stores), apart from the per-robot
+    copies, which are a transposition (one robot's row of X and R to a column of W)."""
+    for k in range(3):
+        for j in range(n):
+            W[(W_E + k) * BLOCK + j] = 0.0
+            W[(W_M + k) * BLOCK + j] = 0.0
+            W[(W_SF + k) * BLOCK + j] = 0.0
+            W[(W_FR + k) * BLOCK + j] = 0.0
+    for j in range(n):
+        W[(W_ALIVE) * BLOCK + j] = 1.0
+        W[(W_ST) * BLOCK + j] = STATUS_OK
+    n_par = 2 * N_PARAMS if model else N_PARAMS  # W_MP follows W_P, as the controller model's parameters follow R's
     coulomb = False
     for j in range(n):
         i = Z[lo_ + j, Z_IDX]
@@ -434,18 +449,20 @@ def _gather(W, n, lo_, X, Z, R, vo, ko):
             W[(W_F + k) * BLOCK + j] = x[X_PUSH + k]
             W[(W_Q + k) * BLOCK + j] = x[X_APPL + k]
             W[(W_G + k) * BLOCK + j] = x[X_GAIN + k]
-            W[(W_E + k) * BLOCK + j] = 0.0
-            W[(W_M + k) * BLOCK + j] = 0.0
-            W[(W_SF + k) * BLOCK + j] = 0.0
-            W[(W_FR + k) * BLOCK + j] = 0.0
         W[(W_T) * BLOCK + j] = x[X_T]
-        W[(W_ALIVE) * BLOCK + j] = 1.0
-        W[(W_ST) * BLOCK + j] = STATUS_OK
-        for c in range(2 * N_PARAMS):
+        for c in range(n_par):
             W[(W_P + c) * BLOCK + j] = r[c]
         _segment_rows(W, j, r, vo, ko, Z[i, Z_SEG])
         coulomb = coulomb or r[_FC] > 0.0
     return coulomb
+
+
+@_inline
+def _reads_model(C):
+    """Whether the baseline of ``C`` reads its model's parameters (W_MP; :func:`_baseline_blk`): every law but the fuzzy
+    one, none, and PD without the model's gravity compensation (the computed-torque law, PD with it)."""
+    ctrl = int(C[C_CTRL])
+    return not (ctrl == CTRL_FUZZY or ctrl == CTRL_NONE or (ctrl == CTRL_PD and C[C_COMP] == 0.0))
 
 
 @_jit
@@ -555,9 +572,11 @@ def _integrate_blk(W, n, C, coulomb, posed):
 
 
 @_jit
-def _finish(W, n, lo_, X, Z, R, C, obs, vo, ko, ctrl):
-    """Write back; baseline and error at the final state, reward, episode flags, observation."""
+def _finish(W, n, lo_, X, Z, R, C, obs, vo, ko, ctrl, info):
+    """Write back; baseline and error at the final state, reward, episode flags, observation; and each robot's info
+    block (X's columns from X_ERR, :data:`INFO_W` of them) into its row of ``info`` unless ``info`` has no rows."""
     n_sub = int(C[C_NSUB])
+    write_info = info.shape[0] != 0
     for j in range(n):
         W[(W_ALIVE) * BLOCK + j] = 1.0  # the reference of every lane at its final time
     _reference_blk(W, n, lo_, Z, R, vo, ko)
@@ -592,6 +611,10 @@ def _finish(W, n, lo_, X, Z, R, C, obs, vo, ko, ctrl):
             o[12 + k] = min(max(ra / acs, -clip), clip)
             o[15 + k] = min(max((r - d) / es, -clip), clip)
             o[18 + k] = min(max(bf / fs, -clip), clip)
+        if write_info:  # the step's info block: the entries just written (and the residual the actions set)
+            row = info[i]
+            for c in range(INFO_W):
+                row[c] = x[X_ERR + c]
         ti = W[(W_T) * BLOCK + j]
         x[X_T] = ti
         o[21] = min(max(ti / x[X_DUR], 0.0), 1.0)
@@ -619,10 +642,10 @@ def _finish(W, n, lo_, X, Z, R, C, obs, vo, ko, ctrl):
 
 
 @_inline
-def _block_agent_step(W, n, lo_, X, Z, R, C, obs, noise, vo, ko):
+def _block_agent_step(W, n, lo_, X, Z, R, C, obs, noise, vo, ko, info):
     """``n_sub`` plant steps and the agent's side of the step for the ``n`` robots ``Z[lo_:lo_ + n, Z_IDX]`` in the
     block scratch ``W`` (inlined into :func:`_servo_block` and :func:`_servo_one_robot`)."""
-    coulomb = _gather(W, n, lo_, X, Z, R, vo, ko)
+    coulomb = _gather(W, n, lo_, X, Z, R, vo, ko, _reads_model(C))
     ctrl = int(C[C_CTRL])
     perturbed = C[C_PERTURB] != 0.0
     for kk in range(int(C[C_NSUB])):
@@ -636,21 +659,21 @@ def _block_agent_step(W, n, lo_, X, Z, R, C, obs, noise, vo, ko):
         if perturbed:
             _actuate_blk(W, n, lo_, X, Z, C, noise, kk)
         _integrate_blk(W, n, C, coulomb, kk > 0)
-    _finish(W, n, lo_, X, Z, R, C, obs, vo, ko, ctrl)
+    _finish(W, n, lo_, X, Z, R, C, obs, vo, ko, ctrl, info)
 
 
 @_jit
-def _servo_block(b, m, W, X, Z, R, C, obs, noise, vo, ko):
+def _servo_block(b, m, W, X, Z, R, C, obs, noise, vo, ko, info):
     """``n_sub`` plant steps and the agent's side of the step for block b of the m stepping robots.
 
     ``W`` is the block's scratch (NW * BLOCK); the robots are ``Z[b * BLOCK:, Z_IDX]``.
     """
     lo_ = b * BLOCK
-    _block_agent_step(W, min(BLOCK, m - lo_), lo_, X, Z, R, C, obs, noise, vo, ko)
+    _block_agent_step(W, min(BLOCK, m - lo_), lo_, X, Z, R, C, obs, noise, vo, ko, info)
 
 
 @_jit
-def _servo_one_robot(W, X, Z, R, C, obs, noise, vo, ko):
+def _servo_one_robot(W, X, Z, R, C, obs, noise, vo, ko, info):
     """:func:`_servo_block` of one stepping robot (``Z[0, Z_IDX]``): the same stages, with the block's lane count
     a constant the compiler sees. The literal 1 (and 0, the first lane) reach the stages as literal argument types,
     so numba compiles each stage once more for them and LLVM drops the lane loops' vector and remainder paths: a
@@ -661,4 +684,4 @@ def _servo_one_robot(W, X, Z, R, C, obs, noise, vo, ko):
     The same operations on the one lane as :func:`_servo_block` runs there, so the same results to the bit
     (``tests/test_servo.py::test_the_one_robot_block_is_the_generic_block``).
     """
-    _block_agent_step(W, 1, 0, X, Z, R, C, obs, noise, vo, ko)
+    _block_agent_step(W, 1, 0, X, Z, R, C, obs, noise, vo, ko, info)

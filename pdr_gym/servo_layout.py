@@ -166,6 +166,9 @@ def x_layout(meas_ring: int, cmd_ring: int) -> Layout:
     "d", "v", "t", "err_now", "base_force", "applied", "residual", "sq_err", "max_err", "sq_force", "push", "action",
     "reward", "duration", "prev_action", "gain", "sigma_pos", "sigma_vel", "sigma_act", "lag", "filter_alpha", "q_act",
     "filter_state")
+#: Width of the info block: the columns ``err_now`` .. ``sq_force`` of X (contiguous, from X_ERR), which the kernel also
+#: writes into a step's info array when it is given one (``servo_steps``' ``info``).
+INFO_W = X_PUSH - X_ERR
 NX = x_layout(0, 0).start("hist_meas")  # the ring buffers of measurement (H_m x 6) and command (H_c x 3) delays follow
 
 #: Columns of the int64 batch counters ``Z``.

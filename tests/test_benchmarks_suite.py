@@ -312,7 +312,7 @@ def test_stage_profile_rows_json_readme_and_figure(stages_py: Any, tmp_path: Pat
         assert set(r["ns_per_robot"]) == set(stages_py.STAGES) and all(_positive(v) for v in r["ns_per_robot"].values())
         assert math.isclose(sum(r["shares"][p] for p in stages_py.PARTS), 1.0)
         assert r["whole"]["n_sub"] == 10 and _positive(r["parts_over_whole"])
-        assert all(_positive(r["whole"][k]) for k in ("agent_step", "plant_step", "call_with_nine_arrays"))
+        assert all(_positive(r["whole"][k]) for k in ("agent_step", "plant_step", "call_with_ten_arrays"))
     counts = data["accel_instructions"]["per_robot"]
     # one acceleration is some fifty multiplies and fused multiply-adds a robot (eqs 8-21 and the 3x3 solve), a square
     # root and three divisions (and the Coulomb loop's division), in vector code (ymm: 4 robots an instruction, zmm: 8)

@@ -321,3 +321,37 @@ def test_every_option_is_in_the_docstring_arguments_table_and_in_readme():
     readme = (Path(__file__).resolve().parent.parent / "README.md").read_text()
     missing = [n for n in EnvConfig.field_names() if f"`{n}`" not in readme]
     assert not missing, missing
+
+
+@pytest.mark.parametrize("kw", [{}, {"integrator": "const_accel", "baseline": None},
+                                {"obs_noise_position": 1e-4}, {"baseline": "pd", "action_delay": 1}],
+                         ids=["kernel", "const_accel, no baseline", "observation noise", "action delay"])
+def test_the_vector_infos_entries_are_the_states_after_the_step_and_stay_as_they_were(kw):
+    """The vector env's info entries (written by the kernel into the step's own block where the step is the kernel
+    call, copied from the state elsewhere; the robots that reset, from the state after their reset) are the state's
+    columns as the step left them, and later steps do not change them: a parallel batch (above SERIAL_MAX), with
+    episodes ending and robots resetting (no baseline: random actions drive robots into their joint limits), on the
+    kernel's path and on the paths where Python writes around it."""
+    from pdr_gym.envs.core import INFO_FIELDS
+
+    n = 96
+    venv = gym.make_vec("PDR-Track-v0", num_envs=n, vectorization_mode="vector_entry_point", trajectory="random", **kw)
+    venv.reset(seed=0)
+    core = venv.unwrapped.core
+    rng = np.random.default_rng(1)
+    kept: list[tuple[dict, dict]] = []
+    resets = 0
+    for step in range(60):
+        _, _, term, trunc, info = venv.step(rng.uniform(-1, 1, (n, 3)).astype(np.float32))
+        resets += int(np.count_nonzero(term | trunc))
+        block = core.X[:, core._info_cols]
+        state = {key: block[:, 3 * k:3 * k + 3].copy() for k, (key, _) in enumerate(INFO_FIELDS)}
+        for key in state:
+            np.testing.assert_array_equal(info[key], state[key], err_msg=f"step {step}, {key}")
+        if step % 10 == 0:
+            kept.append((info, state))
+    for info, state in kept:
+        for key in state:
+            np.testing.assert_array_equal(info[key], state[key])
+    if kw.get("baseline", "fuzzy") is None:
+        assert resets > 0

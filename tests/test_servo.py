@@ -246,7 +246,7 @@ def test_a_kernels_compiled_entry_computes_what_the_kernel_computes():
     what is no dispatcher (a ChosenKernel, a Python function) comes back as it is."""
     a, b = _core(3), _core(3)
     act = np.random.default_rng(0).uniform(-1, 1, (3, 3))
-    args = lambda c: (c.X, c.Z, c.R, c.C, c.obs, act, np.ones(3, bool), c._no_noise, c._work)  # noqa: E731
+    args = lambda c: (c.X, c.Z, c.R, c.C, c.obs, act, np.ones(3, bool), c._no_noise, c._work, S.NO_INFO)  # noqa: E731
     entry = S.compiled_entry(S._servo_small, *args(a))
     assert entry is not S._servo_small and callable(entry)
     assert S.compiled_entry(S._servo_small, *args(b)) is entry  # one compiled version for these types
@@ -285,7 +285,7 @@ def test_advance_all_is_advance_of_every_robot():
     a._kernel = lambda *args: calls.append(len(args)) or -1  # a replaced kernel is the one advance_all calls
     a.action_buffer[:] = 0.0
     a.advance_all()
-    assert calls == [9]
+    assert calls == [10]
 
 
 class _FakeClock:
@@ -505,7 +505,7 @@ def test_the_stage_kernels_count_no_references():
     import numba as nb
 
     f64_1d, f64_2d, i64_2d = nb.float64[::1], nb.float64[:, ::1], nb.int64[:, ::1]
-    argtypes = (f64_1d, nb.int64, nb.int64, f64_2d, i64_2d, f64_2d, nb.int64, nb.int64)
+    argtypes = (f64_1d, nb.int64, nb.int64, f64_2d, i64_2d, f64_2d, nb.int64, nb.int64, nb.boolean)
     counting = re.compile(r"NRT_(incref|decref)|^\s*lock\b", re.M)
     assert not counting.search(kernel_cache.fresh_asm(S._gather, argtypes))
     assert counting.search(kernel_cache.fresh_asm(S._gather, argtypes, _nrt=True))
@@ -568,7 +568,7 @@ def test_the_acceleration_from_the_kept_pose_is_the_computed_one(lanes, coulomb)
     W = np.zeros(S.NW * S.BLOCK)
     S._index_stepping(core.Z, np.ones(lanes, dtype=bool))
     vo, ko = S._layout(core.R)
-    assert S._gather(W, lanes, 0, core.X, core.Z, core.R, vo, ko) == coulomb
+    assert S._gather(W, lanes, 0, core.X, core.Z, core.R, vo, ko, True) == coulomb
     for k in range(3):
         for row, src in ((S.W_ND, S.W_D), (S.W_SD, S.W_D), (S.W_SV, S.W_V)):
             W[(row + k) * S.BLOCK:(row + k) * S.BLOCK + lanes] = W[(src + k) * S.BLOCK:(src + k) * S.BLOCK + lanes]
@@ -595,3 +595,57 @@ def test_the_acceleration_from_the_kept_pose_is_the_computed_one(lanes, coulomb)
     ka = slice(S.W_KA * S.BLOCK, S.W_KA * S.BLOCK + lanes)
     assert not np.isclose(garbled[ka], posed[ka], rtol=1e-6, atol=0.0).all()
     assert unposed[rows].tobytes() == computed[rows].tobytes()
+
+
+@pytest.mark.parametrize("baseline, kwargs", [("fuzzy", None), ("pd", None), ("pd", {"gravity_compensation": False}),
+                                              ("computed_torque", None), (None, None)])
+def test_the_gather_skips_the_model_rows_only_where_the_baseline_does_not_read_them(baseline, kwargs):
+    """``_gather`` copies the controller model's parameters (rows W_MP) only where ``_reads_model`` says the law reads
+    them: checked against the law itself, whose force on a block changes with those rows exactly where the predicate
+    holds (so a law that reads them and a predicate that says otherwise cannot pass)."""
+    lanes = 5
+    core = TrackingCore(lanes, EnvConfig(trajectory="random", n_via_points=2, baseline=baseline, baseline_kwargs=kwargs))
+    core.reset_envs(np.arange(lanes), [np.random.default_rng(100 + i) for i in range(lanes)], None)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        core.step(rng.uniform(-1, 1, (lanes, 3)), np.ones(lanes, bool))
+    S._index_stepping(core.Z, np.ones(lanes, dtype=bool))
+    vo, ko = S._layout(core.R)
+    reads = bool(S._reads_model(core.C))
+    assert reads == (baseline == "computed_torque" or (baseline == "pd" and kwargs is None))
+    W = np.full(S.NW * S.BLOCK, 7.0)
+    S._gather(W, lanes, 0, core.X, core.Z, core.R, vo, ko, reads)
+    model = slice(S.W_MP * S.BLOCK, (S.W_MP + S.N_PARAMS) * S.BLOCK)
+    rows = W[model].reshape(S.N_PARAMS, S.BLOCK)[:, :lanes]
+    if reads:  # the model's parameters, robot by robot
+        np.testing.assert_array_equal(rows.T, core.R[:lanes, S.N_PARAMS:2 * S.N_PARAMS])
+    else:  # left as they were
+        assert (rows == 7.0).all()
+    S._reference_blk(W, lanes, 0, core.Z, core.R, vo, ko)
+    S._measure_exact(W, lanes)
+    ctrl = int(core.C[S.C_CTRL])
+    true_rows = np.pad(core.R[:lanes, S.N_PARAMS:2 * S.N_PARAMS].T, ((0, 0), (0, S.BLOCK - lanes)), constant_values=1.0)
+    forces = []
+    for scale in (1.0, 1.25):  # the model's parameters as they are, then all a quarter larger
+        Wm = W.copy()
+        Wm[model] = (scale * true_rows).ravel()
+        S._baseline_blk(Wm, lanes, core.C, ctrl)
+        forces.append(Wm[S.W_B * S.BLOCK:(S.W_B + 3) * S.BLOCK].reshape(3, S.BLOCK)[:, :lanes].copy())
+    assert np.isfinite(forces[0]).all()
+    assert (not np.array_equal(forces[0], forces[1])) == reads
+
+
+def test_servo_steps_writes_the_info_block_it_is_given_and_refuses_a_wrong_one():
+    """servo_steps' ``info``: each stepping robot's row gets the state's info columns as the step leaves them, the
+    other rows stay as they were; an array of another shape or dtype is refused with a message naming it."""
+    core = _core(6)
+    stepping = np.array([True, False, True, True, False, True])
+    info = np.full((6, S.INFO_W), -7.0)
+    act = np.random.default_rng(0).uniform(-1, 1, (6, 3))
+    assert S.servo_steps(core.X, core.Z, core.R, core.C, core.obs, act, stepping, core._no_noise, info=info) == -1
+    np.testing.assert_array_equal(info[stepping], core.X[stepping, S.X_ERR:S.X_ERR + S.INFO_W])
+    assert (info[~stepping] == -7.0).all()
+    assert S.INFO_W == S.X_PUSH - S.X_ERR == 21
+    for bad in (np.zeros((5, S.INFO_W)), np.zeros((6, S.INFO_W), np.float32), np.zeros((S.INFO_W, 6)).T):
+        with pytest.raises(ValueError, match="info must be a C-contiguous float64 array of shape"):
+            S.servo_steps(core.X, core.Z, core.R, core.C, core.obs, act, stepping, core._no_noise, info=bad)

@@ -672,6 +672,7 @@ class TrackingCore(servo.LayoutFields):
         stepping: NDArray[np.bool_],
         rngs: Sequence[np.random.Generator] | None = None,
         noise_rng: np.random.Generator | None = None,
+        info_out: NDArray[np.float64] | None = None,
     ) -> None:
         """Advance robots where ``stepping`` by one agent step and write their observations.
 
@@ -682,10 +683,17 @@ class TrackingCore(servo.LayoutFields):
         single env draws it from its own generator (or, without ``rngs``, from
         ``noise_rng`` for the batch). Reward and episode flags land in
         ``reward``, ``term``, ``trunc`` (valid where ``stepping``).
+
+        ``info_out`` (:meth:`new_info_block`), if given, gets each stepping robot's info entries
+        (:data:`INFO_FIELDS`, as :meth:`info_arrays` reads them) in its row: written by the kernel as it writes
+        them into the state, so that no copy of the state's columns is made (copied after the step where no kernel
+        runs alone: Python writes some of them after the kernel elsewhere, then they are copied at the end); the
+        other rows are not touched.
         """
         a = self.coerce_actions(action)
         if self._kernel_only:  # the common task: the step is the kernel call (it checks and clips the actions)
-            bad = self._kernel(self.X, self.Z, self.R, self.C, self.obs, a, stepping, self._no_noise, self._work)
+            bad = self._kernel(self.X, self.Z, self.R, self.C, self.obs, a, stepping, self._no_noise, self._work,
+                               servo.NO_INFO if info_out is None else info_out)
             if bad >= 0:
                 self._raise_non_finite(a, bad)
             return
@@ -711,7 +719,7 @@ class TrackingCore(servo.LayoutFields):
                 self._check_finite(a, stepping)
             noise, obs_nz = self._draw_noise(np.flatnonzero(stepping), rngs, noise_rng)
         if self.compiled:
-            bad = self._kernel(self.X, self.Z, self.R, self.C, self.obs, a, stepping, noise, self._work)
+            bad = self._kernel(self.X, self.Z, self.R, self.C, self.obs, a, stepping, noise, self._work, servo.NO_INFO)
             if bad >= 0:
                 self._raise_non_finite(a, bad)
         else:
@@ -739,6 +747,9 @@ class TrackingCore(servo.LayoutFields):
             self._slow_mean_cost(np.flatnonzero(stepping))
         if self._python_obs:
             self._write_obs(np.flatnonzero(stepping), nz=obs_nz, stepped=True)
+        if info_out is not None:  # the entries as the step left them (the observation's error, written in Python)
+            idx = np.flatnonzero(stepping)
+            info_out[idx] = self.X[idx, self._info_cols]
 
     @property
     def kernel_only(self) -> bool:
@@ -763,9 +774,10 @@ class TrackingCore(servo.LayoutFields):
         a = self._actions
         if self._entry is None or self._entry[0] is not self._kernel:  # first call, or the kernel was replaced
             self._entry = (self._kernel, servo.compiled_entry(self._kernel, self.X, self.Z, self.R, self.C, self.obs,
-                                                              a, self._stepping_all, self._no_noise, self._work))
+                                                              a, self._stepping_all, self._no_noise, self._work,
+                                                              servo.NO_INFO))
         bad = self._entry[1](self.X, self.Z, self.R, self.C, self.obs, a, self._stepping_all, self._no_noise,
-                             self._work)
+                             self._work, servo.NO_INFO)
         if bad >= 0:
             self._raise_non_finite(a, bad)
 
@@ -792,9 +804,10 @@ class TrackingCore(servo.LayoutFields):
         stepping: NDArray[np.bool_],
         rngs: Sequence[np.random.Generator] | None = None,
         noise_rng: np.random.Generator | None = None,
+        info_out: NDArray[np.float64] | None = None,
     ) -> tuple[Array, NDArray[np.bool_], NDArray[np.bool_]]:
         """:meth:`advance`, returning ``(reward, terminated, truncated)``, each (N,), False/0 where not stepping."""
-        self.advance(action, stepping, rngs, noise_rng)
+        self.advance(action, stepping, rngs, noise_rng, info_out)
         s = self.state
         term = s.term.astype(bool)
         trunc = s.trunc.astype(bool)
@@ -1095,9 +1108,21 @@ class TrackingCore(servo.LayoutFields):
         r, rv = self._feedback_reference(idx, r, rv)
         return np.asarray(self.baseline(y, yv, r, rv, ra), dtype=np.float64).reshape(y.shape)
 
-    def info_arrays(self, idx: NDArray[np.integer] | slice = slice(None)) -> dict[str, Any]:
-        """The per-robot info entries (copies: later steps do not change them)."""
-        block = self.X[idx, self._info_cols].copy()  # INFO_FIELDS: contiguous columns
+    def new_info_block(self) -> NDArray[np.float64]:
+        """An uninitialised (n, :data:`pdr_gym.servo.INFO_W`) float64 array for :meth:`advance`'s ``info_out``."""
+        return np.empty((self.n, servo.INFO_W))
+
+    def info_arrays(self, idx: NDArray[np.integer] | slice = slice(None), block: NDArray[np.float64] | None = None,
+                    stale: NDArray[np.integer] | None = None) -> dict[str, Any]:
+        """The per-robot info entries (copies: later steps do not change them).
+
+        ``block``: the info block :meth:`advance` wrote this step (``info_out``; then ``idx`` is every robot), whose
+        entries are taken as they are (no copy of the state's columns), except the rows of ``stale`` (the robots
+        that did not step, or were reset since), which are copied from the state now."""
+        if block is None:
+            block = self.X[idx, self._info_cols].copy()  # INFO_FIELDS: contiguous columns
+        elif stale is not None and len(stale):
+            block[stale] = self.X[stale, self._info_cols]
         out: dict[str, Any] = {key: block[:, 3 * k:3 * k + 3] for k, key in enumerate(INFO_KEYS)}
         out["status"] = self.state.status[idx].copy()
         out["time"] = self.state.t[idx].copy()

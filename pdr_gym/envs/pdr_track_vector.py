@@ -102,18 +102,22 @@ class PDRTrackVectorEnv(VectorEnv):
         # numpy's small-array calls, picked for their cost at small N (count_nonzero, nonzero: a fraction of any(),
         # flatnonzero); the same values
         resetting = np.count_nonzero(prev) > 0
-        reward, term, trunc = self.core.step(a, ~prev, self._rngs)
+        # the step's info block, written by the kernel as it steps (the entries of the robots that reset now: after)
+        block = self.core.new_info_block()
+        reward, term, trunc = self.core.step(a, ~prev, self._rngs, info_out=block)
         done_now = term | trunc
+        idx_reset = None
         if resetting:
             idx_reset = prev.nonzero()[0]
             self.core.reset_envs(idx_reset, self._rngs, None)
             reward[idx_reset] = 0.0
         self._prev_done = done_now
-        info = self._info(term)
+        info = self._info(term, block, idx_reset)
         return aligned_copy(self.core.obs), reward.astype(np.float64, copy=False), term, trunc, info
 
-    def _info(self, terminated: NDArray[np.bool_]) -> dict[str, Any]:
-        info = self.core.info_arrays()
+    def _info(self, terminated: NDArray[np.bool_], block: NDArray[np.float64] | None = None,
+              stale: NDArray[np.integer] | None = None) -> dict[str, Any]:
+        info = self.core.info_arrays(block=block, stale=stale)
         reasons = self._no_reasons.copy()
         if np.count_nonzero(terminated):
             for i in terminated.nonzero()[0]:
