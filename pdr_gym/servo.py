@@ -99,8 +99,8 @@ from pdr_gym.servo_layout import (  # noqa: F401  (the layout tables, column con
     _R_WIDTH_0, _R_WIDTH_PER_POINT, _FZW, _FZSW, FUZZY_GAINS, PD_GAINS, N_GAINS, TASK, COST_SHAPES, C_LAYOUT, NC,
     C_CTRL, C_DT, C_NSUB, C_MINEL, C_RSCALE, C_OWNRES, C_HM, C_HC, C_PERTURB, C_LOGBW, C_BWBETA, C_ERR, C_ACTC, C_MAXC, C_PEN, C_CLIP,
     C_POS, C_VEL, C_ACC, C_FORCE, C_METHOD, C_NINT, C_RATEC, C_SHAPE, C_PREVOBS, C_GAINS, C_FZ, C_TASK, C_FZGAIN, C_FZLO,
-    C_FZHI, C_FZSAMPLED, C_FZM, C_KP, C_KD, C_COMP, C_RDELAY, C_FZS, BLOCK, SERIAL_MAX, INFO_W, pack_params, pack_controller,
-    fuzzy_table, fuzzy_sample_table, pack_task, pack_constants, W_LAYOUT, W_D, W_V, W_T, W_U, W_F, W_E, W_M, W_SF,
+    C_FZHI, C_FZSAMPLED, C_FZM, C_FZRB, C_KP, C_KD, C_COMP, C_RDELAY, C_FZS, BLOCK, SERIAL_MAX, INFO_W, pack_params, pack_controller,
+    fuzzy_table, fuzzy_ramps_bound, fuzzy_sample_table, pack_task, pack_constants, W_LAYOUT, W_D, W_V, W_T, W_U, W_F, W_E, W_M, W_SF,
     W_Q, W_ALIVE, W_ST, W_R, W_RV, W_RA, W_SG0, W_SG1, W_SGT, W_SGQ, W_SGD, W_SGB, W_RH, W_RHV, W_Y, W_YV, W_B, W_BOK, W_QC, W_SD, W_SV, W_KA, W_KS, W_ND, W_NV, W_OK,
     W_EL, W_FR, W_LEG, W_MF, W_MU, W_IV, W_IA, W_G, W_P, W_MP, NW, LayoutFields,
 )
@@ -109,7 +109,7 @@ from pdr_gym.servo_plant import (  # noqa: F401  (the compiled plant and the dec
     _jacobian_s, _accel_blk, _invdyn_blk, _elevation_blk, _accel_at_state, _rk4_blk, _euler_blk, _const_accel_blk,
 )
 from pdr_gym.servo_kernels import (  # noqa: F401  (the compiled stages of a block)
-    _fz_cut, _fuzzy_sampled_blk, _fuzzy_blk, _no_force, _baseline_blk, _VECTOR_LANES, _segment, _quintic_basis, _inside_segment, _reference_lane, _segment_reference, _segment_rows, _reference_blk, _delayed_reference_blk, _measure_blk, _actuate_blk,
+    _fz_cut, _fuzzy_sampled_blk, _fuzzy_blk, _fuzzy_joint, _no_force, _baseline_blk, _VECTOR_LANES, _segment, _quintic_basis, _inside_segment, _reference_lane, _segment_reference, _segment_rows, _reference_blk, _delayed_reference_blk, _measure_blk, _actuate_blk,
     _gather, _reads_model, _measure_exact, _plant_step, _integrate_blk, _finish, _block_agent_step, _servo_block, _servo_one_robot,
 )
 

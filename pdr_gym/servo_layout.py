@@ -216,11 +216,12 @@ C_LAYOUT = Layout((("ctrl", ()), ("dt", ()), ("n_sub", ()), ("min_elevation", ()
                    ("own_residual", ()), ("meas_ring", ()), ("cmd_ring", ()), ("perturbed", ()),
                    ("log_bandwidth_ratio", ()),  # action_mode "bandwidth": ln of bandwidth_ratio; 0: "force"
                    ("bandwidth_beta", ()),  # its low-pass coefficient per agent step (1: the action's bandwidth at once)
-                   *TASK.fields, ("gains", (N_GAINS,)), ("fuzzy", (3, 5, _FZW))))
+                   *TASK.fields, ("gains", (N_GAINS,)), ("fuzzy", (3, 5, _FZW)),
+                   ("fuzzy_ramps_bound", ())))  # 1.0: the fuzzy table's sets need no range test (fuzzy_ramps_bound)
 NC = C_LAYOUT.width
 (C_CTRL, C_DT, C_NSUB, C_MINEL, C_RSCALE, C_OWNRES, C_HM, C_HC, C_PERTURB, C_LOGBW, C_BWBETA,
  C_ERR, C_ACTC, C_MAXC, C_PEN, C_CLIP, C_POS, C_VEL, C_ACC, C_FORCE, C_METHOD, C_NINT, C_RATEC, C_SHAPE,
- C_PREVOBS, C_GAINS, C_FZ) = C_LAYOUT.start(*C_LAYOUT.names)
+ C_PREVOBS, C_GAINS, C_FZ, C_FZRB) = C_LAYOUT.start(*C_LAYOUT.names)
 C_TASK = C_LAYOUT.span(TASK.names[0], TASK.names[-1])
 C_FZGAIN, C_FZLO, C_FZHI, C_FZSAMPLED, C_FZM = (C_GAINS + o for o in FUZZY_GAINS.start(*FUZZY_GAINS.names))
 C_KP, C_KD, C_COMP, C_RDELAY = (C_GAINS + o for o in PD_GAINS.start(*PD_GAINS.names))
@@ -274,6 +275,25 @@ def fuzzy_table(fz_in: NDArray[np.float64], fz_out: NDArray[np.float64]) -> NDAr
                        1.0 / (d - c) if d > c else 0.0, 0.0 if d > c else 1.0,
                        0.5 * (lw + rw), ob, (rw - lw) / 3.0]
     return t
+
+
+def fuzzy_ramps_bound(table: NDArray[np.float64], lo: float, hi: float) -> bool:
+    """Whether each input trapezoid of a :func:`fuzzy_table` is zero outside its range ``[a, d]`` by its ramps alone, or
+    its range reaches the universe's end ``lo`` / ``hi`` (cm) that the error is clipped to, on both sides.
+
+    Then the membership ``h = min(L, R, 1)`` is positive only inside ``[a, d]``, and the kernel's fuzzy law
+    (:func:`pdr_gym.servo_kernels._fuzzy_blk`) tests ``h > 0`` alone instead of ``a <= x <= d and h > 0``: the same
+    memberships to the bit, in fewer instructions. A sloped left ramp (``sl = 0``, ``il > 0``) is negative at every
+    ``x < a``, exactly: ``x - a`` is negative (a difference of two unequal doubles is never zero) and so is its
+    rounded product with ``il`` (or -0, which is not positive either); likewise a sloped right ramp beyond ``d``. A
+    vertical edge (``il = 0, sl = 1``) is 1 outside too, so its side needs ``a <= lo`` (``d >= hi`` on the right),
+    where no clipped error lies beyond it. The paper's sets (its shoulders' vertical edges at the universe's ends)
+    qualify."""
+    t = np.asarray(table, dtype=np.float64).reshape(-1, _FZW)
+    a, d, il, sl, ir, sr = (t[:, c] for c in range(6))
+    left = ((sl == 0.0) & (il > 0.0)) | (a <= lo)
+    right = ((sr == 0.0) & (ir > 0.0)) | (d >= hi)
+    return bool(np.all(left & right))
 
 
 def fuzzy_sample_table(sample_x: NDArray[np.float64], sample_mu: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -335,6 +355,8 @@ def pack_constants(controller: object | None, task: NDArray[np.float64], dt: flo
     C[C_GAINS:C_GAINS + len(gains)] = gains
     # the fuzzy law's tables: the rule table, then (sampled centroid) the samples after NC
     C[C_LAYOUT.cols("fuzzy")] = (tables[0] if tables else fuzzy_table(np.zeros((3, 5, 4)), np.zeros((3, 5, 3)))).ravel()
+    if cid == CTRL_FUZZY:
+        C[C_FZRB] = float(fuzzy_ramps_bound(C[C_LAYOUT.cols("fuzzy")], C[C_FZLO], C[C_FZHI]))
     if cid == CTRL_FUZZY and C[C_FZSAMPLED] != 0.0:
         C = np.concatenate([C, tables[1].ravel()])
     return C, model_row

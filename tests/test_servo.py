@@ -56,6 +56,48 @@ def test_fuzzy_kernel_with_gaps_gives_zero():
     assert out[0, 0] == 0.0 and out[0, 1] == 0.0 and out[1, 2] != 0.0
 
 
+def _fuzzy_forces(C, e_cm):
+    """The kernel's fuzzy force (N) on a block for errors e_cm (lanes, 3) in cm: ``_fuzzy_blk`` on W_R = e, W_Y = 0."""
+    lanes = len(e_cm)
+    W = np.zeros(S.NW * S.BLOCK)
+    for k in range(3):
+        W[(S.W_R + k) * S.BLOCK:(S.W_R + k) * S.BLOCK + lanes] = e_cm[:, k] / 100.0
+    S._fuzzy_blk(W, lanes, C)
+    return W[S.W_B * S.BLOCK:(S.W_B + 3) * S.BLOCK].reshape(3, S.BLOCK)[:, :lanes].T.copy()
+
+
+def test_the_fuzzy_law_without_the_range_test_is_the_same_to_the_bit():
+    """Where the table's input sets are bound by their ramps (``fuzzy_ramps_bound``: the paper's), the kernel tests a
+    membership for ``h > 0`` alone: the same forces, byte for byte, as with the range test, at every set's ends, just
+    beside them, at the universe's ends and beyond, and for NaN and infinite errors. A set with a vertical edge inside
+    the universe is not bound so (1 beyond its edge), and there dropping the test would change the force: the
+    predicate is what keeps the two equal."""
+    paper = FuzzyController()
+    C, _ = S.pack_constants(paper, np.zeros(S.TASK.width), 1e-3, 10, 0.1, 10.0)
+    assert C[S.C_FZRB] == 1.0
+    rng = np.random.default_rng(5)
+    bp = np.unique(np.concatenate([paper.input_params.ravel(), [-47.0, 47.0]]))
+    near = np.concatenate([bp, np.nextafter(bp, -np.inf), np.nextafter(bp, np.inf), bp + 1e-9, bp - 1e-9])
+    e = np.concatenate([np.repeat(near[:, None], 3, axis=1), rng.uniform(-60, 60, (200, 3)),
+                        rng.uniform(-2.5, 2.5, (200, 3)), [[np.nan, np.inf, -np.inf], [0.0, -0.0, 1e300]]])
+    ranged = C.copy()
+    ranged[S.C_FZRB] = 0.0
+    for lo in range(0, len(e), S.BLOCK):
+        chunk = e[lo:lo + S.BLOCK]
+        fast, tested = _fuzzy_forces(C, chunk), _fuzzy_forces(ranged, chunk)
+        assert fast.tobytes() == tested.tobytes(), chunk
+    # an interior vertical edge: membership 1 beyond it, so the range test is needed there
+    edged = FuzzyController(input_sets={"NSI": [-1.0, -1.0, 0.0]})
+    Ce, _ = S.pack_constants(edged, np.zeros(S.TASK.width), 1e-3, 10, 0.1, 10.0)
+    assert Ce[S.C_FZRB] == 0.0 and not S.fuzzy_ramps_bound(Ce[S.C_FZ:S.C_FZRB], -47.0, 47.0)
+    assert S.fuzzy_ramps_bound(C[S.C_FZ:S.C_FZRB], -47.0, 47.0)
+    wrong = Ce.copy()
+    wrong[S.C_FZRB] = 1.0
+    x = np.array([[-3.0, -3.0, -3.0]])
+    np.testing.assert_allclose(S.fuzzy_errors(Ce, x), edged.evaluate(x), rtol=0, atol=1e-9)  # tested: right
+    assert not np.array_equal(_fuzzy_forces(wrong, x), _fuzzy_forces(Ce, x))
+
+
 @pytest.mark.parametrize("integrator, substeps", [("rk4", 1), ("euler", 1), ("const_accel", 1), ("rk4", 3)])
 @pytest.mark.parametrize("ctrl", [FuzzyController(), PDController(), ComputedTorqueController()], ids=lambda c: c.name)
 def test_closed_loop_matches_reference_rollout(ctrl, integrator, substeps):
