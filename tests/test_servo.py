@@ -691,3 +691,16 @@ def test_servo_steps_writes_the_info_block_it_is_given_and_refuses_a_wrong_one()
     for bad in (np.zeros((5, S.INFO_W)), np.zeros((6, S.INFO_W), np.float32), np.zeros((S.INFO_W, 6)).T):
         with pytest.raises(ValueError, match="info must be a C-contiguous float64 array of shape"):
             S.servo_steps(core.X, core.Z, core.R, core.C, core.obs, act, stepping, core._no_noise, info=bad)
+
+
+def test_info_arrays_take_a_step_block_for_every_robot_only():
+    """TrackingCore.info_arrays with the step's info block: its rows as they are, the stale ones from the state;
+    asked for some robots with a block of all, it refuses, naming idx."""
+    core = _core(4)
+    block = core.new_info_block()
+    core.step(np.zeros((4, 3)), np.array([True, True, False, True]), info_out=block)
+    info = core.info_arrays(block=block, stale=np.array([2]))
+    np.testing.assert_array_equal(info["tracking_error"], core.X[:, S.X_ERR:S.X_ERR + 3])
+    np.testing.assert_array_equal(info["sq_force_sum"], core.X[:, S.X_SQF:S.X_SQF + 3])
+    with pytest.raises(ValueError, match="idx must be all of them"):
+        core.info_arrays(np.array([0, 1]), block=block)

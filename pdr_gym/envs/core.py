@@ -1121,8 +1121,12 @@ class TrackingCore(servo.LayoutFields):
         that did not step, or were reset since), which are copied from the state now."""
         if block is None:
             block = self.X[idx, self._info_cols].copy()  # INFO_FIELDS: contiguous columns
-        elif stale is not None and len(stale):
-            block[stale] = self.X[stale, self._info_cols]
+        else:
+            if not (isinstance(idx, slice) and idx == slice(None)):
+                raise ValueError(f"info_arrays: a step's info block holds every robot, so idx must be all of them "
+                                 f"(slice(None)), got {idx!r}")
+            if stale is not None and len(stale):
+                block[stale] = self.X[stale, self._info_cols]
         out: dict[str, Any] = {key: block[:, 3 * k:3 * k + 3] for k, key in enumerate(INFO_KEYS)}
         out["status"] = self.state.status[idx].copy()
         out["time"] = self.state.t[idx].copy()
