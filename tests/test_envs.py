@@ -331,13 +331,21 @@ def test_the_vector_infos_entries_are_the_states_after_the_step_and_stay_as_they
     call, copied from the state elsewhere; the robots that reset, from the state after their reset) are the state's
     columns as the step left them, and later steps do not change them: a parallel batch (above SERIAL_MAX), with
     episodes ending and robots resetting (no baseline: random actions drive robots into their joint limits), on the
-    kernel's path and on the paths where Python writes around it."""
+    kernel's path and on the paths where Python writes around it. On the kernel's path the entries are views of the
+    block the kernel was handed (so the copy of the state's columns is gone, not merely equal)."""
     from pdr_gym.envs.core import INFO_FIELDS
 
     n = 96
     venv = gym.make_vec("PDR-Track-v0", num_envs=n, vectorization_mode="vector_entry_point", trajectory="random", **kw)
     venv.reset(seed=0)
     core = venv.unwrapped.core
+    kernel, handed = core._kernel, []
+
+    def spy(*args):  # the info array each kernel call gets (its last argument)
+        handed.append(args[-1])
+        return kernel(*args)
+
+    core._kernel = spy
     rng = np.random.default_rng(1)
     kept: list[tuple[dict, dict]] = []
     resets = 0
@@ -348,6 +356,10 @@ def test_the_vector_infos_entries_are_the_states_after_the_step_and_stay_as_they
         state = {key: block[:, 3 * k:3 * k + 3].copy() for k, (key, _) in enumerate(INFO_FIELDS)}
         for key in state:
             np.testing.assert_array_equal(info[key], state[key], err_msg=f"step {step}, {key}")
+        if core.kernel_only:  # the kernel wrote this step's block, and the info's entries are views of it
+            assert handed[-1].shape == (n, 21) and np.shares_memory(info["tracking_error"], handed[-1])
+        else:  # Python writes around the kernel: the kernel writes none, the block is copied after the step
+            assert handed[-1].shape[0] == 0
         if step % 10 == 0:
             kept.append((info, state))
     for info, state in kept:
