@@ -20,6 +20,9 @@ and a goal is judged on the distribution of its per-round values:
   (agent steps for the vector envs: N per call); the ratios of a round are of that round's rates;
 * the busy-core goal: :func:`bench_system.bench_contention_paired` (the default env against the same env on one
   thread, side by side in one process, ``--busy`` processes spinning), whose per-round ratios are its values;
+  beside it (unless ``--no-null``) its control, a second one-thread env in the same rounds over the first: two
+  identical envs, so its values are what this measurement gives at parity (a row of the table, summarised alike,
+  whose verdict column says "control");
 * each goal's summary: the interquartile mean (IQM) of its values with a 95 % percentile-bootstrap interval
   (:func:`pdr_gym.agents.stats.interval_estimate`, 2000 replicates, seed 0), the median, the range and the rounds
   at or above the goal. The verdict is **met** when the interval's lower end is at or above the goal, **not met**
@@ -82,6 +85,8 @@ GOALS = (
 )
 #: The busy-core goal's key (its values come from the side-by-side pairs, not from the rounds' rates).
 BUSY = Goal("busy", "busy core: default threads / one thread, side by side", None, 1.0, "x", ())
+#: The busy-core goal's control: a second one-thread env over the first, in the same rounds (parity, measured).
+BUSY_NULL = Goal("busy_null", "busy core, the control: one thread / one thread, side by side", None, 1.0, "x", ())
 
 
 # --------------------------------------------------------------------- the subjects and a slot
@@ -184,9 +189,10 @@ def summarise(values: list[float], bar: float, reps: int = 2000, seed: int = 0) 
             "rounds": int(x.size), "goal": bar, "verdict": verdict}
 
 
-def verdicts(rates: list[dict[str, float]], skipped: dict[str, str],
-             busy_ratios: list[float] | None) -> dict[str, dict[str, Any]]:
-    """Every goal's summary (:func:`summarise`), or ``{"skipped": why}`` where a subject it needs did not run."""
+def verdicts(rates: list[dict[str, float]], skipped: dict[str, str], busy_ratios: list[float] | None,
+             busy_null: list[float] | None = None) -> dict[str, dict[str, Any]]:
+    """Every goal's summary (:func:`summarise`), or ``{"skipped": why}`` where a subject it needs did not run; the
+    busy-core goal's control (``busy_null``, :data:`BUSY_NULL`) summarised alike, marked ``control``."""
     out: dict[str, dict[str, Any]] = {}
     for g in GOALS:
         missing = [k for k in g.needs if k in skipped]
@@ -198,6 +204,9 @@ def verdicts(rates: list[dict[str, float]], skipped: dict[str, str],
         out[g.key] = {"name": g.name, "unit": g.unit, **summarise([value(r) for r in rates], g.bar)}
     if busy_ratios is not None:
         out[BUSY.key] = {"name": BUSY.name, "unit": BUSY.unit, **summarise(busy_ratios, BUSY.bar)}
+    if busy_null is not None:
+        out[BUSY_NULL.key] = {"name": BUSY_NULL.name, "unit": BUSY_NULL.unit, "control": True,
+                              **summarise(busy_null, BUSY_NULL.bar)}
     return out
 
 
@@ -218,7 +227,8 @@ def format_table(goals: dict[str, dict[str, Any]], n: int) -> str:
         bar = f"{s['goal'] / 1e6:g}M" if u == "steps/s" else f"{s['goal']:g}"
         lines.append(f"| {name} | {bar} | {s['rounds']} | {_fmt(s['iqm'], u)} [{_fmt(s['ci95'][0], u)}, "
                      f"{_fmt(s['ci95'][1], u)}] | {_fmt(s['median'], u)} | {_fmt(s['min'], u)}-{_fmt(s['max'], u)} "
-                     f"| {s['at_goal']} of {s['rounds']} | **{s['verdict']}** |")
+                     f"| {s['at_goal']} of {s['rounds']} | "
+                     + ("control (parity)" if s.get("control") else f"**{s['verdict']}**") + " |")
     return "\n".join(lines)
 
 
@@ -244,7 +254,8 @@ def plot(goals: dict[str, dict[str, Any]], n: int, path: str | Path) -> None:
         ax.set_xticks([])
         ax.set_title(s["name"].replace("vector N", f"N={n}").replace(": agent steps/s", ""), fontsize=7, wrap=True)
         ax.set_ylabel("M agent steps/s" if scale > 1 else "ratio")
-        ax.text(0.02, 0.02, s["verdict"], transform=ax.transAxes, fontsize=8, weight="bold")
+        ax.text(0.02, 0.02, "control" if s.get("control") else s["verdict"], transform=ax.transAxes, fontsize=8,
+                weight="bold")
     axes[0][0].legend(fontsize=6, loc="upper left")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -265,6 +276,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--busy", type=int, default=1, help="busy processes of the busy-core pairs (default 1)")
     ap.add_argument("--busy-rounds", type=int, default=None, help="rounds of the busy-core pairs (default --rounds)")
     ap.add_argument("--no-busy", action="store_true", help="leave out the busy-core goal")
+    ap.add_argument("--no-null", action="store_true",
+                    help="leave out the busy-core goal's control (a second one-thread env in the same rounds)")
     ap.add_argument("--json", default=None)
     ap.add_argument("--plot", default=None, help="a figure of the per-round values (png)")
     ap.add_argument("--readme", default=None, metavar="FILE", help="rewrite the table between the goals markers")
@@ -285,8 +298,10 @@ def main(argv: list[str] | None = None) -> int:
     rates, skipped, settings = measure(args.n, args.rounds, args.slot, args.pause, progress=not args.no_progress)
     busy = None
     if not args.no_busy:
-        busy = bench_system.bench_contention_paired(args.n, busy=args.busy, rounds=busy_rounds, slot=args.slot)
-    goals = verdicts(rates, skipped, busy["round_ratios"] if busy else None)
+        busy = bench_system.bench_contention_paired(args.n, busy=args.busy, rounds=busy_rounds, slot=args.slot,
+                                                    null=not args.no_null)
+    goals = verdicts(rates, skipped, busy["round_ratios"] if busy else None,
+                     busy.get("null_round_ratios") if busy else None)
     table = format_table(goals, args.n)
     print(table)
     command = ("python benchmarks/bench_goals.py " + " ".join(argv if argv is not None else sys.argv[1:])).strip()

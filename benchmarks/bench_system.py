@@ -194,12 +194,13 @@ def _rate_in_subprocess(n: int, k: int, repeats: int, threads: int | None, max_s
 
 
 _PAIRED_SNIPPET = """
-import json, os, sys, time
+import itertools, json, os, sys, time
 import numpy as np, gymnasium as gym, numba, pdr_gym
 n, rounds = int(sys.argv[1]), int(sys.argv[2])
 slot = float(sys.argv[3])
+policies = sys.argv[4].split(",")  # auto (the default chooser), serial (the same env on one thread), [serial: the null]
 envs = []
-for policy in ("auto", "serial"):  # the default chooser, and the same env on one thread (PDR_GYM_KERNEL=serial)
+for policy in policies:
     os.environ["PDR_GYM_KERNEL"] = policy
     v = gym.make_vec("PDR-Track-v0", num_envs=n, trajectory="random")
     v.reset(seed=0)
@@ -210,11 +211,13 @@ for v in envs:
     v.step(a)
 print("ready", flush=True)
 sys.stdin.readline()  # the parent has started the busy processes
-steps, seconds = [0, 0], [0.0, 0.0]
-ratios = []
-for r in range(rounds):  # ABBA: slots of `slot` s, each env in turn, the order alternating (drift cancels)
-    rate = [0.0, 0.0]
-    for k in ((0, 1) if r % 2 == 0 else (1, 0)):
+m = len(envs)
+orders = list(itertools.permutations(range(m)))  # two envs: ABBA; three: every order in turn (drift cancels)
+steps, seconds = [0] * m, [0.0] * m
+ratios, null_ratios = [], []
+for r in range(rounds):  # slots of `slot` s, each env in turn
+    rate = [0.0] * m
+    for k in orders[r % len(orders)]:
         t0 = time.perf_counter()
         i = 0
         while True:
@@ -227,15 +230,18 @@ for r in range(rounds):  # ABBA: slots of `slot` s, each env in turn, the order 
         seconds[k] += dt
         rate[k] = n * i / dt
     ratios.append(rate[0] / rate[1])
+    if m == 3:
+        null_ratios.append(rate[2] / rate[1])
 kernel = envs[0].core.kernel
-print(json.dumps({"rates": [steps[k] / seconds[k] for k in (0, 1)], "ratios": ratios,
+print(json.dumps({"rates": [steps[k] / seconds[k] for k in range(m)], "ratios": ratios, "null_ratios": null_ratios,
                   "numba_threads": numba.get_num_threads(), "threading_layer": numba.threading_layer(),
                   "running": ("serial", "parallel")[kernel.current], "probes": kernel.probes,
                   "switches": kernel.switches, "reverts": kernel.reverts, "seconds": seconds[0]}))
 """
 
 
-def bench_contention_paired(n: int, busy: int = 1, rounds: int = 10, slot: float = 0.5) -> dict[str, Any]:
+def bench_contention_paired(n: int, busy: int = 1, rounds: int = 10, slot: float = 0.5,
+                            null: bool = False) -> dict[str, Any]:
     """The default env against the same env on one thread, side by side in one process, with ``busy`` busy cores.
 
     One fresh process (default threads) makes both (``PDR_GYM_KERNEL`` = ``auto`` and ``serial``: the one-thread
@@ -243,6 +249,10 @@ def bench_contention_paired(n: int, busy: int = 1, rounds: int = 10, slot: float
     rounds of a ``slot``-second loop each, the order alternating. Each side's rate is its steps over its seconds;
     the ratio is theirs. Side by side, a drift of the machine's speed (a factor of 2 within minutes here) hits both
     alike, which the separate processes of :func:`bench_contention` cannot promise.
+
+    ``null``: a third env, a second one on one thread (``serial``), stepped in the same rounds (the three in every
+    order in turn): its rate over the first one-thread env's each round (``null_round_ratios``) is the ratio of two
+    identical envs, what this measurement gives at parity (its spread and its bias: slots, order, placement).
     """
     from pdr_gym import servo
 
@@ -252,8 +262,9 @@ def bench_contention_paired(n: int, busy: int = 1, rounds: int = 10, slot: float
     env = dict(os.environ)
     env.pop("NUMBA_NUM_THREADS", None)
     env.pop("PDR_GYM_KERNEL", None)
-    proc = subprocess.Popen([sys.executable, "-W", "ignore", "-c", _PAIRED_SNIPPET, str(n), str(rounds), str(slot)],
-                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
+    policies = "auto,serial,serial" if null else "auto,serial"
+    proc = subprocess.Popen([sys.executable, "-W", "ignore", "-c", _PAIRED_SNIPPET, str(n), str(rounds), str(slot),
+                             policies], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
     assert proc.stdin is not None and proc.stdout is not None
     try:
         line = proc.stdout.readline()
@@ -268,13 +279,17 @@ def bench_contention_paired(n: int, busy: int = 1, rounds: int = 10, slot: float
         if proc.wait() != 0:
             raise RuntimeError(f"bench_contention_paired: the measuring process failed (exit {proc.returncode})")
     r = json.loads(out.strip().splitlines()[-1])
-    auto, one = r["rates"]
-    return {"name": f"contention N={n}, side by side: {busy} busy core(s), default threads", "n": n,
-            "busy_processes": busy, "numba_threads": r["numba_threads"], "threading_layer": r["threading_layer"],
-            "steps_per_s": auto, "ns_per_env_step": 1e9 / auto, "reference": "1 thread in the same process",
-            "reference_steps_per_s": one, "ratio": auto / one, "goal": ">= 1.0", "rounds": rounds, "slot_s": slot,
-            "round_ratios": r["ratios"],
-            "chooser": {key: r[key] for key in ("running", "probes", "switches", "reverts", "seconds")}}
+    auto, one = r["rates"][:2]
+    row = {"name": f"contention N={n}, side by side: {busy} busy core(s), default threads", "n": n,
+           "busy_processes": busy, "numba_threads": r["numba_threads"], "threading_layer": r["threading_layer"],
+           "steps_per_s": auto, "ns_per_env_step": 1e9 / auto, "reference": "1 thread in the same process",
+           "reference_steps_per_s": one, "ratio": auto / one, "goal": ">= 1.0", "rounds": rounds, "slot_s": slot,
+           "round_ratios": r["ratios"],
+           "chooser": {key: r[key] for key in ("running", "probes", "switches", "reverts", "seconds")}}
+    if null:
+        row.update({"null_steps_per_s": r["rates"][2], "null_ratio": r["rates"][2] / one,
+                    "null_round_ratios": r["null_ratios"]})
+    return row
 
 
 def bench_contention(n: int, min_env_steps: int, repeats: int = 2, busy: int = 1, idle: bool = True,

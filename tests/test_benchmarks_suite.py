@@ -409,7 +409,14 @@ def test_goal_verdicts_from_the_interval(goals_py: Any) -> None:
     v = goals_py.verdicts(rates, {}, [1.1, 1.2, 1.1, 1.3])
     assert v["single"]["iqm"] == pytest.approx(2.0) and v["envpool_const"]["iqm"] == pytest.approx(5.0)
     assert v["rate_const"]["verdict"] == "met" and v["rate_rk4"]["verdict"] == "not met"
-    assert v["busy"]["verdict"] == "met"
+    assert v["busy"]["verdict"] == "met" and "busy_null" not in v and "control" not in v["busy"]
+    # the busy-core goal's control: summarised alike, marked, and its table row says so instead of a verdict
+    c = goals_py.verdicts(rates, {}, [1.1, 1.2, 1.1, 1.3], [0.98, 1.01, 1.0, 1.02])
+    assert c["busy_null"]["control"] is True and c["busy_null"]["iqm"] == pytest.approx(np.mean([1.0, 1.01]))
+    assert c["busy"] == v["busy"]
+    rows = goals_py.format_table(c, 4096).splitlines()
+    assert rows[-1].startswith("| busy core, the control: one thread / one thread, side by side | 1 | 4 |")
+    assert rows[-1].endswith("| control (parity) |") and rows[-2].endswith("| **met** |")
     skipped = goals_py.verdicts([{k: r for k, r in rates[0].items() if k != "envpool"}], {"envpool": "skipped (x)"},
                                 None)
     assert skipped["envpool_rk4"] == {"name": goals_py.GOALS[3].name, "goal": 3.0, "skipped": "skipped (x)"}
@@ -431,7 +438,7 @@ def test_goals_benchmark_table_json_readme_and_figure(goals_py: Any, tmp_path: P
     ran = {"pendulum", "v0", "rk4", "const_accel"} | ({"envpool"} if "envpool" not in data["skipped"] else set())
     assert all(set(r) == ran and all(_positive(x) for x in r.values()) for r in data["rates"])
     goals = data["goals"]
-    assert set(goals) == {g.key for g in goals_py.GOALS} | {"busy"}
+    assert set(goals) == {g.key for g in goals_py.GOALS} | {"busy", "busy_null"}
     for key, s in goals.items():
         if "skipped" in s:
             assert key.startswith("envpool") and s["skipped"].startswith("skipped (pip install -e '.[bench]')")
@@ -441,10 +448,13 @@ def test_goals_benchmark_table_json_readme_and_figure(goals_py: Any, tmp_path: P
     r0 = data["rates"][0]
     assert goals["single"]["values"][0] == pytest.approx(r0["v0"] / r0["pendulum"])
     assert goals["busy"]["values"] == data["busy"]["round_ratios"]
+    assert goals["busy_null"]["values"] == data["busy"]["null_round_ratios"] and goals["busy_null"]["control"]
+    assert len(data["busy"]["null_round_ratios"]) == 2 and all(_positive(x) for x in data["busy"]["null_round_ratios"])
     text = readme.read_text()
     assert text.startswith("before\n<!-- goals:begin -->\n`python benchmarks/bench_goals.py --n 96")
     assert text.endswith("<!-- goals:end -->\nafter\n") and "old" not in text
     assert "| single env PDR-Track-v0 / Pendulum-v1 | 1.5 | 2 |" in text and "vector N=96, const_accel" in text
+    assert "| busy core, the control: one thread / one thread, side by side | 1 | 2 |" in text
     assert fig.stat().st_size > 0
     with pytest.raises(SystemExit) as exc:
         goals_py.main(["--n", "32", "--rounds", "1"])  # the busy-core goal needs a batch above SERIAL_MAX
