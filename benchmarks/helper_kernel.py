@@ -1,0 +1,287 @@
+"""An experimental servo kernel for ``benchmarks/bench_schedules.py`` (issue #17, the busy-core goal): the calling
+thread and one helper thread share a step's blocks, and a block the helper holds when the caller has run out of
+work is computed again by the caller (speculatively), so that a descheduled helper never holds the step.
+
+Why: with one core kept busy by another process, the parallel kernel's step ends at a barrier that waits for a
+thread the scheduler has taken off its core (for a time slice, milliseconds), so the chooser
+(:class:`pdr_gym.servo.ChosenKernel`) runs the one-thread build, which is at best as fast as one thread. Beating it
+needs the second core's share without waiting for it. Here:
+
+* the caller (``main``) validates the actions, indexes the stepping robots, resets the step's block states and
+  publishes the step (an epoch number); the helper (a Python thread, woken once a step or spinning between steps)
+  takes blocks too, from the same atomic counter;
+* a block is computed in the taker's own scratch (the state is read, not written, until the block's write-back),
+  then committed by whoever first moves its state from "claimed" to "committing" (a compare-and-swap) and writes it
+  back; the other's copy is dropped. Block states carry the epoch, so a helper that wakes up late in a later step
+  can commit nothing of it;
+* when the counter is exhausted, the caller computes every block still claimed by the helper itself, and waits only
+  for a block the helper is writing back (a few per cent of a block's time).
+
+The same block code as the shipped kernels, so the same results to the bit (``bench_schedules.py`` checks it against
+the default kernel, with the helper taking part). It reaches into :mod:`pdr_gym.servo`'s private stages on purpose:
+it is a variant of the kernel, measured before deciding whether to build it (not built: README's schedule table and
+the paragraph after it).
+"""
+
+from __future__ import annotations
+
+import threading
+from typing import Any
+
+import llvmlite.ir as ir
+import numba as nb
+import numpy as np
+from numba import types
+from numba.core import cgutils
+from numba.extending import intrinsic
+
+from pdr_gym.servo import BLOCK, NW, _index_stepping, _layout, _take_actions
+from pdr_gym.servo_kernels import (_actuate_blk, _delayed_reference_blk, _finish, _gather, _integrate_blk,
+                                   _measure_blk, _plant_step, _reads_model, _reference_blk)
+from pdr_gym.servo_layout import C_CTRL, C_DT, C_NSUB, C_PERTURB, C_RDELAY
+
+# ctl's slots: the published epoch, the block counter, blocks, robots, blocks the caller wrote back, blocks it computed
+# again, the helper's stop flag, the epoch a returned helper served last (-1 while it runs), blocks the helper wrote
+EPOCH, NEXT, NBLOCKS, NROBOTS, MINE, REDONE, STOP, RETURNED, HELPED = range(9)
+FREE, CLAIMED, COMMITTING, DONE = range(4)  # a block's state: epoch * 4 + one of these
+
+
+def _ptr(context: Any, builder: Any, sig: Any, args: Any) -> Any:
+    ary = context.make_array(sig.args[0])(context, builder, args[0])
+    return cgutils.get_item_pointer(context, builder, sig.args[0], ary, [args[1]], wraparound=False)
+
+
+@intrinsic
+def fetch_add(typingctx: Any, arr: Any, idx: Any, val: Any) -> Any:
+    def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
+        return builder.atomic_rmw("add", _ptr(context, builder, sig, args), args[2], "seq_cst")
+    return types.int64(arr, idx, val), codegen
+
+
+@intrinsic
+def cas(typingctx: Any, arr: Any, idx: Any, old: Any, new: Any) -> Any:
+    def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
+        res = builder.cmpxchg(_ptr(context, builder, sig, args), args[2], args[3], "seq_cst", "seq_cst")
+        return builder.extract_value(res, 1)
+    return types.boolean(arr, idx, old, new), codegen
+
+
+@intrinsic
+def load_acq(typingctx: Any, arr: Any, idx: Any) -> Any:
+    def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
+        return builder.load_atomic(_ptr(context, builder, sig, args), "acquire", 8)
+    return types.int64(arr, idx), codegen
+
+
+@intrinsic
+def store_rel(typingctx: Any, arr: Any, idx: Any, val: Any) -> Any:
+    def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
+        builder.store_atomic(args[2], _ptr(context, builder, sig, args), "release", 8)
+        return context.get_dummy_value()
+    return types.void(arr, idx, val), codegen
+
+
+@intrinsic
+def cpu_pause(typingctx: Any) -> Any:
+    def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
+        fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.VoidType(), []), "llvm.x86.sse2.pause")
+        builder.call(fn, [])
+        return context.get_dummy_value()
+    return types.void(), codegen
+
+
+_jit = nb.njit(nogil=True, error_model="numpy", fastmath={"contract", "nsz", "arcp"}, _nrt=False)
+
+
+@_jit
+def _compute(W, n, lo_, X, Z, R, C, noise, vo, ko):
+    """``servo_kernels._block_agent_step`` up to its write-back: the block's plant steps, in W only."""
+    coulomb = _gather(W, n, lo_, X, Z, R, vo, ko, _reads_model(C))
+    ctrl = int(C[C_CTRL])
+    perturbed = C[C_PERTURB] != 0.0
+    for kk in range(int(C[C_NSUB])):
+        if _reference_blk(W, n, lo_, Z, R, vo, ko) == 0:
+            break
+        if C[C_RDELAY] != 0.0:
+            _delayed_reference_blk(W, n, lo_, Z, R, vo, ko, C[C_RDELAY], C[C_DT])
+        if perturbed:
+            _measure_blk(W, n, lo_, X, Z, C, noise, kk)
+        _plant_step(W, n, C, ctrl, perturbed)
+        if perturbed:
+            _actuate_blk(W, n, lo_, X, Z, C, noise, kk)
+        _integrate_blk(W, n, C, coulomb, kk > 0)
+    return ctrl
+
+
+@_jit
+def _run_block(b, e, m, W, X, Z, R, C, obs, noise, vo, ko, info, state):
+    """Compute block b of epoch e (claimed) and write it back if nobody has; whether this call wrote it."""
+    lo_ = b * BLOCK
+    n = min(BLOCK, m - lo_)
+    ctrl = _compute(W, n, lo_, X, Z, R, C, noise, vo, ko)
+    if cas(state, b, e * 4 + CLAIMED, e * 4 + COMMITTING):
+        _finish(W, n, lo_, X, Z, R, C, obs, vo, ko, ctrl, info)
+        store_rel(state, b, e * 4 + DONE)
+        return True
+    return False
+
+
+@_jit
+def _take_blocks(e, nbk, m, W, X, Z, R, C, obs, noise, vo, ko, info, ctl, state):
+    """Take blocks of epoch e from the counter while it lasts (and the epoch is e); the blocks this call wrote."""
+    done = 0
+    while load_acq(ctl, EPOCH) == e:
+        b = fetch_add(ctl, NEXT, 1)
+        if b >= nbk:
+            break
+        if cas(state, b, e * 4 + FREE, e * 4 + CLAIMED):
+            if _run_block(b, e, m, W, X, Z, R, C, obs, noise, vo, ko, info, state):
+                done += 1
+    return done
+
+
+@_jit
+def shared_main(X, Z, R, C, obs, act, stepping, noise, work, info, ctl, state, e):
+    """The caller's side of step e: the kernel's preamble, its share of the blocks, the helper's leftovers."""
+    bad = _take_actions(X, C, act, stepping)
+    m = 0 if bad >= 0 else _index_stepping(Z, stepping)
+    nbk = (m + BLOCK - 1) // BLOCK
+    for b in range(nbk):
+        store_rel(state, b, e * 4 + FREE)
+    store_rel(ctl, NEXT, 0)
+    ctl[NBLOCKS] = nbk
+    ctl[NROBOTS] = m
+    store_rel(ctl, EPOCH, e)  # publishes the step
+    if bad >= 0:
+        return bad
+    vo, ko = _layout(R)
+    ctl[MINE] += _take_blocks(e, nbk, m, work, X, Z, R, C, obs, noise, vo, ko, info, ctl, state)
+    for b in range(nbk):
+        s = load_acq(state, b)
+        if s == e * 4 + DONE:
+            continue
+        if s == e * 4 + FREE and cas(state, b, e * 4 + FREE, e * 4 + CLAIMED):
+            s = e * 4 + CLAIMED  # counted by a late helper, not claimed: the caller's own
+        else:
+            s = load_acq(state, b)
+            ctl[REDONE] += 1 if s == e * 4 + CLAIMED else 0
+        if s == e * 4 + CLAIMED and _run_block(b, e, m, work, X, Z, R, C, obs, noise, vo, ko, info, state):
+            ctl[MINE] += 1
+            continue
+        while load_acq(state, b) != e * 4 + DONE:  # the helper is writing it back
+            cpu_pause()
+    return -1
+
+
+@_jit
+def helper_one(X, Z, R, C, obs, noise, work, info, ctl, state, e, max_spins):
+    """The helper's side of step e (woken for it): waits up to ``max_spins`` pauses for the step to be published."""
+    spins = 0
+    while load_acq(ctl, EPOCH) < e:
+        cpu_pause()
+        spins += 1
+        if spins > max_spins:
+            return 0
+    if load_acq(ctl, EPOCH) != e:
+        return 0
+    vo, ko = _layout(R)
+    done = _take_blocks(e, ctl[NBLOCKS], ctl[NROBOTS], work, X, Z, R, C, obs, noise, vo, ko, info, ctl, state)
+    ctl[HELPED] += done
+    return done
+
+
+@_jit
+def helper_loop(X, Z, R, C, obs, noise, work, info, ctl, state, e, max_spins):
+    """The helper serving steps e + 1, e + 2, ... with these arrays, spinning between them; returns (noting the last
+    epoch it served in ctl[RETURNED]) after ``max_spins`` pauses without a step, or when asked to stop."""
+    done = 0
+    while True:
+        spins = 0
+        while load_acq(ctl, EPOCH) <= e:
+            if load_acq(ctl, STOP) != 0 or spins > max_spins:
+                store_rel(ctl, RETURNED, e)
+                return done
+            cpu_pause()
+            spins += 1
+        e = load_acq(ctl, EPOCH)
+        vo, ko = _layout(R)
+        got = _take_blocks(e, ctl[NBLOCKS], ctl[NROBOTS], work, X, Z, R, C, obs, noise, vo, ko, info, ctl, state)
+        ctl[HELPED] += got
+        done += got
+
+
+class SharedKernel:
+    """A servo kernel (the ten arrays of :func:`pdr_gym.servo.servo_steps`) whose blocks the calling thread shares
+    with a helper thread. ``spin``: the helper spins between steps (up to ``max_spins`` pauses, then sleeps until
+    the next step) instead of sleeping after each; it keeps the arrays of its first step, so the caller stops and
+    restarts it when they change (a spinning helper needs the step's info block to be the same array every step).
+    """
+
+    def __init__(self, spin: bool = False, max_spins: int = 200_000, max_blocks: int = 1 << 16) -> None:
+        self.spin, self.max_spins = spin, max_spins
+        self.ctl = np.zeros(16, np.int64)
+        self.ctl[RETURNED] = 0
+        self.state = np.zeros(max_blocks, np.int64)
+        self.helper_work = np.empty(NW * BLOCK)
+        self.epoch = 0
+        self.wakes = 0
+        self._job: tuple[Any, ...] | None = None
+        self._start = 0
+        self._wake = threading.Event()
+        self._compiled = False
+        self._thread = threading.Thread(target=self._serve, daemon=True, name="pdr-gym helper")
+        self._thread.start()
+
+    def _compile(self, job: tuple[Any, ...]) -> None:
+        """Compile the helper's functions for these arrays here, before the helper's first step (compiled on its
+        thread, the first steps' blocks would all be the caller's)."""
+        X, Z, R, C, obs, noise, info = job
+        ctl = np.zeros(16, np.int64)
+        ctl[EPOCH], ctl[STOP] = 2, 1  # both return at once: a later step is published, and the helper is stopped
+        helper_one(X, Z, R, C, obs, noise, self.helper_work, info, ctl, self.state, 1, 0)
+        helper_loop(X, Z, R, C, obs, noise, self.helper_work, info, ctl, self.state, 2, 0)
+        self._compiled = True
+
+    def _serve(self) -> None:
+        while True:
+            self._wake.wait()
+            self._wake.clear()
+            job = self._job
+            if job is None:
+                return
+            fn = helper_loop if self.spin else helper_one
+            X, Z, R, C, obs, noise, info = job
+            fn(X, Z, R, C, obs, noise, self.helper_work, info, self.ctl, self.state, self._start, self.max_spins)
+
+    def __call__(self, X, Z, R, C, obs, act, stepping, noise, work, info):  # type: ignore[no-untyped-def]
+        self.epoch += 1
+        job = (X, Z, R, C, obs, noise, info)
+        if not self._compiled:
+            self._compile(job)
+        if not self.spin:
+            self._job, self._start = job, self.epoch
+            self._wake.set()
+        else:
+            if self._job is not None and any(a is not b for a, b in zip(job, self._job)) \
+                    and self.ctl[RETURNED] == -1:
+                self.ctl[STOP] = 1  # the arrays changed: stop the spinning helper, wait until it has returned
+                while self.ctl[RETURNED] == -1:
+                    pass
+                self.ctl[STOP] = 0
+            if self.ctl[RETURNED] != -1:  # the helper has returned (or never started): start it on these arrays
+                self._job, self._start = job, self.epoch - 1
+                self.ctl[RETURNED] = -1
+                self.wakes += 1
+                self._wake.set()
+        return shared_main(X, Z, R, C, obs, act, stepping, noise, work, info, self.ctl, self.state, self.epoch)
+
+    @property
+    def helped(self) -> int:
+        """Blocks the helper has written back."""
+        return int(self.ctl[HELPED])
+
+    def close(self) -> None:
+        self.ctl[STOP] = 1
+        self._job = None
+        self._wake.set()
+        self._thread.join(timeout=5.0)
