@@ -12,6 +12,8 @@ alternating ``--repeats`` times, each keeping its best rate (agent steps/s), wit
 * ``auto``: the default (:class:`pdr_gym.servo.ChosenKernel`, which picks one thread or all at run time);
 * ``parallel, static``: the parallel kernel always (``PDR_GYM_KERNEL=parallel``): numba's prange over the blocks of 64
   robots, each thread a fixed share of them (OpenMP's static schedule);
+* ``parallel, static, workqueue layer`` and ``auto, workqueue layer``: the same on numba's own threading layer (its
+  threads sleep on a condition between parallel regions: no spin);
 * ``parallel, dynamic``: an experimental kernel defined here: one prange iteration per thread, each taking the next
   block from a shared atomic counter until none is left, so that a thread that gets less of its core takes fewer
   blocks; its results equal the default kernel's (checked here, bit for bit); with ``OMP_WAIT_POLICY=PASSIVE`` too;
@@ -159,6 +161,9 @@ CONDITIONS: dict[str, tuple[dict[str, str], str, int]] = {
     "one thread": ({"NUMBA_NUM_THREADS": "1", "NUMBA_THREADING_LAYER": "omp"}, "default", 0),
     "auto": ({"NUMBA_THREADING_LAYER": "omp"}, "default", 0),
     "parallel, static": ({"NUMBA_THREADING_LAYER": "omp", "PDR_GYM_KERNEL": "parallel"}, "default", 0),
+    "parallel, static, workqueue layer": ({"NUMBA_THREADING_LAYER": "workqueue", "PDR_GYM_KERNEL": "parallel"},
+                                          "default", 0),
+    "auto, workqueue layer": ({"NUMBA_THREADING_LAYER": "workqueue"}, "default", 0),
     "parallel, dynamic": ({"NUMBA_THREADING_LAYER": "omp", "PDR_GYM_KERNEL": "parallel"}, "dynamic", 0),
     "parallel, dynamic, passive wait": ({"NUMBA_THREADING_LAYER": "omp", "PDR_GYM_KERNEL": "parallel",
                                          "OMP_WAIT_POLICY": "PASSIVE"}, "dynamic", 0),
