@@ -18,7 +18,11 @@ needs the second core's share without waiting for it. Here:
   for a block the helper is writing back (a few per cent of a block's time).
 
 The same block code as the shipped kernels, so the same results to the bit (``bench_schedules.py`` checks it against
-the default kernel, with the helper taking part). It reaches into :mod:`pdr_gym.servo`'s private stages on purpose:
+the default kernel, with the helper taking part), for the tasks it serves: a block's plant steps write two things of
+the state before its write-back, the robots' segment index (a search hint, ``Z_SEG``) and, in a perturbed task, the
+measurement delay line's head (``Z_HEAD``, incremented), so a block computed twice would move a delay line twice;
+:class:`SharedKernel` refuses perturbed tasks. A kernel built from this would move both writes into the write-back. A
+helper that wakes late also reads rows that Python is rewriting (a reset); what it computes is dropped. It reaches into :mod:`pdr_gym.servo`'s private stages on purpose:
 it is a variant of the kernel, measured before deciding whether to build it (not built: README's schedule table and
 the paragraph after it).
 """
@@ -254,6 +258,9 @@ class SharedKernel:
             fn(X, Z, R, C, obs, noise, self.helper_work, info, self.ctl, self.state, self._start, self.max_spins)
 
     def __call__(self, X, Z, R, C, obs, act, stepping, noise, work, info):  # type: ignore[no-untyped-def]
+        if C[C_PERTURB] != 0.0:
+            raise ValueError("SharedKernel: a perturbed task's plant steps increment its delay lines' heads before the "
+                             "write-back, which a block computed twice would do twice; only unperturbed tasks")
         self.epoch += 1
         job = (X, Z, R, C, obs, noise, info)
         if not self._compiled:
