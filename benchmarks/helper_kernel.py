@@ -40,9 +40,8 @@ from numba.core import cgutils
 from numba.extending import intrinsic
 
 from pdr_gym.servo import BLOCK, NW, _index_stepping, _layout, _take_actions
-from pdr_gym.servo_kernels import (_actuate_blk, _delayed_reference_blk, _finish, _gather, _integrate_blk,
-                                   _measure_blk, _plant_step, _reads_model, _reference_blk)
-from pdr_gym.servo_layout import C_CTRL, C_DT, C_NSUB, C_PERTURB, C_RDELAY
+from pdr_gym.servo_kernels import _block_plant_steps, _finish
+from pdr_gym.servo_layout import C_PERTURB
 
 # ctl's slots: the published epoch, the block counter, blocks, robots, blocks the caller wrote back, blocks it computed
 # again, the helper's stop flag, the epoch a returned helper served last (-1 while it runs), blocks the helper wrote
@@ -98,31 +97,11 @@ _jit = nb.njit(nogil=True, error_model="numpy", fastmath={"contract", "nsz", "ar
 
 
 @_jit
-def _compute(W, n, lo_, X, Z, R, C, noise, vo, ko):
-    """``servo_kernels._block_agent_step`` up to its write-back: the block's plant steps, in W only."""
-    coulomb = _gather(W, n, lo_, X, Z, R, vo, ko, _reads_model(C))
-    ctrl = int(C[C_CTRL])
-    perturbed = C[C_PERTURB] != 0.0
-    for kk in range(int(C[C_NSUB])):
-        if _reference_blk(W, n, lo_, Z, R, vo, ko) == 0:
-            break
-        if C[C_RDELAY] != 0.0:
-            _delayed_reference_blk(W, n, lo_, Z, R, vo, ko, C[C_RDELAY], C[C_DT])
-        if perturbed:
-            _measure_blk(W, n, lo_, X, Z, C, noise, kk)
-        _plant_step(W, n, C, ctrl, perturbed)
-        if perturbed:
-            _actuate_blk(W, n, lo_, X, Z, C, noise, kk)
-        _integrate_blk(W, n, C, coulomb, kk > 0)
-    return ctrl
-
-
-@_jit
 def _run_block(b, e, m, W, X, Z, R, C, obs, noise, vo, ko, info, state):
     """Compute block b of epoch e (claimed) and write it back if nobody has; whether this call wrote it."""
     lo_ = b * BLOCK
     n = min(BLOCK, m - lo_)
-    ctrl = _compute(W, n, lo_, X, Z, R, C, noise, vo, ko)
+    ctrl = _block_plant_steps(W, n, lo_, X, Z, R, C, noise, vo, ko)
     if cas(state, b, e * 4 + CLAIMED, e * 4 + COMMITTING):
         _finish(W, n, lo_, X, Z, R, C, obs, vo, ko, ctrl, info)
         store_rel(state, b, e * 4 + DONE)

@@ -110,7 +110,7 @@ from pdr_gym.servo_plant import (  # noqa: F401  (the compiled plant and the dec
 )
 from pdr_gym.servo_kernels import (  # noqa: F401  (the compiled stages of a block)
     _fz_cut, _fuzzy_sampled_blk, _fuzzy_blk, _fuzzy_joint, _no_force, _baseline_blk, _VECTOR_LANES, _segment, _quintic_basis, _inside_segment, _reference_lane, _segment_reference, _segment_rows, _reference_blk, _delayed_reference_blk, _measure_blk, _actuate_blk,
-    _gather, _reads_model, _measure_exact, _plant_step, _integrate_blk, _finish, _block_agent_step, _servo_block, _servo_one_robot,
+    _gather, _reads_model, _measure_exact, _plant_step, _integrate_blk, _finish, _block_plant_steps, _block_agent_step, _servo_block, _servo_one_robot,
 )
 
 __all__ = [

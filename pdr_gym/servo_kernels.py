@@ -659,9 +659,11 @@ def _finish(W, n, lo_, X, Z, R, C, obs, vo, ko, ctrl, info):
 
 
 @_inline
-def _block_agent_step(W, n, lo_, X, Z, R, C, obs, noise, vo, ko, info):
-    """``n_sub`` plant steps and the agent's side of the step for the ``n`` robots ``Z[lo_:lo_ + n, Z_IDX]`` in the
-    block scratch ``W`` (inlined into :func:`_servo_block` and :func:`_servo_one_robot`)."""
+def _block_plant_steps(W, n, lo_, X, Z, R, C, noise, vo, ko):
+    """The block's ``n_sub`` plant steps for the ``n`` robots ``Z[lo_:lo_ + n, Z_IDX]`` in the block scratch ``W``, up
+    to the write-back (:func:`_finish`); returns the baseline's law (``C_CTRL``). What it writes of the state before
+    the write-back: the robots' segment index (``Z_SEG``, a search hint) and, in a perturbed task, the measurement
+    delay lines' heads (``Z_HEAD``)."""
     coulomb = _gather(W, n, lo_, X, Z, R, vo, ko, _reads_model(C))
     ctrl = int(C[C_CTRL])
     perturbed = C[C_PERTURB] != 0.0
@@ -676,6 +678,15 @@ def _block_agent_step(W, n, lo_, X, Z, R, C, obs, noise, vo, ko, info):
         if perturbed:
             _actuate_blk(W, n, lo_, X, Z, C, noise, kk)
         _integrate_blk(W, n, C, coulomb, kk > 0)
+    return ctrl
+
+
+@_inline
+def _block_agent_step(W, n, lo_, X, Z, R, C, obs, noise, vo, ko, info):
+    """``n_sub`` plant steps (:func:`_block_plant_steps`) and the agent's side of the step (:func:`_finish`) for the
+    ``n`` robots ``Z[lo_:lo_ + n, Z_IDX]`` in the block scratch ``W`` (inlined into :func:`_servo_block` and
+    :func:`_servo_one_robot`)."""
+    ctrl = _block_plant_steps(W, n, lo_, X, Z, R, C, noise, vo, ko)
     _finish(W, n, lo_, X, Z, R, C, obs, vo, ko, ctrl, info)
 
 
