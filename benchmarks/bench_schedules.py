@@ -9,7 +9,10 @@ alternating ``--repeats`` times, each keeping its best rate (agent steps/s), wit
 ``while True: pass`` beside it (0: the machine otherwise idle). Ratios are against "one thread" of the same run.
 
 * ``one thread``: ``NUMBA_NUM_THREADS=1`` (the chooser's one-thread kernel runs; the reference);
-* ``auto``: the default (:class:`pdr_gym.servo.ChosenKernel`, which picks one thread or all at run time);
+* ``shared (the default)``: :class:`pdr_gym.servo.SharedKernel`, the calling thread and a worker a core more taking
+  blocks from one counter, each computing again what another still holds once it is empty (no barrier);
+* ``auto``: ``PDR_GYM_KERNEL=auto`` (:class:`pdr_gym.servo.ChosenKernel`, which picks one thread or all at run time;
+  the default before the shared kernel);
 * ``parallel, static``: the parallel kernel always (``PDR_GYM_KERNEL=parallel``): numba's prange over the blocks of 64
   robots, each thread a fixed share of them (OpenMP's static schedule);
 * ``parallel, static, workqueue layer`` and ``auto, workqueue layer``: the same on numba's own threading layer (its
@@ -26,7 +29,8 @@ alternating ``--repeats`` times, each keeping its best rate (agent steps/s), wit
 
 Each condition's best of a few fresh processes favours the conditions whose speed varies most (a lucky loop of a
 helper thread that got its share counts, its unlucky ones do not). ``--paired ROUNDS`` measures side by side in one
-process instead: one thread (``PDR_GYM_KERNEL=serial``), auto, parallel static and the two helper threads, each a
+process instead: one thread (``PDR_GYM_KERNEL=serial``), the shared kernel, auto, parallel static and the two helper
+threads, each a
 0.5 s slot a round (the order rotating), with ``--busy`` processes spinning, and reports each condition's per-round
 ratio to one thread: the median and the interquartile mean with a 95 % bootstrap interval
 (:func:`pdr_gym.agents.stats.interval_estimate`).
@@ -152,18 +156,27 @@ if shared is not None:
     mine = int(shared.ctl[helper_kernel.MINE])
     extra = {"helper_share": shared.helped / max(1, shared.helped + mine),
              "redone_per_step": float(shared.ctl[helper_kernel.REDONE]) / max(1, shared.epoch)}
-print(json.dumps({"steps_per_s": best, "layer": numba.threading_layer(), "threads": numba.get_num_threads(),
-                  **extra}))
+try:
+    layer = numba.threading_layer()
+except ValueError:  # no parallel kernel ran: the shared kernel's threads are its own
+    layer = "none"
+kern = v.core.kernel
+if hasattr(kern, "counts"):  # the shared kernel: its workers' share of the blocks, blocks computed again a step
+    c = kern.counts()
+    extra = {"helper_share": c["workers"] / max(1, c["workers"] + c["caller"]),
+             "redone_per_step": c["redone"] / max(1, kern.epoch)}
+print(json.dumps({"steps_per_s": best, "layer": layer, "threads": numba.get_num_threads(), **extra}))
 """
 
 #: label -> (environment, snippet mode, chunk size)
 CONDITIONS: dict[str, tuple[dict[str, str], str, int]] = {
     "one thread": ({"NUMBA_NUM_THREADS": "1", "NUMBA_THREADING_LAYER": "omp"}, "default", 0),
-    "auto": ({"NUMBA_THREADING_LAYER": "omp"}, "default", 0),
+    "shared (the default)": ({"NUMBA_THREADING_LAYER": "omp"}, "default", 0),
+    "auto": ({"NUMBA_THREADING_LAYER": "omp", "PDR_GYM_KERNEL": "auto"}, "default", 0),
     "parallel, static": ({"NUMBA_THREADING_LAYER": "omp", "PDR_GYM_KERNEL": "parallel"}, "default", 0),
     "parallel, static, workqueue layer": ({"NUMBA_THREADING_LAYER": "workqueue", "PDR_GYM_KERNEL": "parallel"},
                                           "default", 0),
-    "auto, workqueue layer": ({"NUMBA_THREADING_LAYER": "workqueue"}, "default", 0),
+    "auto, workqueue layer": ({"NUMBA_THREADING_LAYER": "workqueue", "PDR_GYM_KERNEL": "auto"}, "default", 0),
     "parallel, dynamic": ({"NUMBA_THREADING_LAYER": "omp", "PDR_GYM_KERNEL": "parallel"}, "dynamic", 0),
     "parallel, dynamic, passive wait": ({"NUMBA_THREADING_LAYER": "omp", "PDR_GYM_KERNEL": "parallel",
                                          "OMP_WAIT_POLICY": "PASSIVE"}, "dynamic", 0),
@@ -219,7 +232,8 @@ def paired(rounds: int, busy: int, integrator: str, slot: float = 0.5) -> list[d
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)
         try:
-            for label, policy, spin in (("one thread", "serial", None), ("auto", "auto", None),
+            for label, policy, spin in (("one thread", "serial", None), ("shared (the default)", "shared", None),
+                                        ("auto", "auto", None),
                                         ("parallel, static", "parallel", None),
                                         ("helper thread, sleeping", "parallel", False),
                                         ("helper thread, spinning", "parallel", True)):
@@ -278,6 +292,11 @@ def paired(rounds: int, busy: int, integrator: str, slot: float = 0.5) -> list[d
                                "ci95": [float(est.low), float(est.high)],
                                "step_ms_p10_p50_p90": [float(q) for q in np.percentile(step_s[label], [10, 50, 90])
                                                        * 1e3]}
+        kern = envs[label].core.kernel
+        if hasattr(kern, "counts"):  # the shipped shared kernel
+            c = kern.counts()
+            row["helper_share"] = c["workers"] / max(1, c["workers"] + c["caller"])
+            row["redone_per_step"] = c["redone"] / max(1, kern.epoch)
         if label in shared:
             k = shared[label]
             row["helper_share"] = k.helped / max(1, k.helped + int(k.ctl[helper_kernel.MINE]))

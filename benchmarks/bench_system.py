@@ -156,11 +156,11 @@ for _ in range(repeats):  # k steps, or fewer when they take longer than max_s (
 try:
     layer = numba.threading_layer()
 except ValueError:  # no parallel kernel ran (N <= servo.SERIAL_MAX)
-    layer = "none (serial kernel)"
-kernel = v.core.kernel  # a ChosenKernel at this N: how often it probed the other kernel, switched, what it runs
+    layer = "none (no parallel kernel ran: a serial or the shared kernel)"
+kernel = v.core.kernel  # the shared kernel, a ChosenKernel (how often it probed the other kernel, switched, what it runs)
 chooser = {"probes": getattr(kernel, "probes", None), "switches": getattr(kernel, "switches", None),
-           "reverts": getattr(kernel, "reverts", None),
-           "running": ("serial", "parallel")[kernel.current] if hasattr(kernel, "current") else "serial build"}
+           "reverts": getattr(kernel, "reverts", None), "kernel": type(kernel).__name__,
+           "running": ("serial", "parallel")[kernel.current] if hasattr(kernel, "current") else type(kernel).__name__}
 print(json.dumps({"steps_per_s": best, "numba_threads": numba.get_num_threads(), "threading_layer": layer,
                   "calls": calls, "seconds": seconds, **chooser}))
 """
@@ -198,14 +198,17 @@ import itertools, json, os, sys, time
 import numpy as np, gymnasium as gym, numba, pdr_gym
 n, rounds = int(sys.argv[1]), int(sys.argv[2])
 slot = float(sys.argv[3])
-policies = sys.argv[4].split(",")  # auto (the default chooser), serial (the same env on one thread), [serial: the null]
+policies = sys.argv[4].split(",")  # default (the default kernel), serial (the same env on one thread), [serial: the null]
 envs = []
 for policy in policies:
-    os.environ["PDR_GYM_KERNEL"] = policy
+    if policy == "default":
+        os.environ.pop("PDR_GYM_KERNEL", None)
+    else:
+        os.environ["PDR_GYM_KERNEL"] = policy
     v = gym.make_vec("PDR-Track-v0", num_envs=n, trajectory="random")
     v.reset(seed=0)
     envs.append(v)
-del os.environ["PDR_GYM_KERNEL"]
+os.environ.pop("PDR_GYM_KERNEL", None)
 a = np.random.default_rng(0).uniform(-1, 1, (n, 3))
 for v in envs:
     v.step(a)
@@ -233,10 +236,16 @@ for r in range(rounds):  # slots of `slot` s, each env in turn
     if m == 3:
         null_ratios.append(rate[2] / rate[1])
 kernel = envs[0].core.kernel
+try:
+    layer = numba.threading_layer()
+except ValueError:  # no parallel kernel ran (the shared kernel's threads are its own)
+    layer = "none (no parallel kernel ran)"
 print(json.dumps({"rates": [steps[k] / seconds[k] for k in range(m)], "ratios": ratios, "null_ratios": null_ratios,
-                  "numba_threads": numba.get_num_threads(), "threading_layer": numba.threading_layer(),
-                  "running": ("serial", "parallel")[kernel.current], "probes": kernel.probes,
-                  "switches": kernel.switches, "reverts": kernel.reverts, "seconds": seconds[0]}))
+                  "numba_threads": numba.get_num_threads(), "threading_layer": layer, "kernel": type(kernel).__name__,
+                  "running": ("serial", "parallel")[kernel.current] if hasattr(kernel, "current") else None,
+                  "probes": getattr(kernel, "probes", None), "switches": getattr(kernel, "switches", None),
+                  "reverts": getattr(kernel, "reverts", None),
+                  "blocks": kernel.counts() if hasattr(kernel, "counts") else None, "seconds": seconds[0]}))
 """
 
 
@@ -244,8 +253,8 @@ def bench_contention_paired(n: int, busy: int = 1, rounds: int = 10, slot: float
                             null: bool = False) -> dict[str, Any]:
     """The default env against the same env on one thread, side by side in one process, with ``busy`` busy cores.
 
-    One fresh process (default threads) makes both (``PDR_GYM_KERNEL`` = ``auto`` and ``serial``: the one-thread
-    build the chooser runs, which is also what ``NUMBA_NUM_THREADS=1`` runs) and steps them in turn, ``rounds``
+    One fresh process (default threads) makes both (``PDR_GYM_KERNEL`` unset, the default kernel, and ``serial``: the
+    one-thread build the chooser runs, which is also what ``NUMBA_NUM_THREADS=1`` runs) and steps them in turn, ``rounds``
     rounds of a ``slot``-second loop each, the order alternating. Each side's rate is its steps over its seconds;
     the ratio is theirs. Side by side, a drift of the machine's speed (a factor of 2 within minutes here) hits both
     alike, which the separate processes of :func:`bench_contention` cannot promise.
@@ -262,7 +271,7 @@ def bench_contention_paired(n: int, busy: int = 1, rounds: int = 10, slot: float
     env = dict(os.environ)
     env.pop("NUMBA_NUM_THREADS", None)
     env.pop("PDR_GYM_KERNEL", None)
-    policies = "auto,serial,serial" if null else "auto,serial"
+    policies = "default,serial,serial" if null else "default,serial"
     proc = subprocess.Popen([sys.executable, "-W", "ignore", "-c", _PAIRED_SNIPPET, str(n), str(rounds), str(slot),
                              policies], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
     assert proc.stdin is not None and proc.stdout is not None
@@ -285,7 +294,8 @@ def bench_contention_paired(n: int, busy: int = 1, rounds: int = 10, slot: float
            "steps_per_s": auto, "ns_per_env_step": 1e9 / auto, "reference": "1 thread in the same process",
            "reference_steps_per_s": one, "ratio": auto / one, "goal": ">= 1.0", "rounds": rounds, "slot_s": slot,
            "round_ratios": r["ratios"],
-           "chooser": {key: r[key] for key in ("running", "probes", "switches", "reverts", "seconds")}}
+           "kernel": r["kernel"],
+           "chooser": {key: r[key] for key in ("running", "probes", "switches", "reverts", "blocks", "seconds")}}
     if null:
         row.update({"null_steps_per_s": r["rates"][2], "null_ratio": r["rates"][2] / one,
                     "null_round_ratios": r["null_ratios"]})

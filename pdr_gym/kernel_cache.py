@@ -62,7 +62,7 @@ MANIFEST = "manifest.json"
 #: The package's files the kernels' compiled code depends on: the servo modules (their constants are frozen into the
 #: machine code, their functions inlined or linked into each other) and the units. Their digest keys numba's cache
 #: (:class:`pdr_gym.servo_plant._ServoCache`) and stamps the shipped cache's manifest.
-SOURCES = ("servo.py", "servo_layout.py", "servo_plant.py", "servo_kernels.py", "units.py")
+SOURCES = ("servo.py", "servo_layout.py", "servo_plant.py", "servo_kernels.py", "servo_shared.py", "units.py")
 
 # x86-64 micro-architecture levels (x86-64 psABI), in llvmlite's host-feature names
 _X86_V2 = ("cx16", "popcnt", "sahf", "sse3", "sse4.1", "sse4.2", "ssse3")

@@ -42,6 +42,8 @@ as before:
   any of them recompiles every kernel).
 * :mod:`pdr_gym.servo_kernels`: the compiled stages of a block (baselines, reference,
   servo-loop perturbations) and one block's agent step (:func:`_servo_block`).
+* :mod:`pdr_gym.servo_shared`: the shared kernel's compiled protocol (atomics, the workers' loop), which
+  :class:`SharedKernel` runs.
 
 Structure of arrays
 -------------------
@@ -55,7 +57,9 @@ perturbations (noise, filter, delays, lag) are per-lane loops that run only
 when configured. Batches of up to :data:`SERIAL_MAX` robots run in a serial
 build (a parallel launch costs ~1.5 us): :func:`_servo_small` for a few robots
 (:func:`small_batch`; its shipped code is the AVX2 build's), else :func:`_servo_serial`;
-larger ones run their blocks in parallel (``prange``).
+larger ones run their blocks on the calling thread and a worker thread a core more, which take blocks from
+one counter with no barrier (:class:`SharedKernel`, :mod:`pdr_gym.servo_shared`), or by ``PDR_GYM_KERNEL`` on
+one thread or all (``prange``, :class:`ChosenKernel`).
 
 Packed arrays
 -------------
@@ -77,7 +81,12 @@ gains, tables and model parameters; this module imports no controller class.
 
 from __future__ import annotations
 
+import atexit
 import math
+import os
+import threading
+import time
+import weakref
 from typing import Any
 
 import numba as nb
@@ -87,6 +96,7 @@ from numpy.typing import NDArray
 
 from pdr_gym import _compile_notice  # noqa: F401  (says so on stderr when the kernels compile: a cold cache)
 from pdr_gym.kernel_choice import KERNEL_POLICIES, KernelChooser
+from pdr_gym import servo_shared as _shared
 
 # every name of the modules servo is split into (see the module docstring), public and private alike
 from pdr_gym.servo_layout import (  # noqa: F401  (the layout tables, column constants, codes and packing)
@@ -132,7 +142,9 @@ __all__ = [
     "compiled_entry",
     "small_batch",
     "ChosenKernel",
+    "SharedKernel",
     "KERNEL_POLICIES",
+    "SERVO_POLICIES",
     "CTRL_NONE",
     "CTRL_FUZZY",
     "CTRL_PD",
@@ -282,16 +294,204 @@ class ChosenKernel(KernelChooser):
     """
 
     def __init__(self, policy: str | None = None, **options: Any) -> None:
+        if policy is None and os.environ.get("PDR_GYM_KERNEL") == "shared":  # the shared kernel's own chooser
+            policy = "auto"
         super().__init__((_servo_one_thread, _servo_parallel), policy, **options)
+
+
+@_jit
+def _servo_shared(X, Z, R, C, obs, act, stepping, noise, work, info, ctl, state, e):
+    """The caller's side of step ``e`` of :class:`SharedKernel`: the actions and the stepping robots' indices, the
+    step published to the workers (:mod:`pdr_gym.servo_shared`), then its own share of the blocks and the sweep; returns
+    when every block is done (-1), or the first robot whose action is not finite, before anything is published."""
+    bad = _take_actions(X, C, act, stepping)
+    if bad >= 0:
+        return bad
+    m = _index_stepping(Z, stepping)
+    nbk = (m + BLOCK - 1) // BLOCK
+    for b in range(nbk):
+        _shared.store_rel(state, b, e * 4 + _shared.FREE)
+    _shared.store_rel(ctl, _shared.NEXT, 0)
+    _shared.store_rel(ctl, _shared.NDONE, 0)
+    ctl[_shared.NBLOCKS] = nbk
+    ctl[_shared.NROBOTS] = m
+    vo, ko = _layout(R)
+    ctl[_shared.VO] = vo
+    ctl[_shared.KO] = ko
+    _shared.post_arrays(ctl, X, Z, R, C, obs, noise, info)
+    _shared.store_rel(ctl, _shared.EPOCH, e)  # publishes the step
+    ctl[_shared.BY_CALLER] += _shared.take_blocks(e, work, X, Z, R, C, obs, noise, info, ctl, state)
+    return -1
+
+
+#: How a large batch's servo loop runs (``PDR_GYM_KERNEL``): ``"shared"`` (the default, :class:`SharedKernel`), or one of
+#: :class:`ChosenKernel`'s policies (``"auto"``: the one-thread or the parallel build, whichever runs faster now;
+#: ``"serial"``, ``"parallel"``).
+SERVO_POLICIES = ("shared", *KERNEL_POLICIES)
+
+
+def _default_workers() -> int:
+    """Worker threads of a :class:`SharedKernel`: one less than the cores numba may use (``NUMBA_NUM_THREADS``) and
+    this process may run on (its CPU affinity)."""
+    cores = int(nb.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]  # (set as numba.config loads)
+    if hasattr(os, "sched_getaffinity"):
+        cores = min(cores, len(os.sched_getaffinity(0)))
+    return max(0, cores - 1)
+
+
+def _aligned_scratch() -> NDArray[np.float64]:
+    """A block's scratch (:data:`NW` x :data:`BLOCK` float64), 64-byte aligned. Its rows are 256 bytes: numpy's 16-byte
+    alignment can leave every vector of four lanes across two cache lines (measured: a block's agent step about 5 %
+    slower with the scratch 16 bytes off a 32-byte boundary than aligned, ``const_accel``, one thread)."""
+    buf = np.empty(NW * BLOCK + 8)
+    k = ((-buf.ctypes.data) % 64) // 8
+    return buf[k:k + NW * BLOCK]
+
+
+_LIVE_SHARED: "weakref.WeakSet[SharedKernel]" = weakref.WeakSet()
+
+
+@atexit.register
+def _stop_shared_kernels() -> None:
+    """Stop every shared kernel's workers before the interpreter frees the arrays they read."""
+    for kern in list(_LIVE_SHARED):
+        kern.close()
+
+
+class SharedKernel:
+    """The servo loop of a batch larger than :data:`SERIAL_MAX` on the calling thread and ``workers`` worker threads,
+    with no barrier: a step ends when its blocks are done by whichever threads are on a core.
+
+    Every thread takes blocks of robots from one counter, and when it is empty computes again any block another is
+    still computing (:mod:`pdr_gym.servo_shared`: the protocol), so a thread that the scheduler has taken off its core,
+    beside another busy process, holds no step: the caller finishes it alone if it must. The parallel build's step
+    ends at a barrier that waits for every thread (:class:`ChosenKernel` therefore runs the one-thread build beside
+    a busy core). The same block code as the other builds: the same results to the bit
+    (``tests/test_servo_shared.py``).
+
+    The workers are Python threads running compiled code without the GIL; between steps each spins ``spins``
+    pauses, then sleeps in growing intervals, and it ends after ``idle_us`` microseconds without a step (the next
+    step starts it again). A perturbed task (:data:`C_PERTURB`: its plant steps move delay lines, which a block
+    computed twice would move twice), a kernel with no workers (one core) and arrays the workers cannot view
+    (not C-contiguous, or other dtypes) run on a :class:`ChosenKernel` (policy ``"auto"``) instead.
+
+    Args:
+        n: the batch's robots (the rows of ``X``).
+        workers: worker threads (default: :func:`_default_workers`, one less than the cores).
+        spins: pauses a waiting worker spins before it sleeps (about 0.1 ms on a 2.45 GHz AMD EPYC).
+        idle_us: microseconds of sleep without a step after which a worker ends.
+    """
+
+    def __init__(self, n: int, workers: int | None = None, spins: int = 4000, idle_us: int = 200_000) -> None:
+        k = _default_workers() if workers is None else workers
+        for name, value, low in (("n", n, 1), ("workers", k, 0), ("spins", spins, 0), ("idle_us", idle_us, 0)):
+            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+                raise ValueError(f"SharedKernel {name} must be an integer >= {low}, got {value!r}")
+        self.n, self.workers, self.spins, self.idle_us = n, k, spins, idle_us
+        self.ctl = np.zeros(_shared.CTL_FIXED + 2 * k, np.int64)
+        self.state = np.zeros((n + BLOCK - 1) // BLOCK, np.int64)
+        self._scratch = [_aligned_scratch() for _ in range(k + 1)]  # the workers', then the caller's
+        self._threads: list[threading.Thread | None] = [None] * k
+        self.epoch = 0
+        self.starts = 0  # worker threads started
+        self._held: tuple[Any, ...] | None = None  # the arrays the workers read, kept alive while they may
+        self._pid = os.getpid()
+        self._chosen: ChosenKernel | None = None
+        self._compiled = False
+        _LIVE_SHARED.add(self)
+
+    @property
+    def chosen(self) -> ChosenKernel:
+        """The :class:`ChosenKernel` that runs what the workers cannot (made at first use)."""
+        if self._chosen is None:
+            self._chosen = ChosenKernel("auto")
+        return self._chosen
+
+    def _viewable(self, X, Z, R, C, obs, noise, info) -> bool:  # type: ignore[no-untyped-def]
+        """Whether the workers can view these arrays from their addresses and shapes (as the caller's types)."""
+        kinds = ((X, np.float64, 2), (Z, np.int64, 2), (R, np.float64, 2), (C, np.float64, 1), (obs, np.float32, 2),
+                 (noise, np.float64, 3), (info, np.float64, 2))
+        return X.shape[0] == self.n and all(a.dtype == dt and a.ndim == nd and a.flags.c_contiguous and a.flags.aligned
+                                            for a, dt, nd in kinds)
+
+    def _quiesce(self) -> None:
+        """Wait until no worker is inside a step (so that the arrays they read may change or go)."""
+        while any(self.ctl[_shared.WORKING + 2 * w] != 0 for w in range(self.workers)):
+            time.sleep(0)
+
+    def _start_workers(self) -> None:
+        if not self._compiled:  # compiled (or loaded) here: on a worker's thread, the first steps would be the caller's
+            ctl = np.zeros_like(self.ctl)
+            ctl[_shared.STOP] = 1
+            _shared.worker_loop(ctl, self.state, self._scratch[0], 0, 0, 0)
+            self._compiled = True
+        for w in range(self.workers):
+            run = _shared.WORKING + 2 * w + 1
+            if self.ctl[run] == 0:  # set here, cleared by the worker as it ends
+                self.ctl[run] = 1
+                self.starts += 1
+                t = threading.Thread(target=_shared.worker_loop, name=f"pdr-gym worker {w}", daemon=True,
+                                     args=(self.ctl, self.state, self._scratch[w], w, self.spins, self.idle_us))
+                t.start()
+                self._threads[w] = t
+
+    def __call__(self, X, Z, R, C, obs, act, stepping, noise, work, info):  # type: ignore[no-untyped-def]
+        if C[C_PERTURB] != 0.0 or self.workers == 0:
+            return self.chosen(X, Z, R, C, obs, act, stepping, noise, work, info)
+        if self._pid != os.getpid():  # a forked child: its parent's workers are not here
+            self._pid = os.getpid()
+            self.ctl[_shared.CTL_FIXED:] = 0
+            self.ctl[_shared.STOP] = 0
+        held = self._held
+        if held is None or X is not held[0] or Z is not held[1] or R is not held[2] or C is not held[3] \
+                or noise is not held[4]:
+            if not self._viewable(X, Z, R, C, obs, noise, info):
+                return self.chosen(X, Z, R, C, obs, act, stepping, noise, work, info)
+            self._quiesce()
+            self._held = (X, Z, R, C, noise)
+        elif not (info.flags.c_contiguous and info.dtype == np.float64 and obs.flags.c_contiguous):
+            return self.chosen(X, Z, R, C, obs, act, stepping, noise, work, info)
+        self.ctl[_shared.STOP] = 0
+        self._start_workers()
+        self.epoch += 1
+        return _servo_shared(X, Z, R, C, obs, act, stepping, noise, self._scratch[-1], info, self.ctl, self.state,
+                             self.epoch)
+
+    def counts(self) -> dict[str, int]:
+        """Blocks written back by the caller and by the workers, and blocks computed again, since the kernel was made."""
+        c = self.ctl
+        return {"caller": int(c[_shared.BY_CALLER]), "workers": int(c[_shared.BY_WORKERS]),
+                "redone": int(c[_shared.REDONE])}
+
+    def close(self) -> None:
+        """Stop the workers and wait (a second at most) for their threads to end; the next call starts them again."""
+        if self._pid != os.getpid():
+            return
+        self.ctl[_shared.STOP] = 1
+        self._quiesce()
+        for t in self._threads:
+            if t is not None and t is not threading.current_thread():
+                t.join(timeout=1.0)
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:  # noqa: BLE001 (interpreter shutdown)
+            pass
 
 
 def kernel_for(n: int):
     """The compiled :func:`servo_steps` for a batch of n robots: serial up to :data:`SERIAL_MAX` (:func:`_servo_small`
-    for a :func:`small_batch`, else :func:`_servo_serial`), else a :class:`ChosenKernel` (parallel or serial, whichever
-    runs faster here and now)."""
+    for a :func:`small_batch`, else :func:`_servo_serial`), else, by ``PDR_GYM_KERNEL`` (:data:`SERVO_POLICIES`), a
+    :class:`SharedKernel` (the default) or a :class:`ChosenKernel` of that policy."""
     if small_batch(n):
         return _servo_small
-    return _servo_serial if n <= SERIAL_MAX else ChosenKernel()
+    if n <= SERIAL_MAX:
+        return _servo_serial
+    policy = os.environ.get("PDR_GYM_KERNEL", "shared")
+    if policy not in SERVO_POLICIES:
+        raise ValueError(f"kernel policy (PDR_GYM_KERNEL) must be one of {SERVO_POLICIES}, got {policy!r}")
+    return SharedKernel(n) if policy == "shared" else ChosenKernel(policy)
 
 
 def compiled_entry(kernel, *args):

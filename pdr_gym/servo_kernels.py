@@ -34,7 +34,7 @@ from pdr_gym.servo_layout import (
     C_HC, C_HM, C_KD, C_KP, C_MAXC, C_METHOD, C_MINEL, C_NINT, C_NSUB, C_PEN, C_PERTURB, C_POS, C_PREVOBS, C_RATEC, C_SHAPE,
     C_VEL, INFO_W, MEAS_W, METHOD_CONST_ACCEL, METHOD_EULER, NX, N_PARAMS, STATUS_DIVERGED, STATUS_JOINT_LIMIT, STATUS_OK, STATUS_SINGULAR,
     W_ALIVE, W_B, W_BOK, W_D, W_E, W_EL, W_F, W_FR, W_G, W_IA, W_IV, W_KA, W_KS, W_M, W_MF, W_MP, W_MU, W_ND, W_NV, W_OK, W_P, W_Q, W_QC, W_R,
-    W_RA, W_RH, W_RHV, W_RV, W_SD, W_SG0, W_SG1, W_SGB, W_SGD, W_SGQ, W_SGT, W_SF, W_ST, W_SV, W_T, W_U, W_V, W_Y, W_YV, X_ACT, X_APPL, X_BASE, X_D, X_DUR, X_ERR, X_FALPHA, X_FILT,
+    W_RA, W_RH, W_RHV, W_RV, W_SD, W_SEG, W_SG0, W_SG1, W_SGB, W_SGD, W_SGQ, W_SGT, W_SF, W_ST, W_SV, W_T, W_U, W_V, W_Y, W_YV, X_ACT, X_APPL, X_BASE, X_D, X_DUR, X_ERR, X_FALPHA, X_FILT,
     X_GAIN, X_LAG, X_MAXE, X_PREV, X_PUSH, X_QACT, X_RES, X_REW, X_SIGA, X_SIGP, X_SIGV, X_SQE, X_SQF, X_T, X_V, Z_ADELAY,
     Z_HEAD, Z_IDX, Z_MAXSTEPS, Z_MDELAY, Z_NSEG, Z_SEG, Z_STATUS, Z_STEPS, Z_TERM, Z_TRUNC,
 )
@@ -248,8 +248,8 @@ def _reference_lane(W, j, i, Z, R, vo, ko):
             W[(W_RV + k) * BLOCK + j] = 0.0
             W[(W_RA + k) * BLOCK + j] = 0.0
         return
-    seg = _segment(r, ko, ns, t, Z[i, Z_SEG])
-    Z[i, Z_SEG] = seg
+    seg = _segment(r, ko, ns, t, int(W[(W_SEG) * BLOCK + j]))
+    W[(W_SEG) * BLOCK + j] = seg
     _segment_rows(W, j, r, vo, ko, seg)
     _segment_reference(W, j)
 
@@ -357,7 +357,7 @@ def _delayed_reference_blk(W, n, lo_, Z, R, vo, ko, h, dt):
                 W[(W_RH + k) * BLOCK + j] = r[e + k]
                 W[(W_RHV + k) * BLOCK + j] = 0.0
             continue
-        seg = _segment(r, ko, ns, t, Z[i, Z_SEG])
+        seg = _segment(r, ko, ns, t, int(W[(W_SEG) * BLOCK + j]))
         T = r[ko + seg + 1] - r[ko + seg]
         bp, bv, _ba = _quintic_basis((t - r[ko + seg]) / T, T)
         q = vo + 3 * seg
@@ -469,7 +469,9 @@ def _gather(W, n, lo_, X, Z, R, vo, ko, model):
         W[(W_T) * BLOCK + j] = x[X_T]
         for c in range(n_par):
             W[(W_P + c) * BLOCK + j] = r[c]
-        _segment_rows(W, j, r, vo, ko, Z[i, Z_SEG])
+        seg = Z[i, Z_SEG]
+        W[(W_SEG) * BLOCK + j] = seg
+        _segment_rows(W, j, r, vo, ko, seg)
         coulomb = coulomb or r[_FC] > 0.0
     return coulomb
 
@@ -635,6 +637,7 @@ def _finish(W, n, lo_, X, Z, R, C, obs, vo, ko, ctrl, info):
         ti = W[(W_T) * BLOCK + j]
         x[X_T] = ti
         o[21] = min(max(ti / x[X_DUR], 0.0), 1.0)
+        z[Z_SEG] = int(W[(W_SEG) * BLOCK + j])  # the segment the last reference was searched in
         st = int(W[(W_ST) * BLOCK + j])
         z[Z_STATUS] = st
         nst = z[Z_STEPS] + 1

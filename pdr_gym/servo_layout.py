@@ -371,6 +371,7 @@ W_LAYOUT = Layout((
     ("r", (3,)), ("rv", (3,)), ("ra", (3,)),  # reference
     ("sg0", ()), ("sg1", ()), ("sgt", ()), ("sgq", (3,)), ("sgd", (3,)),  # its segment: start, end, length (s), start point, increment (m)
     ("sgb", (3,)),  # the quintic's basis at the lane's time (position, velocity, acceleration)
+    ("seg", ()),  # the segment's index (Z_SEG, the segment search's hint: read by the gather, written back by the finish)
     ("rh", (3,)), ("rhv", (3,)),  # the reference reference_delay ago (position, velocity): the PD / CT feedback's
     ("y", (3,)), ("yv", (3,)),  # measured state (adjacent: the perturbed loop treats them as 6 rows)
     ("b", (3,)), ("bok", ()), ("qc", (3,)),  # baseline force and its validity, the command (saturated)
@@ -382,7 +383,7 @@ W_LAYOUT = Layout((
     ("g", (3,)),  # the scale s of each joint's feedback bandwidth (X's gain; 1 unless action_mode "bandwidth")
     ("p", (N_PARAMS,)), ("mp", (N_PARAMS,)),  # plant parameters, then the controller's model parameters
 ))
-(W_D, W_V, W_T, W_U, W_F, W_E, W_M, W_SF, W_Q, W_ALIVE, W_ST, W_R, W_RV, W_RA, W_SG0, W_SG1, W_SGT, W_SGQ, W_SGD, W_SGB, W_RH, W_RHV, W_Y, W_YV, W_B, W_BOK, W_QC,
+(W_D, W_V, W_T, W_U, W_F, W_E, W_M, W_SF, W_Q, W_ALIVE, W_ST, W_R, W_RV, W_RA, W_SG0, W_SG1, W_SGT, W_SGQ, W_SGD, W_SGB, W_SEG, W_RH, W_RHV, W_Y, W_YV, W_B, W_BOK, W_QC,
  W_SD, W_SV, W_KA, W_KS, W_ND, W_NV, W_OK, W_EL, W_FR, W_LEG, W_MF, W_MU, W_IV, W_IA, W_G, W_P, W_MP) = W_LAYOUT.start(*W_LAYOUT.names)
 NW = W_LAYOUT.width
 assert W_YV == W_Y + 3

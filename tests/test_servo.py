@@ -167,7 +167,7 @@ def test_blocks_and_parallel_build_equal_one_robot_at_a_time(policy):
     n = 150
     kw = dict(randomize={"m_MP": 0.4, "viscous_friction": 0.4, "m_c": 0.3})
     big = _core(n, **kw)
-    assert isinstance(S.kernel_for(n), S.ChosenKernel) and S.kernel_for(1) is S._servo_small
+    assert isinstance(S.kernel_for(n), (S.SharedKernel, S.ChosenKernel)) and S.kernel_for(1) is S._servo_small
     big._kernel = S.ChosenKernel(policy, first=2, probe=1)  # auto: switches back and forth on this machine's noise
     singles = []
     for i in range(n):
@@ -192,7 +192,8 @@ def test_each_batch_size_gets_its_kernel():
     assert small == [1, 2, 3, 4, 5, 6, 7, 12, 13, 14, 15, 20, 21, 22, 23, 28, 29, 30, 31, 36, 37, 38, 39, 44, 45, 46, 47,
                      52, 53, 54, 55, 60, 61, 62, 63]
     assert all(S.kernel_for(n) is S._servo_serial for n in range(1, S.SERIAL_MAX + 1) if n not in small)
-    assert isinstance(S.kernel_for(S.SERIAL_MAX + 1), S.ChosenKernel) and not S.small_batch(S.SERIAL_MAX + 4)
+    assert isinstance(S.kernel_for(S.SERIAL_MAX + 1), (S.SharedKernel, S.ChosenKernel))  # by PDR_GYM_KERNEL
+    assert not S.small_batch(S.SERIAL_MAX + 4)
 
 
 @pytest.mark.parametrize("n", [1, 5, 12])

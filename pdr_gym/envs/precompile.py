@@ -41,7 +41,7 @@ def warm_up() -> None:
 
     Both action dtypes (float32 from Gymnasium's spaces and SB3, float64 from numpy users), random and paper
     trajectories, every built-in baseline, the servo-loop perturbations, and the vector env's kernels (the small
-    batches', the serial one, both policies of :class:`pdr_gym.servo.ChosenKernel`), plus the single-robot entry
+    batches', the serial one, :class:`pdr_gym.servo.SharedKernel`, both policies of :class:`pdr_gym.servo.ChosenKernel`), plus the single-robot entry
     points.
     """
     import gymnasium as gym
@@ -63,7 +63,7 @@ def warm_up() -> None:
             for dtype in (np.float32, np.float64):
                 env.step(np.zeros(3, dtype))
             env.close()
-        for policy in servo.KERNEL_POLICIES[1:]:          # serial, parallel
+        for policy in ("shared", *servo.KERNEL_POLICIES[1:]):  # the shared kernel; the chooser's serial, parallel
             os.environ["PDR_GYM_KERNEL"] = policy
             n = servo.SERIAL_MAX + 1
             venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point")
