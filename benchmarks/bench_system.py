@@ -329,8 +329,8 @@ def bench_contention(n: int, min_env_steps: int, repeats: int = 2, busy: int = 1
         rows.append({"name": f"contention N={n}: {label}", "n": n, "busy_processes": nbusy,
                      "numba_num_threads_env": threads, "numba_threads": r["numba_threads"],
                      "threading_layer": r["threading_layer"], "steps_per_s": r["steps_per_s"],
-                     "chooser": {key: r.get(key) for key in ("running", "probes", "switches", "reverts", "calls",
-                                                             "seconds")},
+                     "chooser": {key: r.get(key) for key in ("kernel", "running", "probes", "switches", "reverts",
+                                                             "calls", "seconds")},
                      "ns_per_env_step": 1e9 / r["steps_per_s"]})
     ref = rows[1]["steps_per_s"]
     rows[0].update({"reference": f"1 thread, {busy} busy core(s)", "reference_steps_per_s": ref,

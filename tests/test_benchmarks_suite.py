@@ -66,17 +66,18 @@ def test_envpool_and_contention_rows(run_py: Any, tmp_path: Path, capsys: pytest
     for r in (busy_default, busy_one):
         assert _positive(r["steps_per_s"]) and _positive(r["ns_per_env_step"])
     assert _positive(busy_default["ratio"])
-    chooser = busy_default["chooser"]  # N=128 > SERIAL_MAX: the kernel chooser, and what it did
-    assert chooser["running"] in ("serial", "parallel") and chooser["calls"] >= 2 and chooser["seconds"] > 0
-    assert 0 <= chooser["switches"] <= chooser["probes"]
+    chooser = busy_default["chooser"]  # N=128 > SERIAL_MAX: the default kernel (the shared one), and what it did
+    assert chooser["kernel"] == chooser["running"] == "SharedKernel" and chooser["probes"] is None
+    assert chooser["calls"] >= 2 and chooser["seconds"] > 0
     assert busy_default["ratio"] == pytest.approx(busy_default["steps_per_s"] / busy_one["steps_per_s"])
     # side by side in one process: the chooser's env against the one-thread env, 2 rounds of loop-time / 4 each
     assert paired["busy_processes"] == 1 and paired["rounds"] == 2 and paired["slot_s"] == pytest.approx(0.0125)
     assert paired["reference"] == "1 thread in the same process" and len(paired["round_ratios"]) == 2
     assert all(_positive(paired[k]) for k in ("steps_per_s", "reference_steps_per_s", "ratio"))
     assert paired["ratio"] == pytest.approx(paired["steps_per_s"] / paired["reference_steps_per_s"])
-    assert 0 <= paired["chooser"]["reverts"] <= paired["chooser"]["switches"] <= paired["chooser"]["probes"]
-    assert busy_default["chooser"]["reverts"] <= busy_default["chooser"]["switches"]
+    assert paired["kernel"] == "SharedKernel" and paired["chooser"]["running"] is None
+    blocks = paired["chooser"]["blocks"]  # the shared kernel's blocks: written by the caller, by the worker, redone
+    assert blocks["caller"] + blocks["workers"] > 0 and blocks["redone"] >= 0
     assert data["threads"]["numba_get_num_threads"] >= 1
     table = capsys.readouterr().out
     assert "EnvPool anchor N=128" in table and "contention N=128" in table and "contention N=128, side by side" in table
