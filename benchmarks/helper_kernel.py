@@ -18,13 +18,14 @@ needs the second core's share without waiting for it. Here:
   for a block the helper is writing back (a few per cent of a block's time).
 
 The same block code as the shipped kernels, so the same results to the bit (``bench_schedules.py`` checks it against
-the default kernel, with the helper taking part), for the tasks it serves: a block's plant steps write two things of
-the state before its write-back, the robots' segment index (a search hint, ``Z_SEG``) and, in a perturbed task, the
-measurement delay line's head (``Z_HEAD``, incremented), so a block computed twice would move a delay line twice;
-:class:`SharedKernel` refuses perturbed tasks. A kernel built from this would move both writes into the write-back. A
-helper that wakes late also reads rows that Python is rewriting (a reset); what it computes is dropped. It reaches into :mod:`pdr_gym.servo`'s private stages on purpose:
-it is a variant of the kernel, measured before deciding whether to build it (not built: README's schedule table and
-the paragraph after it).
+the default kernel, with the helper taking part), for the tasks it serves: in a perturbed task a block's plant steps
+move the delay lines before its write-back (``Z_HEAD``, incremented), so a block computed twice would move a delay
+line twice; :class:`SharedKernel` refuses perturbed tasks. A helper that wakes late also reads rows that Python is
+rewriting (a reset); what it computes is dropped. It reaches into :mod:`pdr_gym.servo`'s private stages on purpose.
+The shipped kernel grew from it (:class:`pdr_gym.servo.SharedKernel`, :mod:`pdr_gym.servo_shared`): there every
+thread, not only the caller, computes again a block another holds, the segment hint is written back with the rest,
+and the workers take each step's arrays from a mailbox; this one stays as the design it was measured against
+(README's schedule table and the paragraph after it).
 """
 
 from __future__ import annotations
@@ -32,65 +33,19 @@ from __future__ import annotations
 import threading
 from typing import Any
 
-import llvmlite.ir as ir
 import numba as nb
 import numpy as np
-from numba import types
-from numba.core import cgutils
-from numba.extending import intrinsic
 
 from pdr_gym.servo import BLOCK, NW, _index_stepping, _layout, _take_actions
 from pdr_gym.servo_kernels import _block_plant_steps, _finish
 from pdr_gym.servo_layout import C_PERTURB
+from pdr_gym.servo_shared import CLAIMED, COMMITTING, DONE, FREE, cas, cpu_pause, fetch_add, load_acq, store_rel
 
 # ctl's slots: the published epoch, the block counter, blocks, robots, blocks the caller wrote back, blocks it computed
 # again, the helper's stop flag, the epoch a returned helper served last (-1 while it runs), blocks the helper wrote
 EPOCH, NEXT, NBLOCKS, NROBOTS, MINE, REDONE, STOP, RETURNED, HELPED = range(9)
-FREE, CLAIMED, COMMITTING, DONE = range(4)  # a block's state: epoch * 4 + one of these
-
-
-def _ptr(context: Any, builder: Any, sig: Any, args: Any) -> Any:
-    ary = context.make_array(sig.args[0])(context, builder, args[0])
-    return cgutils.get_item_pointer(context, builder, sig.args[0], ary, [args[1]], wraparound=False)
-
-
-@intrinsic
-def fetch_add(typingctx: Any, arr: Any, idx: Any, val: Any) -> Any:
-    def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
-        return builder.atomic_rmw("add", _ptr(context, builder, sig, args), args[2], "seq_cst")
-    return types.int64(arr, idx, val), codegen
-
-
-@intrinsic
-def cas(typingctx: Any, arr: Any, idx: Any, old: Any, new: Any) -> Any:
-    def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
-        res = builder.cmpxchg(_ptr(context, builder, sig, args), args[2], args[3], "seq_cst", "seq_cst")
-        return builder.extract_value(res, 1)
-    return types.boolean(arr, idx, old, new), codegen
-
-
-@intrinsic
-def load_acq(typingctx: Any, arr: Any, idx: Any) -> Any:
-    def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
-        return builder.load_atomic(_ptr(context, builder, sig, args), "acquire", 8)
-    return types.int64(arr, idx), codegen
-
-
-@intrinsic
-def store_rel(typingctx: Any, arr: Any, idx: Any, val: Any) -> Any:
-    def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
-        builder.store_atomic(args[2], _ptr(context, builder, sig, args), "release", 8)
-        return context.get_dummy_value()
-    return types.void(arr, idx, val), codegen
-
-
-@intrinsic
-def cpu_pause(typingctx: Any) -> Any:
-    def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
-        fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.VoidType(), []), "llvm.x86.sse2.pause")
-        builder.call(fn, [])
-        return context.get_dummy_value()
-    return types.void(), codegen
+# a block's state: epoch * 4 + FREE, CLAIMED, COMMITTING or DONE; the atomics: the shipped shared kernel's
+# (pdr_gym.servo_shared, which grew from this kernel: there every thread computes again what another holds)
 
 
 _jit = nb.njit(nogil=True, error_model="numpy", fastmath={"contract", "nsz", "arcp"}, _nrt=False)

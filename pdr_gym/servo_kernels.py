@@ -235,7 +235,8 @@ def _inside_segment(W, j):
 @_jit
 def _reference_lane(W, j, i, Z, R, vo, ko):
     """Lane j's reference at its time, from its trajectory (robot i: knots, via points; the segment searched from
-    Z_SEG), and its segment rows W_SG0 .. W_SGD (:func:`_reference_blk`). Before the first knot and after the last
+    the lane's W_SEG, which :func:`_gather` takes from Z_SEG and :func:`_finish` writes back), and its segment rows
+    W_SG0 .. W_SGD (:func:`_reference_blk`). Before the first knot and after the last
     the reference rests at the end point (and the segment rows are empty: ``t_0 = t_1``)."""
     r = R[i]
     ns = Z[i, Z_NSEG]
@@ -664,9 +665,9 @@ def _finish(W, n, lo_, X, Z, R, C, obs, vo, ko, ctrl, info):
 @_inline
 def _block_plant_steps(W, n, lo_, X, Z, R, C, noise, vo, ko):
     """The block's ``n_sub`` plant steps for the ``n`` robots ``Z[lo_:lo_ + n, Z_IDX]`` in the block scratch ``W``, up
-    to the write-back (:func:`_finish`); returns the baseline's law (``C_CTRL``). What it writes of the state before
-    the write-back: the robots' segment index (``Z_SEG``, a search hint) and, in a perturbed task, the measurement
-    delay lines' heads (``Z_HEAD``)."""
+    to the write-back (:func:`_finish`); returns the baseline's law (``C_CTRL``). What it writes of the batch before
+    the write-back: nothing unperturbed (the segment search's hint is kept in W_SEG until :func:`_finish`); in a
+    perturbed task the measurement and command delay lines (``Z_HEAD``, the ring buffers in X)."""
     coulomb = _gather(W, n, lo_, X, Z, R, vo, ko, _reads_model(C))
     ctrl = int(C[C_CTRL])
     perturbed = C[C_PERTURB] != 0.0

@@ -21,11 +21,11 @@ The protocol (``ctl``, ``state``: int64 arrays the caller and the workers share)
 
 States carry the epoch (``epoch * 4 + phase``), so a worker that wakes late, in a later step, can neither claim nor
 commit anything of the old one. The same block code as the other kernels, hence the same results to the bit
-(``tests/test_servo_shared.py``). What a block writes of the batch before its write-back must be the same however
-often it is computed: unperturbed, that is the robots' segment index (``Z_SEG``, a search hint, written with the
-segment the block's time is in); a perturbed task's plant steps also move its delay lines (``Z_HEAD``, the ring
-buffers in X), which a block computed twice would move twice, so :class:`pdr_gym.servo.SharedKernel` runs perturbed
-tasks on the chooser's kernels instead.
+(``tests/test_servo_shared.py``). A block computed twice, or late, must write nothing of the batch before its
+write-back: unperturbed it writes nothing (the segment search's hint, ``Z_SEG``, is kept in the block's scratch and
+written back by :func:`pdr_gym.servo_kernels._finish`); a perturbed task's plant steps move its delay lines
+(``Z_HEAD``, the ring buffers in X), which a block computed twice would move twice, so
+:class:`pdr_gym.servo.SharedKernel` runs perturbed tasks on the chooser's kernels instead.
 
 The atomics are LLVM's (``atomicrmw``, ``cmpxchg``, acquire loads, release stores) through numba intrinsics; a
 waiting thread spins with the CPU's ``pause`` (x86; nothing elsewhere), then sleeps in ``usleep`` for growing
