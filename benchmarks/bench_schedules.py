@@ -161,7 +161,7 @@ try:
 except ValueError:  # no parallel kernel ran: the shared kernel's threads are its own
     layer = "none"
 kern = v.core.kernel
-if hasattr(kern, "counts"):  # the shared kernel: its workers' share of the blocks, blocks computed again a step
+if hasattr(kern, "counts") and kern.workers:  # the shared kernel: its workers' share, blocks computed again a step
     c = kern.counts()
     extra = {"helper_share": c["workers"] / max(1, c["workers"] + c["caller"]),
              "redone_per_step": c["redone"] / max(1, kern.epoch)}
@@ -293,7 +293,7 @@ def paired(rounds: int, busy: int, integrator: str, slot: float = 0.5) -> list[d
                                "step_ms_p10_p50_p90": [float(q) for q in np.percentile(step_s[label], [10, 50, 90])
                                                        * 1e3]}
         kern = envs[label].core.kernel
-        if hasattr(kern, "counts"):  # the shipped shared kernel
+        if hasattr(kern, "counts") and kern.workers:  # the shipped shared kernel
             c = kern.counts()
             row["helper_share"] = c["workers"] / max(1, c["workers"] + c["caller"])
             row["redone_per_step"] = c["redone"] / max(1, kern.epoch)
