@@ -37,45 +37,22 @@ import numba as nb
 import numpy as np
 
 from pdr_gym.servo import BLOCK, NW, _index_stepping, _layout, _take_actions
-from pdr_gym.servo_kernels import _block_plant_steps, _finish
 from pdr_gym.servo_layout import C_PERTURB
-from pdr_gym.servo_shared import CLAIMED, COMMITTING, DONE, FREE, cas, cpu_pause, fetch_add, load_acq, store_rel
+from pdr_gym.servo_shared import (
+    BY_CALLER, BY_WORKERS, CLAIMED, CTL_FIXED, DONE, EPOCH, FREE, KO, NBLOCKS, NDONE, NEXT, NROBOTS, REDONE, STOP, VO,
+    _run_block, cas, cpu_pause, load_acq, store_rel,
+)
+from pdr_gym.servo_shared import take_from_counter as _take_blocks  # the counter; this kernel has no sweep
 
-# ctl's slots: the published epoch, the block counter, blocks, robots, blocks the caller wrote back, blocks it computed
-# again, the helper's stop flag, the epoch a returned helper served last (-1 while it runs), blocks the helper wrote
-EPOCH, NEXT, NBLOCKS, NROBOTS, MINE, REDONE, STOP, RETURNED, HELPED = range(9)
-# a block's state: epoch * 4 + FREE, CLAIMED, COMMITTING or DONE; the atomics: the shipped shared kernel's
-# (pdr_gym.servo_shared, which grew from this kernel: there every thread computes again what another holds)
+# ctl's slots, a block's states (epoch * 4 + FREE, CLAIMED, COMMITTING or DONE), the atomics, the block's computation
+# and write-back and the taking of blocks from the counter are the shipped shared kernel's (pdr_gym.servo_shared, which
+# grew from this kernel: there every thread also sweeps, computing again what another holds); the blocks the caller
+# wrote back (MINE) and the helper (HELPED) are its counts of the caller's and the workers'; one slot of this kernel's
+# own after them: the epoch a returned helper served last (-1 while it runs)
+MINE, HELPED, RETURNED = BY_CALLER, BY_WORKERS, CTL_FIXED
 
 
 _jit = nb.njit(nogil=True, error_model="numpy", fastmath={"contract", "nsz", "arcp"}, _nrt=False)
-
-
-@_jit
-def _run_block(b, e, m, W, X, Z, R, C, obs, noise, vo, ko, info, state):
-    """Compute block b of epoch e (claimed) and write it back if nobody has; whether this call wrote it."""
-    lo_ = b * BLOCK
-    n = min(BLOCK, m - lo_)
-    ctrl = _block_plant_steps(W, n, lo_, X, Z, R, C, noise, vo, ko)
-    if cas(state, b, e * 4 + CLAIMED, e * 4 + COMMITTING):
-        _finish(W, n, lo_, X, Z, R, C, obs, vo, ko, ctrl, info)
-        store_rel(state, b, e * 4 + DONE)
-        return True
-    return False
-
-
-@_jit
-def _take_blocks(e, nbk, m, W, X, Z, R, C, obs, noise, vo, ko, info, ctl, state):
-    """Take blocks of epoch e from the counter while it lasts (and the epoch is e); the blocks this call wrote."""
-    done = 0
-    while load_acq(ctl, EPOCH) == e:
-        b = fetch_add(ctl, NEXT, 1)
-        if b >= nbk:
-            break
-        if cas(state, b, e * 4 + FREE, e * 4 + CLAIMED):
-            if _run_block(b, e, m, W, X, Z, R, C, obs, noise, vo, ko, info, state):
-                done += 1
-    return done
 
 
 @_jit
@@ -87,13 +64,14 @@ def shared_main(X, Z, R, C, obs, act, stepping, noise, work, info, ctl, state, e
     for b in range(nbk):
         store_rel(state, b, e * 4 + FREE)
     store_rel(ctl, NEXT, 0)
+    store_rel(ctl, NDONE, 0)
     ctl[NBLOCKS] = nbk
     ctl[NROBOTS] = m
+    ctl[VO], ctl[KO] = _layout(R)
     store_rel(ctl, EPOCH, e)  # publishes the step
     if bad >= 0:
         return bad
-    vo, ko = _layout(R)
-    ctl[MINE] += _take_blocks(e, nbk, m, work, X, Z, R, C, obs, noise, vo, ko, info, ctl, state)
+    ctl[MINE] += _take_blocks(e, work, X, Z, R, C, obs, noise, info, ctl, state)
     for b in range(nbk):
         s = load_acq(state, b)
         if s == e * 4 + DONE:
@@ -103,7 +81,7 @@ def shared_main(X, Z, R, C, obs, act, stepping, noise, work, info, ctl, state, e
         else:
             s = load_acq(state, b)
             ctl[REDONE] += 1 if s == e * 4 + CLAIMED else 0
-        if s == e * 4 + CLAIMED and _run_block(b, e, m, work, X, Z, R, C, obs, noise, vo, ko, info, state):
+        if s == e * 4 + CLAIMED and _run_block(b, e, work, X, Z, R, C, obs, noise, info, ctl, state):
             ctl[MINE] += 1
             continue
         while load_acq(state, b) != e * 4 + DONE:  # the helper is writing it back
@@ -122,8 +100,7 @@ def helper_one(X, Z, R, C, obs, noise, work, info, ctl, state, e, max_spins):
             return 0
     if load_acq(ctl, EPOCH) != e:
         return 0
-    vo, ko = _layout(R)
-    done = _take_blocks(e, ctl[NBLOCKS], ctl[NROBOTS], work, X, Z, R, C, obs, noise, vo, ko, info, ctl, state)
+    done = _take_blocks(e, work, X, Z, R, C, obs, noise, info, ctl, state)
     ctl[HELPED] += done
     return done
 
@@ -142,8 +119,7 @@ def helper_loop(X, Z, R, C, obs, noise, work, info, ctl, state, e, max_spins):
             cpu_pause()
             spins += 1
         e = load_acq(ctl, EPOCH)
-        vo, ko = _layout(R)
-        got = _take_blocks(e, ctl[NBLOCKS], ctl[NROBOTS], work, X, Z, R, C, obs, noise, vo, ko, info, ctl, state)
+        got = _take_blocks(e, work, X, Z, R, C, obs, noise, info, ctl, state)
         ctl[HELPED] += got
         done += got
 
@@ -157,7 +133,7 @@ class SharedKernel:
 
     def __init__(self, spin: bool = False, max_spins: int = 200_000, max_blocks: int = 1 << 16) -> None:
         self.spin, self.max_spins = spin, max_spins
-        self.ctl = np.zeros(16, np.int64)
+        self.ctl = np.zeros(CTL_FIXED + 1, np.int64)
         self.ctl[RETURNED] = 0
         self.state = np.zeros(max_blocks, np.int64)
         self.helper_work = np.empty(NW * BLOCK)
@@ -174,7 +150,7 @@ class SharedKernel:
         """Compile the helper's functions for these arrays here, before the helper's first step (compiled on its
         thread, the first steps' blocks would all be the caller's)."""
         X, Z, R, C, obs, noise, info = job
-        ctl = np.zeros(16, np.int64)
+        ctl = np.zeros(CTL_FIXED + 1, np.int64)
         ctl[EPOCH], ctl[STOP] = 2, 1  # both return at once: a later step is published, and the helper is stopped
         helper_one(X, Z, R, C, obs, noise, self.helper_work, info, ctl, self.state, 1, 0)
         helper_loop(X, Z, R, C, obs, noise, self.helper_work, info, ctl, self.state, 2, 0)

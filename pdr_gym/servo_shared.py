@@ -177,9 +177,9 @@ def _run_block(b, e, W, X, Z, R, C, obs, noise, info, ctl, state):
 
 
 @_jit
-def take_blocks(e, W, X, Z, R, C, obs, noise, info, ctl, state):
-    """This thread's part of step e: blocks from the counter while it lasts, then the sweep (every block still
-    claimed, computed again) until every block is done or the epoch has moved on; the blocks this call wrote."""
+def take_from_counter(e, W, X, Z, R, C, obs, noise, info, ctl, state):
+    """Blocks of step e from the counter while it lasts (and the epoch is e), each claimed, computed and written back
+    unless another thread has; the blocks this call wrote."""
     nbk = ctl[NBLOCKS]
     done = 0
     while load_acq(ctl, EPOCH) == e:
@@ -188,6 +188,16 @@ def take_blocks(e, W, X, Z, R, C, obs, noise, info, ctl, state):
             break
         if cas(state, b, e * 4 + FREE, e * 4 + CLAIMED):
             done += _run_block(b, e, W, X, Z, R, C, obs, noise, info, ctl, state)
+    return done
+
+
+@_jit
+def take_blocks(e, W, X, Z, R, C, obs, noise, info, ctl, state):
+    """This thread's part of step e: blocks from the counter while it lasts (:func:`take_from_counter`), then the
+    sweep (every block still claimed, computed again) until every block is done or the epoch has moved on; the blocks
+    this call wrote."""
+    nbk = ctl[NBLOCKS]
+    done = take_from_counter(e, W, X, Z, R, C, obs, noise, info, ctl, state)
     while load_acq(ctl, EPOCH) == e and load_acq(ctl, NDONE) < nbk:
         computed = False
         for b in range(nbk):
