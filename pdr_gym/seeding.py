@@ -8,6 +8,10 @@ code: a tenth of a robot's reset. :func:`seeded_generator` computes the same PCG
 and ``pcg64.c``) and sets it on a generator this thread reuses. The state, and so every
 draw, is numpy's own: tests compare it with ``default_rng(seed)``'s for many seeds, small
 and large.
+
+:func:`random_batch` goes further for a batch of seeds (the resets of a vector env): the first draws of
+``np.random.default_rng(seed).random(n)`` for every seed in one compiled call (the seeding above, then PCG64's
+steps and numpy's doubles, ``pcg64.h`` and ``distributions.c``), tested equal to numpy's for many seeds.
 """
 
 from __future__ import annotations
@@ -15,10 +19,11 @@ from __future__ import annotations
 import threading
 
 import numpy as np
+from numpy.typing import NDArray
 
 from pdr_gym.servo import cached_njit
 
-__all__ = ["pcg64_state", "seeded_generator"]
+__all__ = ["pcg64_state", "random_batch", "seeded_generator"]
 
 _M32 = np.uint64(0xFFFFFFFF)
 _INIT_A, _MULT_A = np.uint64(0x43B0D7E5), np.uint64(0x931E8875)
@@ -28,6 +33,13 @@ _SHIFT = np.uint64(16)
 _POOL = 4  # SeedSequence's DEFAULT_POOL_SIZE
 _PCG_MULT = 0x2360ED051FC65DA44385DF649FCCF645  # PCG_DEFAULT_MULTIPLIER_128
 _M128 = (1 << 128) - 1
+_PCG_MULT_HI, _PCG_MULT_LO = np.uint64(_PCG_MULT >> 64), np.uint64(_PCG_MULT & ((1 << 64) - 1))
+_U1, _U11, _U32, _U58, _U63, _U64M = (np.uint64(1), np.uint64(11), np.uint64(32), np.uint64(58), np.uint64(63),
+                                      np.uint64(63))
+#: numpy's double from a 64-bit draw: its top 53 bits over 2**53 (``next_double``)
+_TO_DOUBLE = 1.0 / 9007199254740992.0
+#: The largest seed :func:`random_batch` takes (an int64); larger ones go through :func:`seeded_generator`.
+BATCH_SEED_MAX = (1 << 63) - 1
 
 
 @cached_njit(nogil=True)
@@ -62,6 +74,63 @@ def _seed_words(entropy):
         v ^= v >> _SHIFT
         out[k // 2] |= v << np.uint64(32 * (k % 2))
     return out[0], out[1], out[2], out[3]
+
+
+@cached_njit(nogil=True, inline="always")
+def _mul128(ah, al, bh, bl):
+    """``(ah:al) * (bh:bl) mod 2**128`` of unsigned 64-bit halves (high, low): the product's halves."""
+    a0, a1 = al & _M32, al >> _U32
+    b0, b1 = bl & _M32, bl >> _U32
+    p00, p01, p10, p11 = a0 * b0, a0 * b1, a1 * b0, a1 * b1
+    mid = (p00 >> _U32) + (p01 & _M32) + (p10 & _M32)
+    lo = (p00 & _M32) | (mid << _U32)
+    hi = p11 + (p01 >> _U32) + (p10 >> _U32) + (mid >> _U32) + al * bh + ah * bl
+    return hi, lo
+
+
+@cached_njit(nogil=True, inline="always")
+def _add128(ah, al, bh, bl):
+    """``(ah:al) + (bh:bl) mod 2**128``: the sum's halves."""
+    lo = al + bl
+    return ah + bh + (_U1 if lo < al else np.uint64(0)), lo
+
+
+@cached_njit(nogil=True)
+def _random_batch(seeds, n):
+    """(len(seeds), n) doubles: row m is ``np.random.default_rng(seeds[m]).random(n)`` (seeds: int64 >= 0)."""
+    out = np.empty((seeds.shape[0], n))
+    ent = np.zeros(2, dtype=np.uint64)
+    for m in range(seeds.shape[0]):
+        s = np.uint64(seeds[m])
+        ent[0] = s & _M32
+        ent[1] = s >> _U32
+        w0, w1, w2, w3 = _seed_words(ent[:1] if ent[1] == 0 else ent)
+        # pcg64_state: init_state = w0:w1, inc = (w2:w3) << 1 | 1; state = inc, then (state + init_state) MULT + inc
+        ih, il = (w2 << _U1) | (w3 >> _U63), (w3 << _U1) | _U1
+        sh, sl = _add128(ih, il, w0, w1)
+        sh, sl = _mul128(sh, sl, _PCG_MULT_HI, _PCG_MULT_LO)
+        sh, sl = _add128(sh, sl, ih, il)
+        for k in range(n):  # pcg64_random_r: a step, then XSL-RR of the new state; next_double
+            sh, sl = _mul128(sh, sl, _PCG_MULT_HI, _PCG_MULT_LO)
+            sh, sl = _add128(sh, sl, ih, il)
+            x, r = sh ^ sl, sh >> _U58
+            v = (x >> r) | (x << ((np.uint64(64) - r) & _U64M))
+            out[m, k] = np.float64(v >> _U11) * _TO_DOUBLE
+    return out
+
+
+def random_batch(seeds: NDArray[np.int64], n: int) -> NDArray[np.float64]:
+    """``np.random.default_rng(seed).random(n)`` for every seed of ``seeds`` (int64, each in ``[0,``
+    :data:`BATCH_SEED_MAX` ``]``): an array (len(seeds), n) of the same doubles, in one compiled call (about a
+    twentieth of a microsecond a draw, against about 20 us a seed through ``default_rng``)."""
+    seeds = np.ascontiguousarray(seeds, dtype=np.int64)
+    if seeds.ndim != 1:
+        raise ValueError(f"random_batch: seeds must be one-dimensional, got shape {seeds.shape}")
+    if len(seeds) and seeds.min() < 0:
+        raise ValueError(f"random_batch: seeds must be >= 0, got {int(seeds.min())}")
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
+        raise ValueError(f"random_batch: n must be an integer >= 0, got {n!r}")
+    return _random_batch(seeds, int(n))
 
 
 def pcg64_state(seed: int) -> tuple[int, int]:

@@ -30,6 +30,7 @@ from pdr_gym.kinematics import (column_xy, forward_kinematics, forward_kinematic
                                 is_reachable, min_leg_elevation)
 from pdr_gym.paper_data import table1_task_points
 from pdr_gym.params import RobotParams
+from pdr_gym.seeding import BATCH_SEED_MAX, random_batch, seeded_generator
 from pdr_gym.servo import cached_njit, platform_s
 
 __all__ = [
@@ -41,6 +42,7 @@ __all__ = [
     "paper_trajectory",
     "random_via_points",
     "random_trajectory",
+    "seeded_random_chains",
     "RandomWorkspace",
 ]
 
@@ -419,3 +421,65 @@ def random_trajectory(
     if isinstance(segment_time, (float, int)) and not isinstance(segment_time, bool) and 0 < segment_time < math.inf:
         return ViaPointTrajectory._trusted(via, float(segment_time), owned=True)
     return ViaPointTrajectory(via, segment_time)
+
+
+@cached_njit(nogil=True, error_model="numpy")
+def _accept_batch(u, cos_th, sin_th, radius, z_min, z_span, prev_d, c, L, loff, d_lo, d_hi, min_elev, seg_elev, via,
+                  done):
+    """:func:`_accept_compiled` on each seed's first candidates (``u[m]``, one a via point): its via points' joint
+    coordinates into ``via[m, 1:]``; ``done[m]``: whether every candidate was accepted (else ``via[m]`` is partial)."""
+    n_points = via.shape[1] - 1
+    out = np.empty((n_points, 3))
+    d = np.empty(3)
+    for m in range(u.shape[0]):
+        k, _attempts, _used = _accept_compiled(u[m], cos_th[m], sin_th[m], radius, z_min, z_span, 0, 0, prev_d, c, L,
+                                               loff, d_lo, d_hi, min_elev, seg_elev, out, via[m, 1:], d)
+        done[m] = k == n_points
+
+
+def seeded_random_chains(seeds: ArrayLike, n_points: int = 5, params: RobotParams | None = None,
+                         workspace: RandomWorkspace | None = None) -> Array:
+    """The joint-space via points (len(seeds), n_points + 1, 3), m, of ``random_trajectory(np.random.default_rng(seed),
+    n_points, params, workspace=workspace)`` for every seed (non-negative integers), the same to the bit.
+
+    For a batch of resets (a vector env's). A trajectory's via points are the first candidates, in the order drawn,
+    that pass :func:`_accept_compiled` (:func:`_draw_via_points` draws them in batches, and leaves the generator as if
+    drawn one by one). Here every seed's first ``n_points`` candidates are drawn in one compiled call
+    (:func:`pdr_gym.seeding.random_batch`: ``default_rng(seed).random((n_points, 3))``'s doubles), their angles'
+    cosines and sines by numpy as :func:`_draw_via_points` takes them, and tested in one compiled call in the same
+    order; a seed with a candidate rejected (a few in a hundred in the default workspace) is drawn again with
+    ``8 n_points`` candidates, and one still short of its via points (or a seed beyond
+    :data:`pdr_gym.seeding.BATCH_SEED_MAX`) by :func:`random_trajectory` itself, which also raises its error for a
+    workspace with no admissible point. ``tests/test_trajectory.py`` holds the two equal.
+    """
+    params = params or RobotParams()
+    ws = workspace or RandomWorkspace()
+    if isinstance(n_points, bool) or not isinstance(n_points, (int, np.integer)) or n_points < 1:
+        raise ConfigError(f"n_points must be an integer >= 1, got {n_points!r}")
+    if isinstance(seeds, np.ndarray) and seeds.dtype == np.int64 and seeds.ndim == 1:
+        batch, big = seeds, None
+    else:
+        seeds_list = [int(x) for x in np.atleast_1d(np.asarray(seeds, dtype=object))]
+        big = [k for k, x in enumerate(seeds_list) if x > BATCH_SEED_MAX]
+        batch = np.array([0 if x > BATCH_SEED_MAX else x for x in seeds_list], dtype=np.int64)
+    if len(batch) and batch.min() < 0:
+        raise ConfigError(f"seeds must be non-negative integers, got {int(batch.min())}")
+    via = np.zeros((len(batch), n_points + 1, 3))  # from d = 0, as random_trajectory's
+    rows = np.arange(len(batch))
+    for candidates in (n_points, 8 * n_points):  # the first candidates, then more for the seeds that need them
+        u = random_batch(batch[rows], 3 * candidates).reshape(len(rows), candidates, 3)
+        th = (2.0 * np.pi) * u[:, :, 1]
+        done = np.zeros(len(rows), dtype=np.bool_)
+        part = via if len(rows) == len(batch) else np.zeros((len(rows), n_points + 1, 3))
+        _accept_batch(u, np.cos(th), np.sin(th), ws.radius, ws.z_min, ws.z_max - ws.z_min, _home(params)[1],
+                      column_xy(params), params.L, params.l, params.d_min + ws.joint_margin,
+                      params.d_max - ws.joint_margin, ws.min_elevation, 0.8 * ws.min_elevation, part, done)
+        if part is not via:
+            via[rows[done]] = part[done]
+        rows = rows[~done]
+        if not len(rows):
+            break
+    for k in [*rows.tolist(), *(big or ())]:
+        seed = int(batch[k]) if big is None or k not in big else seeds_list[k]
+        via[k] = random_trajectory(seeded_generator(seed), n_points, params, workspace=ws).via_points
+    return via

@@ -9,7 +9,7 @@ import pytest
 
 from pdr_gym.envs.core import TRAINING_SEED_LIMIT, _seeded_trajectory
 from pdr_gym.params import RobotParams
-from pdr_gym.seeding import pcg64_state, seeded_generator
+from pdr_gym.seeding import pcg64_state, random_batch, seeded_generator
 from pdr_gym.trajectory import random_trajectory
 
 #: Small seeds, the trajectory sets' ranges, word boundaries (SeedSequence splits an int into 32-bit words; more than
@@ -56,3 +56,23 @@ def test_each_thread_has_its_own_generator():
 def test_a_negative_seed_is_refused_by_name():
     with pytest.raises(ValueError, match="seed must be >= 0, got -1"):
         pcg64_state(-1)
+
+
+def test_the_batch_draws_are_default_rngs():
+    """random_batch: every row is default_rng(seed).random(n), for seeds of one and two 32-bit words."""
+    seeds = np.array([s for s in SEEDS if s < 2**63], dtype=np.int64)
+    u = random_batch(seeds, 17)
+    assert u.shape == (len(seeds), 17)
+    for seed, row in zip(seeds.tolist(), u):
+        np.testing.assert_array_equal(row, np.random.default_rng(seed).random(17), err_msg=str(seed))
+    assert random_batch(seeds[:3], 0).shape == (3, 0)
+    assert random_batch(np.zeros(0, dtype=np.int64), 4).shape == (0, 4)
+
+
+def test_the_batch_refuses_bad_seeds_and_counts_by_name():
+    with pytest.raises(ValueError, match="seeds must be >= 0, got -3"):
+        random_batch(np.array([1, -3]), 2)
+    with pytest.raises(ValueError, match="one-dimensional"):
+        random_batch(np.zeros((2, 2), dtype=np.int64), 2)
+    with pytest.raises(ValueError, match="n must be an integer >= 0, got -1"):
+        random_batch(np.array([1]), -1)

@@ -12,6 +12,7 @@ from pdr_gym.trajectory import (
     quintic_coefficients,
     random_trajectory,
     random_via_points,
+    seeded_random_chains,
 )
 
 
@@ -182,3 +183,56 @@ def test_trusted_constructor_equals_the_validated_one(k, segment_time):
     t = np.linspace(-0.5, 4.0, 77)
     for x, y in zip(a.evaluate(t), b.evaluate(t)):
         np.testing.assert_array_equal(x, y)
+
+
+def test_a_batch_of_seeds_draws_the_chains_default_rng_draws():
+    """seeded_random_chains: every seed's via points are random_trajectory(default_rng(seed))'s, to the bit: in the
+    default workspace (nearly all first candidates accepted), in one where many are rejected (the batch's second pass
+    and its robot-by-robot fallback both taken), for seeds beyond int64 and for a list of Python ints."""
+    from pdr_gym.envs.splits import test_seeds, validation_seeds
+    from pdr_gym.trajectory import RandomWorkspace
+
+    p = RobotParams()
+    seeds = np.array([*range(300), *validation_seeds(30), *test_seeds(30), 2**32 + 1, 2**63 - 1], dtype=np.int64)
+    chains = seeded_random_chains(seeds, 5, p)
+    assert chains.shape == (len(seeds), 6, 3)
+    for seed, chain in zip(seeds.tolist(), chains):
+        np.testing.assert_array_equal(chain, random_trajectory(np.random.default_rng(seed), 5, p).via_points,
+                                      err_msg=str(seed))
+    # a workspace beyond the reach of many candidates: the batch's second pass, and the robot-by-robot fallback
+    wide = RandomWorkspace(radius=0.3, z_min=-0.7, z_max=-0.3, min_elevation=0.45, joint_margin=0.05)
+    import pdr_gym.trajectory as trajectory
+
+    passes, fallbacks = [], []
+    accept, draw = trajectory._accept_batch, trajectory.random_trajectory
+
+    def counting_accept(u, *args):
+        passes.append(u.shape)
+        return accept(u, *args)
+
+    def counting_draw(rng, *args, **kwargs):
+        fallbacks.append(1)
+        return draw(rng, *args, **kwargs)
+
+    trajectory._accept_batch, trajectory.random_trajectory = counting_accept, counting_draw
+    try:
+        wide_chains = seeded_random_chains(list(range(60)) + [2**64 + 3], 3, p, wide)
+    finally:
+        trajectory._accept_batch, trajectory.random_trajectory = accept, draw
+    assert [s[1] for s in passes] == [3, 24]  # a second pass, with eight times the candidates
+    assert 1 < len(fallbacks) < 30  # the seed beyond int64, and some still short of their points
+    for seed, chain in zip([*range(60), 2**64 + 3], wide_chains):
+        np.testing.assert_array_equal(chain, random_trajectory(np.random.default_rng(seed), 3, p,
+                                                               workspace=wide).via_points, err_msg=str(seed))
+
+
+def test_a_batch_of_seeds_refuses_bad_input_by_name():
+    from pdr_gym.trajectory import RandomWorkspace
+
+    with pytest.raises(ConfigError, match="seeds must be non-negative integers, got -2"):
+        seeded_random_chains([3, -2])
+    with pytest.raises(ConfigError, match="n_points must be an integer >= 1, got 0"):
+        seeded_random_chains([3], 0)
+    with pytest.raises(ConfigError, match="no admissible via point found in 10000 draws"):  # random_trajectory's
+        seeded_random_chains(np.array([3]), 2, RobotParams(), RandomWorkspace(radius=0.01, z_min=-0.1, z_max=-0.09))
+    assert seeded_random_chains(np.zeros(0, dtype=np.int64)).shape == (0, 6, 3)

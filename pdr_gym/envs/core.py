@@ -40,10 +40,11 @@ from pdr_gym.envs.splits import (  # noqa: F401  (the trajectory sets, re-export
 from pdr_gym.errors import ConfigError, UnreachablePoseError
 from pdr_gym.kinematics import forward_kinematics_unchecked, inverse_kinematics, min_leg_elevation
 from pdr_gym.params import RobotParams
-from pdr_gym.seeding import seeded_generator
+from pdr_gym.seeding import BATCH_SEED_MAX, seeded_generator
 from pdr_gym import servo
 from pdr_gym.servo import STATUS_NAMES, STATUS_OK
-from pdr_gym.trajectory import paper_trajectory, quintic_reference, random_trajectory, ViaPointTrajectory
+from pdr_gym.trajectory import (paper_trajectory, quintic_reference, random_trajectory, seeded_random_chains,
+                                 ViaPointTrajectory)
 
 __all__ = [
     "TrackingCore", "CoreState", "STATE_FIELDS", "INFO_FIELDS", "INFO_KEYS", "STATUS_NAMES",
@@ -326,6 +327,15 @@ class TrackingCore(servo.LayoutFields):
         self._kernel_only = (self.compiled and not self._delay and not self._loop_noise and not self._python_obs
                              and not self.n_pushes and not config.action_mean_cost and not self._damping)
         self._paper: ViaPointTrajectory | None = None
+        # the knot times (s) every random trajectory shares (they depend on the segment times alone), or None where
+        # the segment times are invalid (the first reset raises their error, robot by robot)
+        self._seeded_knots: Array | None = None
+        if config.trajectory == "random":
+            try:
+                self._seeded_knots = ViaPointTrajectory(np.zeros((config.n_via_points + 1, 3)),
+                                                        config.segment_time).knot_times
+            except ConfigError:
+                pass
         self._seed_cursor = 0
         self._fallback_rng = np.random.default_rng(0)
 
@@ -456,6 +466,12 @@ class TrackingCore(servo.LayoutFields):
             if self._paper is None:
                 self._paper = paper_trajectory(params, cfg.segment_time)
             return self._paper
+        return _seeded_trajectory(self._trajectory_seed(rng, options), cfg.n_via_points, params, cfg.segment_time)
+
+    def _trajectory_seed(self, rng: np.random.Generator, options: Mapping[str, Any]) -> int:
+        """The seed of a random trajectory's reset: ``options["trajectory_seed"]``, the next of ``trajectory_seeds``,
+        or a training seed drawn from ``rng`` (:func:`pdr_gym.envs.splits.training_seed`)."""
+        cfg = self.cfg
         seed = options.get("trajectory_seed")
         if seed is None and cfg.trajectory_seeds is not None:
             seed = cfg.trajectory_seeds[self._seed_cursor % len(cfg.trajectory_seeds)]
@@ -463,9 +479,22 @@ class TrackingCore(servo.LayoutFields):
         if seed is not None:
             if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
                 raise ConfigError(f"options['trajectory_seed'] must be a non-negative integer, got {seed!r}")
-        else:
-            seed = training_seed(rng)
-        return _seeded_trajectory(int(seed), cfg.n_via_points, params, cfg.segment_time)
+            return int(seed)
+        return training_seed(rng)
+
+    def _write_trajectory(self, idx: Sequence[int] | NDArray[np.integer], via: Array, knots: Array) -> None:
+        """Robots ``idx``'s trajectories into the state: their via points ``via`` (len(idx), K, 3), m, and the knot
+        times ``knots`` (K,), s, that they share; beyond K each holds its last via point."""
+        s = self.state
+        k = via.shape[1]
+        s.via[idx, :k] = via
+        s.knots[idx, :k] = knots
+        if k < s.via.shape[1]:  # a shorter chain: it holds its last via point
+            s.via[idx, k:] = via[:, -1:]
+            s.knots[idx, k:] = knots[-1]
+        s.nseg[idx] = k - 1
+        s.duration[idx] = knots[-1]
+        s.max_steps[idx] = int(round(float(knots[-1]) * self.cfg.control_freq))
 
     def _draw_choice(self, rng: np.random.Generator) -> str | None:
         """``randomize_mode="one"``: the entry of ``randomize`` this episode varies ("" for a nominal episode), else None."""
@@ -542,29 +571,34 @@ class TrackingCore(servo.LayoutFields):
             self.ensure_via_capacity(given.via_points.shape[0])
         s = self.state
         holding = np.zeros((len(idx), 3)) if cfg.servo_start == "holding" else None
+        # a random trajectory of a seed (every training reset): the seeds drawn in the loop, the trajectories made
+        # after it for all of them at once (trajectory.seeded_random_chains: the same via points, about a tenth of
+        # the time a robot); other trajectories (the paper's, one given) robot by robot
+        knots = self._seeded_knots if given is None and cfg.trajectory == "random" else None
+        seeds: list[int] | None = [] if knots is not None else None
+        firsts = np.empty((len(idx), 3))  # each robot's first via point (its start), m
+        # whether a reset draws an entry of randomize_mode "one", the plant's parameters (else neither draws)
+        keys = tuple(cfg.randomize or ())
+        draws_choice = cfg.randomize_mode == "one" and bool(keys)
+        draws_params = any(k not in SERVO_RANDOMIZABLE for k in keys)
+        nominal_params = cast(RobotParams, cfg.params)
+        reset_params: list[RobotParams] = []
         for j, i in enumerate(idx):
             rng = rngs[i]
-            choice = self._draw_choice(rng)
-            params = self._sample_params(rng, choice)
-            # planned on the configured robot, before randomisation (only geometry and travel matter)
-            traj = given if given is not None else self._trajectory(rng, cast(RobotParams, cfg.params), options)
-            vp, kt = traj.via_points, traj.knot_times
-            k = vp.shape[0]
-            s.via[i, :k] = vp
-            s.knots[i, :k] = kt
-            if k < s.via.shape[1]:  # a shorter chain: it holds its last via point
-                s.via[i, k:] = vp[-1]
-                s.knots[i, k:] = kt[-1]
-            s.nseg[i] = k - 1
-            s.duration[i] = kt[-1]
-            s.max_steps[i] = int(round(float(kt[-1]) * cfg.control_freq))
-            s.plant[i] = self.nominal_row if params is cfg.params else servo.pack_params(params)
-            self.plant_params[i] = params
-            s.d[i] = vp[0]
-            if holding is not None:  # the plant's own gravity load at rest (this robot's masses), N
-                holding[j] = inverse_dynamics(vp[0][None, :], np.zeros((1, 3)), np.zeros((1, 3)), params)[0]
+            choice = self._draw_choice(rng) if draws_choice else None
+            params = self._sample_params(rng, choice) if draws_params else nominal_params
+            reset_params.append(params)
+            if seeds is not None and knots is not None:
+                seeds.append(self._trajectory_seed(rng, options))
+                duration = float(knots[-1])
+            else:
+                # planned on the configured robot, before randomisation (only geometry and travel matter)
+                traj = given if given is not None else self._trajectory(rng, cast(RobotParams, cfg.params), options)
+                self._write_trajectory([i], traj.via_points[None], traj.knot_times)
+                firsts[j] = traj.via_points[0]
+                duration = traj.duration
             if self.n_pushes:
-                starts = np.sort(rng.uniform(0.0, max(traj.duration - self.push_duration, 0.0), self.n_pushes))
+                starts = np.sort(rng.uniform(0.0, max(duration - self.push_duration, 0.0), self.n_pushes))
                 direction = rng.standard_normal((self.n_pushes, 3))
                 direction /= np.linalg.norm(direction, axis=1, keepdims=True)
                 self.push_sched[i, :, 0] = starts
@@ -579,6 +613,23 @@ class TrackingCore(servo.LayoutFields):
                 self._draw_servo(i, rng, choice)
             if self._measured_draws:
                 self._meas_rngs[i] = rng.spawn(1)[0]  # consumes nothing of rng's stream
+        if seeds and knots is not None:
+            # planned on the configured robot, before randomisation (only geometry and travel matter)
+            batch = np.array(seeds, dtype=np.int64) if max(seeds) <= BATCH_SEED_MAX else seeds
+            via = seeded_random_chains(batch, cfg.n_via_points, cast(RobotParams, cfg.params))
+            self._write_trajectory(idx, via, knots)
+            firsts[:] = via[:, 0]
+        if all(params is nominal_params for params in reset_params):
+            s.plant[idx] = self.nominal_row
+        else:
+            for i, params in zip(idx, reset_params):
+                s.plant[i] = self.nominal_row if params is nominal_params else servo.pack_params(params)
+        for i, params in zip(idx, reset_params):
+            self.plant_params[i] = params
+        s.d[idx] = firsts
+        if holding is not None:  # the plant's own gravity load at rest (this robot's masses), N
+            for j, params in enumerate(reset_params):
+                holding[j] = inverse_dynamics(firsts[j][None, :], np.zeros((1, 3)), np.zeros((1, 3)), params)[0]
         # what every reset robot starts from, for all of them at once
         idx = np.asarray(idx, dtype=np.int64)
         s.v[idx] = 0.0

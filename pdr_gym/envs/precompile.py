@@ -78,6 +78,12 @@ def warm_up() -> None:
             for dtype in (np.float32, np.float64):
                 small.step(np.zeros((n, 3), dtype))
             small.close()
+    from pdr_gym.trajectory import random_trajectory, seeded_random_chains
+
+    # a random trajectory robot by robot (a seed whose first candidates are not all accepted, in the batch's second
+    # pass, or a seed beyond int64) and the batch's passes (a vector env's resets)
+    random_trajectory(np.random.default_rng(0))
+    seeded_random_chains(np.arange(64, dtype=np.int64))
     p = servo.pack_params(RobotParams())
     z = np.zeros(3)
     servo.accel_row(p, z + 0.1, z, z, z)
