@@ -141,13 +141,15 @@ _RESET_OPTIONS = ("trajectory_seed", "via_points")
 @functools.lru_cache(maxsize=4096)
 def _seeded_trajectory(seed: int, n_via_points: int, params: RobotParams, segment_time: float) -> ViaPointTrajectory:
     """The random trajectory of ``seed``: drawn from ``np.random.default_rng(seed)`` (its state, made faster:
-    :func:`pdr_gym.seeding.seeded_generator`); cached: evaluation sets reuse their seeds."""
+    :func:`pdr_gym.seeding.seeded_generator`); cached: evaluation sets reuse their seeds. The robot-by-robot path of
+    :meth:`TrackingCore.reset_envs`, which makes the trajectories of a reset's seeds in one batch instead
+    (:func:`pdr_gym.trajectory.seeded_random_chains`, the same via points: ``tests/test_reset_batch.py``)."""
     return random_trajectory(seeded_generator(seed), n_via_points, params, segment_time)
 
 
 def clear_trajectory_cache() -> None:
-    """Forget the cached random trajectories of seeds (the next reset of a seed draws and checks its trajectory
-    again, as the first did: what a benchmark of resets measures)."""
+    """Forget the cached random trajectories of seeds (:func:`_seeded_trajectory`: the next one of a seed draws and
+    checks its trajectory again). The envs' resets draw every trajectory anew (in one batch), cached or not."""
     _seeded_trajectory.cache_clear()
 
 
