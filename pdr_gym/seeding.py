@@ -34,8 +34,7 @@ _POOL = 4  # SeedSequence's DEFAULT_POOL_SIZE
 _PCG_MULT = 0x2360ED051FC65DA44385DF649FCCF645  # PCG_DEFAULT_MULTIPLIER_128
 _M128 = (1 << 128) - 1
 _PCG_MULT_HI, _PCG_MULT_LO = np.uint64(_PCG_MULT >> 64), np.uint64(_PCG_MULT & ((1 << 64) - 1))
-_U1, _U11, _U32, _U58, _U63, _U64M = (np.uint64(1), np.uint64(11), np.uint64(32), np.uint64(58), np.uint64(63),
-                                      np.uint64(63))
+_U1, _U11, _U32, _U58, _U63 = np.uint64(1), np.uint64(11), np.uint64(32), np.uint64(58), np.uint64(63)
 #: numpy's double from a 64-bit draw: its top 53 bits over 2**53 (``next_double``)
 _TO_DOUBLE = 1.0 / 9007199254740992.0
 #: The largest seed :func:`random_batch` takes (an int64); larger ones go through :func:`seeded_generator`.
@@ -114,7 +113,7 @@ def _random_batch(seeds, n):
             sh, sl = _mul128(sh, sl, _PCG_MULT_HI, _PCG_MULT_LO)
             sh, sl = _add128(sh, sl, ih, il)
             x, r = sh ^ sl, sh >> _U58
-            v = (x >> r) | (x << ((np.uint64(64) - r) & _U64M))
+            v = (x >> r) | (x << ((np.uint64(64) - r) & _U63))  # a rotation right by r (mod 64)
             out[m, k] = np.float64(v >> _U11) * _TO_DOUBLE
     return out
 

@@ -185,7 +185,7 @@ def test_trusted_constructor_equals_the_validated_one(k, segment_time):
         np.testing.assert_array_equal(x, y)
 
 
-def test_a_batch_of_seeds_draws_the_chains_default_rng_draws():
+def test_a_batch_of_seeds_draws_the_chains_default_rng_draws(monkeypatch):
     """seeded_random_chains: every seed's via points are random_trajectory(default_rng(seed))'s, to the bit: in the
     default workspace (nearly all first candidates accepted), in one where many are rejected (the batch's second pass
     and its robot-by-robot fallback both taken), for seeds beyond int64 and for a list of Python ints."""
@@ -214,11 +214,10 @@ def test_a_batch_of_seeds_draws_the_chains_default_rng_draws():
         fallbacks.append(1)
         return draw(rng, *args, **kwargs)
 
-    trajectory._accept_batch, trajectory.random_trajectory = counting_accept, counting_draw
-    try:
-        wide_chains = seeded_random_chains(list(range(60)) + [2**64 + 3], 3, p, wide)
-    finally:
-        trajectory._accept_batch, trajectory.random_trajectory = accept, draw
+    monkeypatch.setattr(trajectory, "_accept_batch", counting_accept)
+    monkeypatch.setattr(trajectory, "random_trajectory", counting_draw)
+    wide_chains = seeded_random_chains(list(range(60)) + [2**64 + 3], 3, p, wide)
+    monkeypatch.undo()
     assert [s[1] for s in passes] == [3, 24]  # a second pass, with eight times the candidates
     assert 1 < len(fallbacks) < 30  # the seed beyond int64, and some still short of their points
     for seed, chain in zip([*range(60), 2**64 + 3], wide_chains):
