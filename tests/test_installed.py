@@ -188,7 +188,8 @@ for _ in range(40):
     obs, reward, *_ = env.step(rng.uniform(-1, 1, 3).astype(np.float32))
 out += obs.tolist() + [reward]
 for n in (8, 100):
-    venv = gym.make_vec("PDR-Track-v0", num_envs=n, vectorization_mode="vector_entry_point")
+    # random trajectories: the vector env's reset makes them in one batch (seeding.random_batch, the chains' test)
+    venv = gym.make_vec("PDR-Track-v0", num_envs=n, vectorization_mode="vector_entry_point", trajectory="random")
     obs, _ = venv.reset(seed=5)
     for _ in range(30):
         obs, reward, *_ = venv.step(rng.uniform(-1, 1, (n, 3)))
